@@ -55,8 +55,9 @@ class SearchModel(Protocol):
     num_actions: int
     values_bounded: bool  # True when values and returns lie in [-1, 1] (board games)
 
-    def root(self) -> RootOutput:
-        """Evaluates the B roots and stores their embeddings at node 0."""
+    def root(self, rows: np.ndarray) -> RootOutput:
+        """Evaluates the roots of ``rows`` [K] int64 (their embeddings are node 0 of each row);
+        every field of the output has K rows."""
 
     def step(self, rows: np.ndarray, nodes: np.ndarray, actions: np.ndarray,
              children: np.ndarray) -> StepOutput:

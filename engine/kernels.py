@@ -1,0 +1,325 @@
+"""Compiled inner loops of the search: selection down B trees, expansion, and backup.
+
+Each kernel walks all B rows in one call, so the Python driver pays one dispatch per simulation
+step, whatever B is. The formulas follow MuZero (PUCT with c(s) = c1 + log((N + c2 + 1) / c2))
+and Gumbel MuZero (sequential halving at the root, deterministic selection inside the tree,
+completed Q with the mixed value).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+MODE_PUCT = 0
+MODE_GUMBEL = 1
+
+
+@numba.njit(cache=True, inline="always")
+def _normalize(q, lo, hi, use_min_max):
+    if use_min_max and hi > lo:
+        return (q - lo) / (hi - lo)
+    return q
+
+
+@numba.njit(cache=True)
+def _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fallback):
+    c = children_index[b, node, a]
+    if c < 0:
+        return fallback
+    return children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
+
+
+@numba.njit(cache=True)
+def _puct_action(node_visits, node_value, children_index, children_prior, children_reward,
+                 children_discount, legal, q_min_max, use_min_max, b, node, prior_row,
+                 pb_c_init, pb_c_base):
+    num_actions = children_index.shape[2]
+    parent_visits = node_visits[b, node]
+    pb_c = pb_c_init
+    if pb_c_base > 0.0:
+        pb_c += math.log((parent_visits + pb_c_base + 1.0) / pb_c_base)
+    explore = pb_c * math.sqrt(parent_visits)
+    # First-play urgency: an unvisited edge is worth the node's current mean value.
+    fpu = node_value[b, node]
+    lo = q_min_max[b, 0]
+    hi = q_min_max[b, 1]
+    best = -np.inf
+    best_a = -1
+    for a in range(num_actions):
+        if not legal[b, node, a]:
+            continue
+        c = children_index[b, node, a]
+        visits = node_visits[b, c] if c >= 0 else 0
+        q = _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fpu)
+        score = _normalize(q, lo, hi, use_min_max) + explore * prior_row[a] / (1.0 + visits)
+        if score > best:
+            best = score
+            best_a = a
+    return best_a
+
+
+@numba.njit(cache=True)
+def completed_q(node_visits, node_value, raw_value, children_index, children_prior,
+                children_reward, children_discount, legal, b, node, prior_row, out):
+    """Gumbel MuZero's completed Q of ``node``'s edges, rescaled to [0, 1] over the node.
+
+    Unvisited edges take the mixed value v_mix (raw value blended with the prior-weighted Q of
+    the visited edges). Writes ``out`` [A] and returns the largest edge visit count.
+    """
+    num_actions = children_index.shape[2]
+    sum_visits = 0.0
+    weighted_q = 0.0
+    visited_prior = 0.0
+    max_visits = 0
+    for a in range(num_actions):
+        c = children_index[b, node, a]
+        if c >= 0 and legal[b, node, a]:
+            n = node_visits[b, c]
+            if n > 0:
+                q = children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
+                sum_visits += n
+                weighted_q += prior_row[a] * q
+                visited_prior += prior_row[a]
+                if n > max_visits:
+                    max_visits = n
+    v_mix = raw_value[b, node]
+    if sum_visits > 0.0 and visited_prior > 0.0:
+        v_mix = (raw_value[b, node] + sum_visits * weighted_q / visited_prior) / (1.0 + sum_visits)
+    lo = np.inf
+    hi = -np.inf
+    for a in range(num_actions):
+        q = v_mix
+        c = children_index[b, node, a]
+        if c >= 0 and node_visits[b, c] > 0:
+            q = children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
+        out[a] = q
+        if legal[b, node, a]:
+            lo = min(lo, q)
+            hi = max(hi, q)
+    scale = max(hi - lo, 1e-8)
+    for a in range(num_actions):
+        out[a] = (out[a] - lo) / scale if legal[b, node, a] else 0.0
+    return max_visits
+
+
+@numba.njit(cache=True)
+def _gumbel_interior_action(node_visits, node_value, raw_value, children_index, children_prior,
+                            children_reward, children_discount, legal, b, node, prior_row,
+                            c_visit, c_scale, scratch):
+    """Deterministic selection inside the tree: argmax of pi'(a) - N(a) / (1 + sum N)."""
+    num_actions = children_index.shape[2]
+    max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
+                             children_reward, children_discount, legal, b, node, prior_row,
+                             scratch)
+    sigma = (c_visit + max_visits) * c_scale
+    top = -np.inf
+    for a in range(num_actions):
+        if legal[b, node, a]:
+            scratch[a] = math.log(max(prior_row[a], 1e-30)) + sigma * scratch[a]
+            top = max(top, scratch[a])
+    total = 0.0
+    for a in range(num_actions):
+        if legal[b, node, a]:
+            scratch[a] = math.exp(scratch[a] - top)
+            total += scratch[a]
+    sum_visits = node_visits[b, node] - 1
+    best = -np.inf
+    best_a = -1
+    for a in range(num_actions):
+        if not legal[b, node, a]:
+            continue
+        c = children_index[b, node, a]
+        visits = node_visits[b, c] if c >= 0 else 0
+        score = scratch[a] / total - visits / (1.0 + sum_visits)
+        if score > best:
+            best = score
+            best_a = a
+    return best_a
+
+
+@numba.njit(cache=True)
+def gumbel_root_scores(node_visits, node_value, raw_value, children_index, children_prior,
+                       children_reward, children_discount, legal, b, prior_row, gumbel_row,
+                       c_visit, c_scale, scratch, out):
+    """out[a] = g(a) + logit(a) + sigma(completed Q(a)) for the legal root edges, -inf elsewhere."""
+    num_actions = children_index.shape[2]
+    max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
+                             children_reward, children_discount, legal, b, 0, prior_row, scratch)
+    sigma = (c_visit + max_visits) * c_scale
+    for a in range(num_actions):
+        if legal[b, 0, a]:
+            out[a] = gumbel_row[a] + math.log(max(prior_row[a], 1e-30)) + sigma * scratch[a]
+        else:
+            out[a] = -np.inf
+
+
+@numba.njit(cache=True)
+def select(node_visits, node_value, raw_value, node_terminal, children_index, children_prior,
+           children_reward, children_discount, legal, q_min_max, root_prior, gumbel,
+           considered_visit, active, mode, use_min_max, pb_c_init, pb_c_base, c_visit, c_scale,
+           out_node, out_action):
+    """One simulation's descent in each active row.
+
+    Writes, per row, the node where the descent stopped and the action to expand from it
+    (``out_action = -1`` when it stopped at a terminal node, which is backed up as is).
+    ``considered_visit[b]`` is the sequential-halving visit target at the root (Gumbel mode).
+    """
+    batch, capacity, num_actions = children_index.shape
+    scratch = np.empty(num_actions)
+    scores = np.empty(num_actions)
+    for b in range(batch):
+        out_node[b] = -1
+        out_action[b] = -1
+        if not active[b]:
+            continue
+        node = 0
+        while True:
+            if node_terminal[b, node]:
+                out_node[b] = node
+                out_action[b] = -1
+                break
+            prior_row = root_prior[b] if node == 0 else children_prior[b, node]
+            if mode == MODE_GUMBEL and node == 0:
+                gumbel_root_scores(node_visits, node_value, raw_value, children_index,
+                                   children_prior, children_reward, children_discount, legal, b,
+                                   prior_row, gumbel[b], c_visit, c_scale, scratch, scores)
+                a = -1
+                best = -np.inf
+                for i in range(num_actions):
+                    c = children_index[b, 0, i]
+                    visits = node_visits[b, c] if c >= 0 else 0
+                    if visits == considered_visit[b] and scores[i] > best:
+                        best = scores[i]
+                        a = i
+                if a < 0:  # schedule exhausted (fewer legal actions than planned): best overall
+                    for i in range(num_actions):
+                        if scores[i] > best:
+                            best = scores[i]
+                            a = i
+            elif mode == MODE_GUMBEL:
+                a = _gumbel_interior_action(node_visits, node_value, raw_value, children_index,
+                                            children_prior, children_reward, children_discount,
+                                            legal, b, node, prior_row, c_visit, c_scale, scratch)
+            else:
+                a = _puct_action(node_visits, node_value, children_index, children_prior,
+                                 children_reward, children_discount, legal, q_min_max,
+                                 use_min_max, b, node, prior_row, pb_c_init, pb_c_base)
+            if a < 0:  # no legal action at a non-terminal node: treat it as terminal
+                node_terminal[b, node] = True
+                out_node[b] = node
+                out_action[b] = -1
+                break
+            child = children_index[b, node, a]
+            if child < 0:
+                out_node[b] = node
+                out_action[b] = a
+                break
+            node = child
+
+
+@numba.njit(cache=True)
+def expand(node_visits, node_value, raw_value, node_terminal, parents, action_from_parent,
+           children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+           rows, nodes, actions, reward, discount, prior, value, child_legal, terminal):
+    """Creates the children of K edges; returns their node indices [K]."""
+    k_total = len(rows)
+    num_actions = children_index.shape[2]
+    children = np.empty(k_total, np.int64)
+    for k in range(k_total):
+        b = rows[k]
+        parent = nodes[k]
+        a = actions[k]
+        child = num_nodes[b]
+        num_nodes[b] += 1
+        children[k] = child
+        children_index[b, parent, a] = child
+        children_reward[b, parent, a] = reward[k]
+        children_discount[b, parent, a] = discount[k]
+        parents[b, child] = parent
+        action_from_parent[b, child] = a
+        node_terminal[b, child] = terminal[k]
+        raw_value[b, child] = 0.0 if terminal[k] else value[k]
+        node_value[b, child] = 0.0
+        node_visits[b, child] = 0
+        for i in range(num_actions):
+            legal[b, child, i] = child_legal[k, i] and not terminal[k]
+            children_prior[b, child, i] = prior[k, i]
+    return children
+
+
+@numba.njit(cache=True)
+def backup(node_visits, node_value, raw_value, parents, action_from_parent, children_reward,
+           children_discount, q_min_max, leaves):
+    """Backs the leaf values up to the roots; ``leaves[b] = -1`` skips row b.
+
+    A new leaf contributes its evaluator value (0 at a terminal node); the value turns into each
+    parent's point of view through the edge's reward and discount.
+    """
+    batch = len(leaves)
+    for b in range(batch):
+        node = leaves[b]
+        if node < 0:
+            continue
+        # A new leaf holds its evaluator value; the only nodes revisited as leaves are terminal
+        # ones, whose raw value is 0.
+        v = raw_value[b, node]
+        while True:
+            n = node_visits[b, node]
+            node_value[b, node] = (node_value[b, node] * n + v) / (n + 1)
+            node_visits[b, node] = n + 1
+            parent = parents[b, node]
+            if parent < 0:
+                break
+            a = action_from_parent[b, node]
+            v = children_reward[b, parent, a] + children_discount[b, parent, a] * v
+            q = children_reward[b, parent, a] + children_discount[b, parent, a] * node_value[b, node]
+            if q < q_min_max[b, 0]:
+                q_min_max[b, 0] = q
+            if q > q_min_max[b, 1]:
+                q_min_max[b, 1] = q
+            node = parent
+
+
+@numba.njit(cache=True)
+def gumbel_root_result(node_visits, node_value, raw_value, children_index, children_prior,
+                       children_reward, children_discount, legal, root_prior, gumbel, active,
+                       c_visit, c_scale, out_policy, out_action):
+    """Gumbel MuZero's outputs per row: the improved policy softmax(logits + sigma(completed Q))
+    and the action, the best g + logits + sigma(Q) among the most visited root edges."""
+    batch, capacity, num_actions = children_index.shape
+    scratch = np.empty(num_actions)
+    scores = np.empty(num_actions)
+    for b in range(batch):
+        out_action[b] = -1
+        out_policy[b, :] = 0.0
+        if not active[b]:
+            continue
+        prior_row = root_prior[b]
+        max_visits = completed_q(node_visits, node_value, raw_value, children_index,
+                                 children_prior, children_reward, children_discount, legal, b, 0,
+                                 prior_row, scratch)
+        sigma = (c_visit + max_visits) * c_scale
+        top = -np.inf
+        for a in range(num_actions):
+            if legal[b, 0, a]:
+                scores[a] = math.log(max(prior_row[a], 1e-30)) + sigma * scratch[a]
+                top = max(top, scores[a])
+        total = 0.0
+        for a in range(num_actions):
+            if legal[b, 0, a]:
+                out_policy[b, a] = math.exp(scores[a] - top)
+                total += out_policy[b, a]
+        for a in range(num_actions):
+            out_policy[b, a] /= total
+        best = -np.inf
+        for a in range(num_actions):
+            c = children_index[b, 0, a]
+            visits = node_visits[b, c] if c >= 0 else 0
+            if legal[b, 0, a] and visits == max_visits:
+                s = gumbel[b, a] + scores[a]
+                if s > best:
+                    best = s
+                    out_action[b] = a

@@ -1,0 +1,258 @@
+"""Batched Monte-Carlo tree search over B roots: PUCT (AlphaZero / MuZero) or Gumbel root
+selection with sequential halving (Gumbel MuZero), on known rules or a learned model alike."""
+
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernels
+from .tree import Tree
+from .types import ILLEGAL_LOGIT, SearchModel
+
+
+@dataclass(frozen=True)
+class SearchOutput:
+    """The result of searching B roots."""
+
+    action: np.ndarray  # [B] int64, the move to play (-1 where the root is terminal)
+    visit_counts: np.ndarray  # [B, A] int64, visits of the root edges
+    policy: np.ndarray  # [B, A] float64, policy target: visit shares (PUCT) or Gumbel's improved policy
+    action_policy: np.ndarray  # [B, A] float64, the distribution ``action`` was drawn from
+    root_value: np.ndarray  # [B] float64, mean backed-up value, for the player to move at the root
+    raw_root_value: np.ndarray  # [B] float64, the evaluator's value of the root
+    q_values: np.ndarray  # [B, A] float64, Q of the root edges (NaN where never visited)
+    tree: Tree
+
+
+def masked_softmax(logits: np.ndarray, legal: np.ndarray) -> np.ndarray:
+    """Softmax over the legal entries of each row; illegal entries get probability 0.
+
+    Illegal logits are replaced by a large finite negative number, so a row with no legal action
+    yields a uniform row rather than NaN.
+    """
+    masked = np.where(legal, logits, ILLEGAL_LOGIT).astype(np.float64)
+    masked -= masked.max(axis=-1, keepdims=True)
+    exp = np.exp(masked) * legal
+    total = exp.sum(axis=-1, keepdims=True)
+    uniform = np.full_like(exp, 1.0 / exp.shape[-1])
+    return np.where(total > 0, exp / np.where(total > 0, total, 1.0), uniform)
+
+
+@functools.lru_cache(maxsize=256)
+def considered_visit_schedule(num_considered: int, num_simulations: int) -> tuple[int, ...]:
+    """Sequential halving's visit target at the root for each simulation (Gumbel MuZero).
+
+    Simulation k visits the considered action with the best score among those visited exactly
+    ``schedule[k]`` times; the considered set halves each phase, every phase gets about
+    ``num_simulations / log2(m)`` simulations.
+    """
+    if num_considered <= 1:
+        return tuple(range(num_simulations))
+    phases = math.ceil(math.log2(num_considered))
+    schedule: list[int] = []
+    visits = [0] * num_considered
+    considered = num_considered
+    while len(schedule) < num_simulations:
+        extra = max(1, int(num_simulations / (phases * considered)))
+        for _ in range(extra):
+            schedule.extend(visits[:considered])
+            for i in range(considered):
+                visits[i] += 1
+        considered = max(2, considered // 2)
+    return tuple(schedule[:num_simulations])
+
+
+def search(
+    model: SearchModel,
+    *,
+    num_simulations: int,
+    rng: np.random.Generator,
+    tree: Tree | None = None,
+    node_capacity: int | None = None,
+    gumbel: bool = False,
+    max_considered_actions: int = 16,
+    gumbel_scale: float = 1.0,
+    c_visit: float = 50.0,
+    c_scale: float = 1.0,
+    pb_c_init: float = 1.25,
+    pb_c_base: float | None = 19652.0,
+    dirichlet_alpha: float = 0.3,
+    dirichlet_fraction: float = 0.25,
+    temperature: float = 1.0,
+    min_max_q: bool | None = None,
+) -> SearchOutput:
+    """Searches the model's B roots with ``num_simulations`` simulations each.
+
+    Args:
+      model: the world (known rules or a learned model), see ``engine.types.SearchModel``.
+      num_simulations: simulations per root.
+      rng: the only source of randomness (noise, Gumbel draws, temperature sampling).
+      tree: a tree kept from the previous move (``engine.tree.keep_subtree``); rows left empty
+        have their roots evaluated. None starts afresh.
+      node_capacity: nodes per row when a new tree is made (default ``num_simulations + 1``).
+      gumbel: Gumbel root selection with sequential halving instead of PUCT; the policy target is
+        then the completed-Q improved policy and selection inside the tree is Gumbel MuZero's
+        deterministic rule. Dirichlet noise is not used (the Gumbel draws explore).
+      max_considered_actions: Gumbel's m, actions sampled without replacement at the root.
+      gumbel_scale: scale of the Gumbel draws (0 = deterministic top-m by prior).
+      c_visit, c_scale: sigma(q) = (c_visit + max visits) * c_scale * q (Gumbel MuZero: 50, 1).
+      pb_c_init, pb_c_base: PUCT's c(s) = c1 + log((N + c2 + 1) / c2) (MuZero: 1.25, 19652);
+        ``pb_c_base=None`` gives AlphaZero's constant c_puct = pb_c_init.
+      dirichlet_alpha, dirichlet_fraction: root noise over the legal actions (PUCT only);
+        fraction 0 turns it off (as for evaluation and analysis).
+      temperature: the move is drawn from visits^(1/temperature); 0 plays the most visited edge
+        (ties go to the higher prior, then the lower action id).
+      min_max_q: normalise Q by the min and max seen in each tree (MuZero); None = only when the
+        model's values are unbounded (``model.values_bounded`` False).
+
+    Returns:
+      A SearchOutput; row i depends only on row i of the model and of the random draws.
+    """
+    if num_simulations < 1:
+        raise ValueError(f"num_simulations must be >= 1, got {num_simulations}")
+    batch, num_actions = model.batch_size, model.num_actions
+    if tree is None:
+        tree = Tree.empty(batch, node_capacity or num_simulations + 1, num_actions)
+    elif gumbel and np.any(tree.num_nodes > 0):
+        raise ValueError("Gumbel search starts from fresh roots; pass tree=None (sequential "
+                         "halving assumes unvisited root edges)")
+    if int(tree.num_nodes.max()) + num_simulations > tree.capacity:
+        raise ValueError(
+            f"tree capacity {tree.capacity} is too small for {int(tree.num_nodes.max())} kept "
+            f"nodes + {num_simulations} simulations")
+    if min_max_q is None:
+        min_max_q = not getattr(model, "values_bounded", False)
+
+    _evaluate_roots(model, tree)
+    legal_root = tree.legal[:, 0, :]
+    active = legal_root.any(axis=1) & ~tree.node_terminal[:, 0]
+    root_prior = tree.children_prior[:, 0, :].copy()
+
+    gumbel_draws = np.zeros((batch, num_actions))
+    considered_visit = np.zeros(batch, np.int64)
+    schedules = None
+    if gumbel:
+        gumbel_draws = gumbel_scale * rng.gumbel(size=(batch, num_actions))
+        num_considered = np.minimum(max_considered_actions, legal_root.sum(axis=1))
+        schedules = [considered_visit_schedule(int(m), num_simulations) for m in num_considered]
+    elif dirichlet_fraction > 0:
+        # Dirichlet draws as normalised Gamma draws over a full [B, A] block, so that row i's
+        # noise does not depend on how many legal actions the other rows have.
+        gamma = rng.standard_gamma(dirichlet_alpha, size=(batch, num_actions)) * legal_root
+        total = gamma.sum(axis=1, keepdims=True)
+        noise = np.where(total > 0, gamma / np.where(total > 0, total, 1.0), 0.0)
+        root_prior = np.where(active[:, None],
+                              (1 - dirichlet_fraction) * root_prior + dirichlet_fraction * noise,
+                              root_prior)
+
+    mode = kernels.MODE_GUMBEL if gumbel else kernels.MODE_PUCT
+    out_node = np.empty(batch, np.int64)
+    out_action = np.empty(batch, np.int64)
+    c_base = 0.0 if pb_c_base is None else float(pb_c_base)
+    t = tree
+    for sim in range(num_simulations):
+        if schedules is not None:
+            considered_visit[:] = [s[sim] for s in schedules]
+        kernels.select(t.node_visits, t.node_value, t.raw_value, t.node_terminal,
+                       t.children_index, t.children_prior, t.children_reward,
+                       t.children_discount, t.legal, t.q_min_max, root_prior, gumbel_draws,
+                       considered_visit, active, mode, min_max_q, pb_c_init, c_base, c_visit,
+                       c_scale, out_node, out_action)
+        leaves = out_node.copy()
+        rows = np.flatnonzero(out_action >= 0)
+        if len(rows):
+            nodes = out_node[rows]
+            actions = out_action[rows]
+            children = t.num_nodes[rows].astype(np.int64)
+            step = model.step(rows, nodes, actions, children)
+            k = len(rows)
+            child_legal = (np.ones((k, num_actions), bool) if step.legal_mask is None
+                           else np.asarray(step.legal_mask, bool))
+            terminal = (np.zeros(k, bool) if step.terminal is None
+                        else np.asarray(step.terminal, bool))
+            prior = masked_softmax(np.asarray(step.prior_logits), child_legal)
+            leaves[rows] = kernels.expand(
+                t.node_visits, t.node_value, t.raw_value, t.node_terminal, t.parents,
+                t.action_from_parent, t.children_index, t.children_prior, t.children_reward,
+                t.children_discount, t.legal, t.num_nodes, rows, nodes, actions,
+                np.asarray(step.reward, np.float64), np.asarray(step.discount, np.float64),
+                prior, np.asarray(step.value, np.float64), child_legal, terminal)
+        kernels.backup(t.node_visits, t.node_value, t.raw_value, t.parents,
+                       t.action_from_parent, t.children_reward, t.children_discount,
+                       t.q_min_max, leaves)
+
+    return _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
+                        temperature, rng)
+
+
+def _evaluate_roots(model: SearchModel, tree: Tree) -> None:
+    rows = np.flatnonzero(tree.num_nodes == 0)
+    if len(rows) == 0:
+        return
+    out = model.root(rows)
+    legal = np.asarray(out.legal_mask, bool)
+    value = np.asarray(out.value, np.float64)
+    tree.num_nodes[rows] = 1
+    tree.node_visits[rows, 0] = 1
+    tree.node_value[rows, 0] = value
+    tree.raw_value[rows, 0] = value
+    tree.legal[rows, 0] = legal
+    tree.node_terminal[rows, 0] = ~legal.any(axis=1)
+    tree.children_prior[rows, 0] = masked_softmax(np.asarray(out.prior_logits), legal)
+
+
+def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
+                 temperature, rng) -> SearchOutput:
+    batch, num_actions = tree.batch_size, tree.num_actions
+    visits = tree.child_visits(0)
+    if gumbel:
+        policy = np.zeros((batch, num_actions))
+        action = np.empty(batch, np.int64)
+        t = tree
+        kernels.gumbel_root_result(t.node_visits, t.node_value, t.raw_value, t.children_index,
+                                   t.children_prior, t.children_reward, t.children_discount,
+                                   t.legal, root_prior, gumbel_draws, active, c_visit, c_scale,
+                                   policy, action)
+        action_policy = np.zeros((batch, num_actions))
+        action_policy[np.flatnonzero(active), action[active]] = 1.0
+    else:
+        total = visits.sum(axis=1, keepdims=True)
+        policy = visits / np.maximum(total, 1)
+        action, action_policy = _visit_action(visits, tree.children_prior[:, 0, :], active,
+                                              temperature, rng)
+    return SearchOutput(
+        action=action,
+        visit_counts=visits,
+        policy=policy,
+        action_policy=action_policy,
+        root_value=tree.node_value[:, 0].copy(),
+        raw_root_value=tree.raw_value[:, 0].copy(),
+        q_values=tree.child_q(0),
+        tree=tree,
+    )
+
+
+def _visit_action(visits, prior, active, temperature, rng):
+    batch, num_actions = visits.shape
+    action = np.full(batch, -1, np.int64)
+    action_policy = np.zeros((batch, num_actions))
+    if temperature == 0:
+        # Visits are integers, so adding half a prior only breaks ties.
+        best = np.argmax(visits + 0.5 * prior, axis=1)
+        action[active] = best[active]
+        action_policy[np.flatnonzero(active), best[active]] = 1.0
+        return action, action_policy
+    # Scale by the max first so that visits ** (1 / temperature) cannot overflow.
+    scaled = (visits / np.maximum(visits.max(axis=1, keepdims=True), 1)) ** (1.0 / temperature)
+    total = scaled.sum(axis=1, keepdims=True)
+    action_policy = np.where(total > 0, scaled / np.maximum(total, 1e-300), 0.0)
+    draws = rng.random(batch)
+    for b in np.flatnonzero(active):
+        cumulative = np.cumsum(action_policy[b])
+        action[b] = min(int(np.searchsorted(cumulative, draws[b] * cumulative[-1], side="right")),
+                        num_actions - 1)
+    return action, action_policy
