@@ -345,6 +345,11 @@ class PettingZooGame:
                 return pettingzoo.make("aec", spec, **kwargs).unwrapped
             except TypeError as error:
                 raise ValueError(f"bad arguments for {spec.id}: {kwargs}: {error}") from error
+            except pettingzoo.env_registry.exceptions.FailedToImport as error:
+                raise ImportError(
+                    f"{spec.id} could not be imported: PettingZoo's classic envs need pygame-ce,"
+                    " and chess_v6 needs chess as well (pip install pygame-ce chess)"
+                ) from error
 
     def _to_channels_first(self, planes: np.ndarray) -> np.ndarray:
         planes = np.asarray(planes)
