@@ -1,0 +1,107 @@
+"""Search throughput: the tree with a tiny numpy model, and pure MCTS on connect4.
+
+Prints readable figures, then one JSON object as the last line. Reference figures on this
+machine class (2 cores), from the issue: LightZero's C++/Cython MuZero tree ~150k sims/s at
+B = 64 with a tiny torch model (~240k with numpy); mctx on JAX CPU ~57k/s; OpenSpiel's C++
+MCTSBot with random rollouts on connect_four ~85k sims/s for one game, its Python MCTSBot ~5k/s.
+
+Usage: python bench/mcts.py [--repeats 5] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from engine import RootOutput, StepOutput, search, search_states  # noqa: E402
+
+
+class TinyLinearModel:
+    """A learned-model stand-in: latent [D] per node, one matmul per step, numpy only."""
+
+    def __init__(self, batch_size, num_actions, capacity, dim=16, seed=0):
+        rng = np.random.default_rng(seed)
+        self.batch_size = batch_size
+        self.num_actions = num_actions
+        self.values_bounded = False
+        self.latent = np.zeros((batch_size, capacity, dim), np.float32)
+        self.w = rng.normal(0, 0.3, (dim, dim)).astype(np.float32)
+        self.embed = rng.normal(0, 0.3, (num_actions, dim)).astype(np.float32)
+        self.w_policy = rng.normal(0, 0.3, (dim, num_actions)).astype(np.float32)
+        self.w_value = rng.normal(0, 0.3, dim).astype(np.float32)
+        self.w_reward = rng.normal(0, 0.3, dim).astype(np.float32)
+        self.latent[:, 0] = rng.normal(0, 1, (batch_size, dim))
+
+    def root(self, rows):
+        h = self.latent[rows, 0]
+        return RootOutput(prior_logits=h @ self.w_policy, value=np.tanh(h @ self.w_value),
+                          legal_mask=np.ones((len(rows), self.num_actions), bool))
+
+    def step(self, rows, nodes, actions, children):
+        h = np.tanh(self.latent[rows, nodes] @ self.w + self.embed[actions])
+        self.latent[rows, children] = h
+        return StepOutput(reward=h @ self.w_reward, discount=np.full(len(rows), 0.997),
+                          prior_logits=h @ self.w_policy, value=np.tanh(h @ self.w_value))
+
+    def reindex(self, rows, old_nodes, new_nodes):
+        self.latent[rows, new_nodes] = self.latent[rows, old_nodes]
+
+
+def median_rate(fn, work, repeats):
+    fn()  # warm-up (compilation)
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return work / statistics.median(times)
+
+
+def tree_rate(batch, sims, repeats):
+    model = TinyLinearModel(batch, 7, sims + 1)
+    rng = np.random.default_rng(0)
+    return median_rate(lambda: search(model, num_simulations=sims, rng=rng), batch * sims, repeats)
+
+
+def connect4_rate(num_games, sims, repeats):
+    import games
+
+    game = games.make("connect4")
+    states = [game.new_initial_state() for _ in range(num_games)]
+    rng = np.random.default_rng(0)
+    return median_rate(lambda: search_states(game, states, num_simulations=sims, rng=rng,
+                                             dirichlet_fraction=0.0),
+                       num_games * sims, repeats)
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--quick", action="store_true", help="fewer simulations, for a smoke run")
+    args = parser.parse_args()
+    figures = {}
+    for batch in (1, 16, 64, 256):
+        figures[f"tree_b{batch}_sims_per_s"] = round(tree_rate(batch, 50, args.repeats))
+        print(f"tree, tiny numpy model, 50 sims, 7 actions, B={batch:>3}: "
+              f"{figures[f'tree_b{batch}_sims_per_s']:>9,} sims/s")
+    sims = 200 if args.quick else 1000
+    figures["c4_rollout_1game_sims_per_s"] = round(connect4_rate(1, sims, args.repeats))
+    figures["c4_rollout_64games_sims_per_s"] = round(connect4_rate(64, sims // 5, args.repeats))
+    print(f"connect4 pure MCTS (random rollouts), 1 game, {sims} sims: "
+          f"{figures['c4_rollout_1game_sims_per_s']:>9,} sims/s")
+    print(f"connect4 pure MCTS (random rollouts), 64 games at once, {sims // 5} sims each: "
+          f"{figures['c4_rollout_64games_sims_per_s']:>9,} sims/s in total")
+    print("targets: tree B=64 >= 300,000; connect4 1 game >= 15,000; 64 games >= 85,000")
+    print(json.dumps(figures))
+
+
+if __name__ == "__main__":
+    main()
