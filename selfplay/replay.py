@@ -1,0 +1,383 @@
+"""Replay buffer of self-play positions: a FIFO ring of preallocated numpy arrays.
+
+The buffer is sized in positions, not games: when full, each new position overwrites the oldest
+one. Every position keeps its observation, legal mask, policy target (visit distribution), value
+target (the outcome from the point of view of the player to move), the player to move, the id of
+its game (games are numbered 0, 1, ... in the order they are added) and its move index in that
+game. Finished games go in with one vectorised copy per array (:meth:`ReplayBuffer.add`, many
+games at once; :meth:`ReplayBuffer.add_game`, one).
+
+Sampling is with replacement, uniform, or proportional to ``priority ** priority_exponent``
+(prioritised replay; new positions get the largest priority seen so far, as in Schaul et al.).
+A prioritised draw costs O(len) (a cumulative sum, cached until priorities change), which is
+fine at the sizes here; a sum tree would be the next step.
+
+:meth:`ReplayBuffer.save` writes an ``.npz`` atomically (temporary file, fsync, rename) and
+:meth:`ReplayBuffer.load` restores everything, write position and counters included.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from selfplay.errors import ReplayError
+
+__all__ = ["Batch", "ReplayBuffer", "ReplayError"]
+
+_FORMAT = "zeroplay_replay"  # marker in saved files
+_FORMAT_VERSION = 1
+_COMPACT_EXACT = (np.uint8, np.int8, np.int16, np.bool_)  # dtypes that must hold observations exactly
+
+
+@dataclass(frozen=True, eq=False)
+class Batch:
+    """``N`` positions drawn from a buffer (row i of every array is the same position)."""
+
+    indices: np.ndarray  # [N] int64, buffer slots, for update_priorities
+    observations: np.ndarray  # [N, *observation_shape] float32
+    legal_masks: np.ndarray  # [N, A] bool, True = legal
+    policies: np.ndarray  # [N, A] float32, policy targets (root visit distribution)
+    values: np.ndarray  # [N] float32, value targets, from the player to move's point of view
+    players: np.ndarray  # [N] int8, player to move
+    game_ids: np.ndarray  # [N] int64, the game each position comes from
+    move_indices: np.ndarray  # [N] int32, ply of the position in its game (0 = initial state)
+    probabilities: np.ndarray  # [N] float64, chance each row had of being drawn (1/len if uniform), for importance weights
+
+
+class ReplayBuffer:
+    """The most recent ``capacity_positions`` positions of self-play games.
+
+    Args:
+      capacity_positions: positions kept; older ones are overwritten first.
+      observation_shape: shape of one observation (the game's ``observation_shape``).
+      num_actions: the game's number of distinct actions A.
+      prioritized: sample proportionally to ``priority ** priority_exponent`` (else uniformly).
+      priority_exponent: alpha >= 0 (0 samples uniformly even when prioritized).
+      observation_dtype: storage dtype of observations (float32; float16, uint8 or bool to save
+        memory when the planes allow it: integer and bool dtypes must hold them exactly).
+        Batches always return float32.
+    """
+
+    def __init__(self, capacity_positions: int, observation_shape: tuple[int, ...], num_actions: int, *,
+                 prioritized: bool = False, priority_exponent: float = 1.0,
+                 observation_dtype: Any = np.float32) -> None:
+        if not isinstance(capacity_positions, (int, np.integer)) or capacity_positions < 1:
+            raise ValueError(f"capacity_positions must be an integer >= 1, got {capacity_positions!r}")
+        if not isinstance(num_actions, (int, np.integer)) or num_actions < 1:
+            raise ValueError(f"num_actions must be an integer >= 1, got {num_actions!r}")
+        if not np.isfinite(priority_exponent) or priority_exponent < 0:
+            raise ValueError(f"priority_exponent must be finite and >= 0, got {priority_exponent!r}")
+        self.capacity = int(capacity_positions)
+        self.observation_shape = tuple(int(d) for d in observation_shape)
+        self.num_actions = int(num_actions)
+        self.prioritized = bool(prioritized)
+        self.priority_exponent = float(priority_exponent)
+        self.observation_dtype = np.dtype(observation_dtype)
+        if self.observation_dtype.kind not in "fiub":
+            raise ValueError(f"observation_dtype must be a float, integer or bool dtype, got {self.observation_dtype}")
+
+        c, a = self.capacity, self.num_actions
+        self._observations = np.zeros((c, *self.observation_shape), dtype=self.observation_dtype)
+        self._legal_masks = np.zeros((c, a), dtype=bool)
+        self._policies = np.zeros((c, a), dtype=np.float32)
+        self._values = np.zeros(c, dtype=np.float32)
+        self._players = np.zeros(c, dtype=np.int8)
+        self._game_ids = np.zeros(c, dtype=np.int64)
+        self._move_indices = np.zeros(c, dtype=np.int32)
+        self._priorities = np.zeros(c, dtype=np.float64)
+        self._size = 0  # valid positions: slots [0, size)
+        self._write_pos = 0  # the slot the next position goes to
+        self._total_added = 0  # positions ever added
+        self._games_added = 0  # games ever added (the next game id)
+        self._max_priority = 1.0  # priority of new positions when none is given
+        self._cdf: np.ndarray | None = None  # cumulative sampling weights, None when stale
+
+    # --- sizes ---------------------------------------------------------------------------
+
+    def __len__(self) -> int:
+        """Positions held now (at most the capacity)."""
+        return self._size
+
+    @property
+    def total_added(self) -> int:
+        """Positions ever added, including those since overwritten."""
+        return self._total_added
+
+    @property
+    def games_added(self) -> int:
+        """Games ever added; the next game gets this id."""
+        return self._games_added
+
+    # --- adding --------------------------------------------------------------------------
+
+    def add(self, observations: np.ndarray, legal_masks: np.ndarray, policies: np.ndarray,
+            values: np.ndarray, players: np.ndarray, *, game_lengths: Any = None,
+            priorities: np.ndarray | None = None) -> np.ndarray:
+        """Appends the positions of one or more finished games, in order.
+
+        Args:
+          observations: [T, *observation_shape] the positions of the games, one after another.
+          legal_masks: [T, A] bool.
+          policies: [T, A] policy targets.
+          values: [T] value targets, from the point of view of the player to move.
+          players: [T] int player to move.
+          game_lengths: [G] positions per game, summing to T (default: one game of T positions).
+          priorities: [T] >= 0, or None for the largest priority seen so far.
+
+        Returns:
+          [G] int64: the ids given to the games.
+        """
+        observations = np.asarray(observations)
+        if observations.ndim == 0 or len(observations) == 0:
+            raise ReplayError(f"observations must be [T, {', '.join(map(str, self.observation_shape))}] "
+                              f"with T >= 1 positions, got {_shape(observations.shape)}")
+        t = len(observations)
+        expected = {
+            "observations": (observations, (t, *self.observation_shape)),
+            "legal_masks": (np.asarray(legal_masks), (t, self.num_actions)),
+            "policies": (np.asarray(policies), (t, self.num_actions)),
+            "values": (np.asarray(values), (t,)),
+            "players": (np.asarray(players), (t,)),
+        }
+        if priorities is not None:
+            expected["priorities"] = (np.asarray(priorities, dtype=np.float64), (t,))
+        for name, (array, shape) in expected.items():
+            if array.shape != shape:
+                raise ReplayError(f"{name} must have shape {_shape(shape)} for {t} positions, "
+                                  f"got {_shape(array.shape)}")
+        legal = expected["legal_masks"][0]
+        if legal.dtype != bool:
+            raise ReplayError(f"legal_masks must be bool (True = legal), got {legal.dtype}")
+        lengths = np.array([t] if game_lengths is None else game_lengths, dtype=np.int64).reshape(-1)
+        if lengths.sum() != t or np.any(lengths < 1):
+            raise ReplayError(f"game_lengths must be >= 1 each and sum to {t} positions, got {lengths.tolist()}")
+        policy = expected["policies"][0].astype(np.float32, copy=False)
+        value = expected["values"][0].astype(np.float32, copy=False)
+        if not (np.isfinite(policy).all() and np.isfinite(value).all()):
+            raise ReplayError("policies and values must be finite")
+        if priorities is not None:
+            priority = expected["priorities"][0]
+            if not np.isfinite(priority).all() or np.any(priority < 0):
+                raise ReplayError("priorities must be finite and >= 0")
+        else:
+            priority = np.full(t, self._max_priority)
+        obs = observations.astype(self.observation_dtype, copy=False)
+        if self.observation_dtype.type in _COMPACT_EXACT and not np.array_equal(obs, observations):
+            raise ReplayError(f"observations are not exactly representable as {self.observation_dtype}")
+
+        game_ids = self._games_added + np.arange(len(lengths), dtype=np.int64)
+        starts = np.cumsum(lengths) - lengths
+        columns = [
+            (self._observations, obs),
+            (self._legal_masks, legal),
+            (self._policies, policy),
+            (self._values, value),
+            (self._players, expected["players"][0].astype(np.int8)),
+            (self._game_ids, np.repeat(game_ids, lengths)),
+            (self._move_indices, (np.arange(t) - np.repeat(starts, lengths)).astype(np.int32)),
+            (self._priorities, priority),
+        ]
+        keep = min(t, self.capacity)  # more than the capacity at once: only the last ones stay
+        start = (self._write_pos + t - keep) % self.capacity
+        for target, source in columns:
+            _ring_write(target, start, source[t - keep:])
+        self._write_pos = (self._write_pos + t) % self.capacity
+        self._size = min(self._size + t, self.capacity)
+        self._total_added += t
+        self._games_added += len(lengths)
+        self._max_priority = max(self._max_priority, float(priority.max()))
+        self._cdf = None
+        return game_ids
+
+    def add_game(self, observations: np.ndarray, legal_masks: np.ndarray, policies: np.ndarray,
+                 values: np.ndarray, players: np.ndarray, *,
+                 priorities: np.ndarray | None = None) -> int:
+        """Appends one finished game ([T, ...] arrays as in :meth:`add`); returns its id."""
+        return int(self.add(observations, legal_masks, policies, values, players,
+                            priorities=priorities)[0])
+
+    # --- sampling ------------------------------------------------------------------------
+
+    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
+        """Draws ``batch_size`` positions with replacement, uniformly or by priority."""
+        if self._size == 0:
+            raise ReplayError("cannot sample from an empty replay buffer")
+        if batch_size < 1:
+            raise ValueError(f"batch_size must be >= 1, got {batch_size}")
+        if self.prioritized:
+            cdf = self._cumulative_weights()
+            total = cdf[-1]
+            indices = np.searchsorted(cdf, rng.random(batch_size) * total, side="right")
+            indices = np.minimum(indices, self._size - 1)
+            weights = np.diff(cdf, prepend=0.0)
+            probabilities = weights[indices] / total
+        else:
+            indices = rng.integers(0, self._size, size=batch_size)
+            probabilities = np.full(batch_size, 1.0 / self._size)
+        indices = indices.astype(np.int64)
+        return Batch(
+            indices=indices,
+            observations=self._observations[indices].astype(np.float32, copy=False),
+            legal_masks=self._legal_masks[indices],
+            policies=self._policies[indices],
+            values=self._values[indices],
+            players=self._players[indices],
+            game_ids=self._game_ids[indices],
+            move_indices=self._move_indices[indices],
+            probabilities=probabilities,
+        )
+
+    def _cumulative_weights(self) -> np.ndarray:
+        if self._cdf is None:
+            p = self._priorities[: self._size]
+            weights = p if self.priority_exponent == 1.0 else np.power(p, self.priority_exponent)
+            cdf = np.cumsum(weights)
+            if not cdf[-1] > 0:
+                raise ReplayError("cannot sample by priority: every priority is zero")
+            self._cdf = cdf
+        return self._cdf
+
+    def update_priorities(self, indices: np.ndarray, priorities: np.ndarray) -> None:
+        """Sets the priorities of slots ``indices`` (e.g. ``Batch.indices``) to ``priorities``.
+
+        A slot overwritten since it was sampled gets the priority meant for its old position;
+        with a FIFO window and prompt updates that is rare and harmless."""
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        priorities = np.asarray(priorities, dtype=np.float64).reshape(-1)
+        if indices.shape != priorities.shape:
+            raise ValueError(f"{len(indices)} indices but {len(priorities)} priorities")
+        if np.any((indices < 0) | (indices >= self._size)):
+            raise ValueError(f"indices must lie in [0, {self._size})")
+        if not np.isfinite(priorities).all() or np.any(priorities < 0):
+            raise ValueError("priorities must be finite and >= 0")
+        self._priorities[indices] = priorities
+        if len(priorities):
+            self._max_priority = max(self._max_priority, float(priorities.max()))
+        self._cdf = None
+
+    # --- files ---------------------------------------------------------------------------
+
+    def _meta(self) -> dict:
+        return {
+            "format": _FORMAT, "version": _FORMAT_VERSION, "capacity": self.capacity,
+            "observation_shape": list(self.observation_shape), "num_actions": self.num_actions,
+            "observation_dtype": self.observation_dtype.str, "prioritized": self.prioritized,
+            "priority_exponent": self.priority_exponent, "size": self._size,
+            "write_pos": self._write_pos, "total_added": self._total_added,
+            "games_added": self._games_added, "max_priority": self._max_priority,
+        }
+
+    def _columns(self) -> dict[str, np.ndarray]:
+        return {"observations": self._observations, "legal_masks": self._legal_masks,
+                "policies": self._policies, "values": self._values, "players": self._players,
+                "game_ids": self._game_ids, "move_indices": self._move_indices,
+                "priorities": self._priorities}
+
+    def save(self, path: str | Path) -> Path:
+        """Writes the buffer to ``path`` (an .npz) atomically; returns the path."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        arrays = {name: array[: self._size] for name, array in self._columns().items()}
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                np.savez(f, meta=np.array(json.dumps(self._meta())), **arrays)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp_name, path)
+        except BaseException:
+            Path(tmp_name).unlink(missing_ok=True)
+            raise
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path, *, observation_shape: tuple[int, ...] | None = None,
+             num_actions: int | None = None) -> "ReplayBuffer":
+        """Reads a buffer written by :meth:`save`.
+
+        Args:
+          path: the .npz file.
+          observation_shape, num_actions: if given, what the file must hold (the game's).
+
+        Raises:
+          ReplayError: the file is missing, corrupt, not a replay buffer, inconsistent, or
+            for other shapes than the ones asked for.
+        """
+        path = Path(path)
+        where = f"replay file {str(path)!r}"
+        if not path.is_file():
+            raise ReplayError(f"{where} not found")
+        if not zipfile.is_zipfile(path):  # np.load would try to unpickle anything else
+            raise ReplayError(f"{where} is not an .npz file ({path.stat().st_size} bytes, not a zip "
+                              f"archive: corrupt, truncated or another format)")
+        try:
+            with np.load(path, allow_pickle=False) as data:
+                if "meta" not in data.files:
+                    raise ReplayError(f"{where} is not a zeroplay replay buffer (no metadata)")
+                meta = json.loads(str(data["meta"]))
+                if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
+                    raise ReplayError(f"{where} is not a zeroplay replay buffer")
+                if meta.get("version") != _FORMAT_VERSION:
+                    raise ReplayError(f"{where} has format version {meta.get('version')!r}; "
+                                      f"this zeroplay reads version {_FORMAT_VERSION}")
+                arrays = {name: data[name] for name in data.files if name != "meta"}
+        except ReplayError:
+            raise
+        except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError, OSError, ...
+            raise ReplayError(f"{where} is corrupt or not an .npz file ({type(e).__name__}: "
+                              f"{str(e).splitlines()[0] if str(e) else ''})") from None
+
+        try:
+            shape = tuple(meta["observation_shape"])
+            actions = int(meta["num_actions"])
+            if observation_shape is not None and shape != tuple(observation_shape):
+                raise ReplayError(f"{where} holds observations of shape {shape}, "
+                                  f"expected {tuple(observation_shape)}")
+            if num_actions is not None and actions != num_actions:
+                raise ReplayError(f"{where} holds {actions} actions per position, expected {num_actions}")
+            buffer = cls(meta["capacity"], shape, actions, prioritized=meta["prioritized"],
+                         priority_exponent=meta["priority_exponent"],
+                         observation_dtype=np.dtype(meta["observation_dtype"]))
+            size, write_pos = int(meta["size"]), int(meta["write_pos"])
+            consistent = (0 <= size <= buffer.capacity and 0 <= write_pos < buffer.capacity
+                          and (size == buffer.capacity or write_pos == size)
+                          and meta["total_added"] >= size and meta["games_added"] >= 0)
+            if not consistent:
+                raise ReplayError(f"{where} has inconsistent counters (size {size}, write position "
+                                  f"{write_pos}, capacity {buffer.capacity})")
+            for name, target in buffer._columns().items():
+                if name not in arrays:
+                    raise ReplayError(f"{where} lacks the array {name!r}")
+                source = arrays[name]
+                if source.shape != (size, *target.shape[1:]) or source.dtype != target.dtype:
+                    raise ReplayError(f"{where}: {name} is {source.dtype}{_shape(source.shape)}, "
+                                      f"expected {target.dtype}{_shape((size, *target.shape[1:]))}")
+                target[:size] = source
+        except ReplayError:
+            raise
+        except (KeyError, TypeError, ValueError) as e:
+            raise ReplayError(f"{where} has bad metadata ({type(e).__name__}: {e})") from None
+        buffer._size, buffer._write_pos = size, write_pos
+        buffer._total_added = int(meta["total_added"])
+        buffer._games_added = int(meta["games_added"])
+        buffer._max_priority = float(meta["max_priority"])
+        return buffer
+
+
+def _shape(shape: tuple) -> str:
+    return "[" + ", ".join(str(d) for d in shape) + "]"
+
+
+def _ring_write(target: np.ndarray, start: int, source: np.ndarray) -> None:
+    """Copies ``source`` into ``target`` from slot ``start``, wrapping around (len(source) <= len(target))."""
+    first = min(len(source), len(target) - start)
+    target[start:start + first] = source[:first]
+    target[: len(source) - first] = source[first:]

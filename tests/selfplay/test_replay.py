@@ -1,0 +1,228 @@
+"""Replay buffer: FIFO window in positions, sampling distributions, save/load, bad files."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from selfplay.replay import Batch, ReplayBuffer, ReplayError
+
+OBS = (2, 3)
+A = 4
+
+
+def _game(game: int, length: int):
+    """A game whose observations encode (game, move): obs[t] is filled with 100 * game + t."""
+    moves = np.arange(length)
+    obs = np.broadcast_to((100 * game + moves).astype(np.float32)[:, None, None], (length, *OBS)).copy()
+    legal = np.zeros((length, A), dtype=bool)
+    legal[:, (game + moves) % A] = True
+    legal[:, 0] = True
+    policies = legal / legal.sum(axis=1, keepdims=True)
+    values = np.where(moves % 2 == 0, 1.0, -1.0).astype(np.float32) * (game % 2 * 2 - 1)
+    players = moves % 2
+    return obs, legal, policies, values, players
+
+
+def _contents(buffer: ReplayBuffer) -> set[tuple[int, int]]:
+    """(game id, move index) of every held position, read through a large sample."""
+    batch = buffer.sample(100 * buffer.capacity, np.random.default_rng(0))
+    pairs = set(zip(batch.game_ids.tolist(), batch.move_indices.tolist()))
+    np.testing.assert_array_equal(batch.observations[:, 0, 0], 100 * batch.game_ids + batch.move_indices)
+    return pairs
+
+
+def test_fifo_window_in_positions():
+    buffer = ReplayBuffer(10, OBS, A)
+    assert len(buffer) == 0 and buffer.total_added == 0
+    assert buffer.add_game(*_game(0, 4)) == 0
+    assert buffer.add_game(*_game(1, 3)) == 1
+    assert len(buffer) == 7
+    assert buffer.add_game(*_game(2, 5)) == 2  # 12 positions: the two oldest are gone
+    assert len(buffer) == 10 and buffer.total_added == 12 and buffer.games_added == 3
+    expected = {(0, 2), (0, 3)} | {(1, t) for t in range(3)} | {(2, t) for t in range(5)}
+    assert _contents(buffer) == expected
+    buffer.add_game(*_game(3, 3))  # wraps again: game 0 and the first move of game 1 go
+    assert _contents(buffer) == {(1, 1), (1, 2), (3, 0), (3, 1), (3, 2)} | {(2, t) for t in range(5)}
+
+
+def test_game_longer_than_capacity_keeps_its_last_positions():
+    buffer = ReplayBuffer(4, OBS, A)
+    buffer.add_game(*_game(0, 3))
+    buffer.add_game(*_game(1, 9))
+    assert len(buffer) == 4 and buffer.total_added == 12
+    assert _contents(buffer) == {(1, t) for t in range(5, 9)}
+    buffer.add_game(*_game(2, 1))  # and the ring stays consistent afterwards
+    assert _contents(buffer) == {(1, 6), (1, 7), (1, 8), (2, 0)}
+
+
+def test_many_games_in_one_call():
+    buffer = ReplayBuffer(100, OBS, A)
+    buffer.add_game(*_game(0, 2))
+    games = [_game(g, n) for g, n in [(1, 3), (2, 1), (3, 4)]]
+    arrays = [np.concatenate(column) for column in zip(*games)]
+    ids = buffer.add(*arrays, game_lengths=[3, 1, 4])
+    np.testing.assert_array_equal(ids, [1, 2, 3])
+    assert buffer.games_added == 4 and len(buffer) == 10
+    assert _contents(buffer) == {(0, 0), (0, 1), (1, 0), (1, 1), (1, 2), (2, 0)} | {(3, t) for t in range(4)}
+
+
+def test_batch_contents_and_shapes():
+    buffer = ReplayBuffer(50, OBS, A)
+    obs, legal, policies, values, players = _game(5, 6)
+    buffer.add_game(obs, legal, policies, values, players)
+    batch = buffer.sample(32, np.random.default_rng(1))
+    assert isinstance(batch, Batch)
+    assert batch.observations.shape == (32, *OBS) and batch.observations.dtype == np.float32
+    assert batch.legal_masks.shape == (32, A) and batch.legal_masks.dtype == bool
+    assert batch.policies.shape == (32, A) and batch.policies.dtype == np.float32
+    assert batch.values.shape == batch.players.shape == batch.game_ids.shape == (32,)
+    t = batch.move_indices
+    np.testing.assert_array_equal(batch.legal_masks, legal[t])
+    np.testing.assert_allclose(batch.policies, policies[t])
+    np.testing.assert_array_equal(batch.values, values[t])
+    np.testing.assert_array_equal(batch.players, players[t])
+    np.testing.assert_allclose(batch.probabilities, 1 / 6)
+
+
+def test_uniform_sampling_is_uniform_and_seeded():
+    buffer = ReplayBuffer(8, OBS, A)
+    buffer.add_game(*_game(0, 5))
+    batch = buffer.sample(50_000, np.random.default_rng(7))
+    frequencies = np.bincount(batch.indices, minlength=8) / 50_000
+    np.testing.assert_allclose(frequencies[:5], 0.2, atol=0.01)
+    assert frequencies[5:].sum() == 0  # never an empty slot
+    again = buffer.sample(50_000, np.random.default_rng(7))
+    np.testing.assert_array_equal(batch.indices, again.indices)
+
+
+def test_prioritized_sampling_follows_priorities():
+    buffer = ReplayBuffer(8, OBS, A, prioritized=True, priority_exponent=1.0)
+    buffer.add_game(*_game(0, 4), priorities=np.array([1.0, 2.0, 3.0, 0.0]))
+    batch = buffer.sample(60_000, np.random.default_rng(3))
+    frequencies = np.bincount(batch.indices, minlength=4) / 60_000
+    np.testing.assert_allclose(frequencies, [1 / 6, 2 / 6, 3 / 6, 0.0], atol=0.01)
+    np.testing.assert_allclose(batch.probabilities, np.array([1, 2, 3, 0])[batch.indices] / 6)
+    np.testing.assert_array_equal(batch.indices, buffer.sample(60_000, np.random.default_rng(3)).indices)
+
+    buffer.update_priorities(np.array([0, 3]), np.array([4.0, 6.0]))  # now 4, 2, 3, 6
+    frequencies = np.bincount(buffer.sample(60_000, np.random.default_rng(4)).indices, minlength=4) / 60_000
+    np.testing.assert_allclose(frequencies, np.array([4, 2, 3, 6]) / 15, atol=0.01)
+
+    buffer.add_game(*_game(1, 1))  # a new position gets the largest priority seen (6)
+    batch = buffer.sample(10, np.random.default_rng(0))
+    np.testing.assert_allclose(batch.probabilities, np.array([4, 2, 3, 6, 6])[batch.indices] / 21)
+
+
+def test_priority_exponent():
+    buffer = ReplayBuffer(4, OBS, A, prioritized=True, priority_exponent=0.5)
+    buffer.add_game(*_game(0, 2), priorities=np.array([1.0, 9.0]))  # weights 1 and 3
+    frequencies = np.bincount(buffer.sample(40_000, np.random.default_rng(5)).indices, minlength=2) / 40_000
+    np.testing.assert_allclose(frequencies, [0.25, 0.75], atol=0.01)
+    flat = ReplayBuffer(4, OBS, A, prioritized=True, priority_exponent=0.0)
+    flat.add_game(*_game(0, 2), priorities=np.array([1.0, 9.0]))
+    np.testing.assert_allclose(flat.sample(5, np.random.default_rng(0)).probabilities, 0.5)
+
+
+def test_bad_positions_and_priorities():
+    buffer = ReplayBuffer(10, OBS, A, prioritized=True)
+    obs, legal, policies, values, players = _game(0, 3)
+    with pytest.raises(ReplayError, match=r"observations must have shape \[3, 2, 3\]"):
+        buffer.add_game(obs[:, :1], legal, policies, values, players)
+    with pytest.raises(ReplayError, match="legal_masks must have shape"):
+        buffer.add_game(obs, legal[:2], policies, values, players)
+    with pytest.raises(ReplayError, match="must be bool"):
+        buffer.add_game(obs, legal.astype(np.float32), policies, values, players)
+    with pytest.raises(ReplayError, match="sum to 3"):
+        buffer.add(obs, legal, policies, values, players, game_lengths=[1, 1])
+    with pytest.raises(ReplayError, match="T >= 1"):
+        buffer.add_game(obs[:0], legal[:0], policies[:0], values[:0], players[:0])
+    with pytest.raises(ReplayError, match="finite"):
+        buffer.add_game(obs, legal, policies, values * np.nan, players)
+    with pytest.raises(ReplayError, match="empty"):
+        buffer.sample(1, np.random.default_rng(0))
+    assert len(buffer) == 0  # nothing half-added
+    buffer.add_game(obs, legal, policies, values, players)
+    with pytest.raises(ValueError, match=r"\[0, 3\)"):
+        buffer.update_priorities(np.array([3]), np.array([1.0]))
+    with pytest.raises(ValueError, match=">= 0"):
+        buffer.update_priorities(np.array([0]), np.array([-1.0]))
+    buffer.update_priorities(np.arange(3), np.zeros(3))
+    with pytest.raises(ReplayError, match="every priority is zero"):
+        buffer.sample(1, np.random.default_rng(0))
+
+
+def test_compact_observation_dtype():
+    buffer = ReplayBuffer(10, OBS, A, observation_dtype=np.uint8)
+    buffer.add_game(*_game(1, 3))
+    batch = buffer.sample(8, np.random.default_rng(0))
+    assert batch.observations.dtype == np.float32
+    np.testing.assert_array_equal(batch.observations[:, 0, 0], 100 + batch.move_indices)
+    obs, *rest = _game(0, 2)
+    with pytest.raises(ReplayError, match="not exactly representable as uint8"):
+        buffer.add_game(obs + 0.5, *rest)
+
+
+@pytest.mark.parametrize("prioritized", [False, True])
+def test_save_load_round_trip(tmp_path, prioritized):
+    buffer = ReplayBuffer(10, OBS, A, prioritized=prioritized, priority_exponent=0.7,
+                          observation_dtype=np.float16)
+    for g, n in [(0, 4), (1, 5), (2, 3)]:  # 12 positions: wrapped, write position 2
+        buffer.add_game(*_game(g, n), priorities=np.arange(1.0, n + 1))
+    path = buffer.save(tmp_path / "sub" / "replay.npz")
+    assert path == tmp_path / "sub" / "replay.npz"
+    assert [p.name for p in path.parent.iterdir()] == ["replay.npz"]  # no temporary file left
+    loaded = ReplayBuffer.load(path, observation_shape=OBS, num_actions=A)
+    assert (len(loaded), loaded.total_added, loaded.games_added) == (10, 12, 3)
+    assert (loaded.capacity, loaded.prioritized, loaded.priority_exponent) == (10, prioritized, 0.7)
+    assert loaded.observation_dtype == np.float16
+    # the same future: adding and sampling give identical results in both
+    for b in (buffer, loaded):
+        b.add_game(*_game(3, 2))
+    one, two = buffer.sample(64, np.random.default_rng(9)), loaded.sample(64, np.random.default_rng(9))
+    for name in Batch.__dataclass_fields__:
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+    assert _contents(loaded) == _contents(buffer)
+
+
+def test_save_of_a_partly_filled_buffer(tmp_path):
+    buffer = ReplayBuffer(1000, OBS, A)
+    buffer.add_game(*_game(0, 3))
+    loaded = ReplayBuffer.load(buffer.save(tmp_path / "r.npz"))
+    loaded.add_game(*_game(1, 2))
+    assert len(loaded) == 5 and _contents(loaded) == {(0, 0), (0, 1), (0, 2), (1, 0), (1, 1)}
+
+
+def test_bad_files(tmp_path):
+    with pytest.raises(ReplayError, match="not found"):
+        ReplayBuffer.load(tmp_path / "missing.npz")
+    buffer = ReplayBuffer(10, OBS, A)
+    buffer.add_game(*_game(0, 4))
+    good = buffer.save(tmp_path / "good.npz")
+    with pytest.raises(ReplayError, match=r"shape \(2, 3\), expected \(3, 3\)"):
+        ReplayBuffer.load(good, observation_shape=(3, 3))
+    with pytest.raises(ReplayError, match="4 actions per position, expected 9"):
+        ReplayBuffer.load(good, num_actions=9)
+
+    data = good.read_bytes()
+    cases = {
+        "truncated.npz": data[: len(data) // 2],
+        "garbage.npz": b"not an npz file" * 20,
+        "empty.npz": b"",
+        "damaged.npz": data[:300] + bytes(400) + data[700:],
+    }
+    for name, content in cases.items():
+        (tmp_path / name).write_bytes(content)
+        with pytest.raises(ReplayError) as info:
+            ReplayBuffer.load(tmp_path / name)
+        assert name in str(info.value) and "\n" not in str(info.value)
+
+    other = tmp_path / "other.npz"
+    np.savez(other, x=np.zeros(3))
+    with pytest.raises(ReplayError, match="not a zeroplay replay buffer"):
+        ReplayBuffer.load(other)
+    arrays = dict(np.load(good))
+    arrays["policies"] = arrays["policies"][:, :2]
+    np.savez(tmp_path / "bad_array.npz", **arrays)
+    with pytest.raises(ReplayError, match="policies is float32"):
+        ReplayBuffer.load(tmp_path / "bad_array.npz")
