@@ -1,9 +1,20 @@
-"""PyTorch networks: the AlphaZero net. Shapes come in as arguments; nothing here imports
-selfplay."""
+"""PyTorch networks: the AlphaZero net, the MuZero model and categorical supports. Shapes come
+in as arguments; nothing here imports selfplay."""
 
 from .alphazero import AlphaZeroNet, build_alphazero_net
+from .muzero import InitialInference, MuZeroNet, RecurrentInference, min_max_scale
+from .support import (inverse_value_transform, scalar_to_support, support_to_scalar,
+                      value_transform)
 
 __all__ = [
     "AlphaZeroNet",
     "build_alphazero_net",
+    "MuZeroNet",
+    "InitialInference",
+    "RecurrentInference",
+    "min_max_scale",
+    "scalar_to_support",
+    "support_to_scalar",
+    "value_transform",
+    "inverse_value_transform",
 ]

@@ -1,0 +1,221 @@
+"""The MuZero model: representation h, dynamics g and prediction f on a shared trunk family.
+
+- ``h(obs) -> hidden``: the trunk of the observation, min-max scaled to [0, 1] per sample.
+- ``g(hidden, action) -> (reward, next hidden)``: the hidden state with the action appended as
+  planes (board planes) or a one-hot vector (flat observations), through a trunk.
+- ``f(hidden) -> (policy logits, value)``: optional residual blocks, then policy and value heads.
+
+Values and rewards are categorical over ``2 S + 1`` support points (see ``networks.support``);
+the inference methods return both the logits (for the losses) and the scalars (for search).
+Board observations ``[C, H, W]`` give hidden states ``[channels, H, W]``; flat ``[F]`` give
+``[channels]``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from .support import support_to_scalar
+from .trunks import (PolicyHead, ResidualBlock, ResidualMLPBlock, ScalarHead, SpecMixin,
+                     check_nonnegative, check_positive, check_shape, make_tower)
+
+ACTION_ENCODINGS = ("auto", "spatial", "onehot")
+"""How a board model's dynamics sees the action (flat models always take a one-hot vector):
+
+- ``spatial``: one plane, 1 at the action's cell, for A == H * W, or A == H * W + 1 with a second
+  plane of ones for the last action (pass), as MuZero does for Go;
+- ``onehot``: A constant planes, plane ``a`` all ones, as MuZero does for Atari;
+- ``auto``: ``spatial`` when A fits the board that way, else ``onehot``.
+"""
+
+
+class InitialInference(NamedTuple):
+    """``MuZeroNet.initial_inference`` of B observations (a tuple in this order)."""
+
+    hidden: torch.Tensor  # [B, *hidden_shape], min-max scaled to [0, 1] per row
+    policy_logits: torch.Tensor  # [B, A]
+    value_scalar: torch.Tensor  # [B], support_to_scalar(value_logits)
+    value_logits: torch.Tensor  # [B, 2 * support_size + 1]
+
+
+class RecurrentInference(NamedTuple):
+    """``MuZeroNet.recurrent_inference`` of B (hidden, action) pairs (a tuple in this order)."""
+
+    hidden: torch.Tensor  # [B, *hidden_shape], the next hidden state, scaled to [0, 1] per row
+    reward_scalar: torch.Tensor  # [B], support_to_scalar(reward_logits)
+    reward_logits: torch.Tensor  # [B, 2 * reward_support_size + 1]
+    policy_logits: torch.Tensor  # [B, A], at the next hidden state
+    value_scalar: torch.Tensor  # [B], at the next hidden state
+    value_logits: torch.Tensor  # [B, 2 * support_size + 1]
+
+
+def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
+    """[B, ...] -> [B, ...] with each row mapped affinely onto [0, 1] (MuZero appendix G).
+
+    A constant row maps to 0 (its range is floored at 1e-5 to avoid dividing by zero).
+    """
+    flat = hidden.flatten(1)
+    low = flat.min(dim=1, keepdim=True).values
+    high = flat.max(dim=1, keepdim=True).values
+    scaled = (flat - low) / (high - low).clamp_min(1e-5)
+    return scaled.view_as(hidden)
+
+
+def resolve_action_encoding(encoding: str, observation_shape: tuple[int, ...],
+                            num_actions: int) -> str:
+    """The concrete encoding (``spatial``, ``onehot``; ``onehot`` for flat observations)."""
+    if encoding not in ACTION_ENCODINGS:
+        raise ValueError(f"action_encoding must be one of {ACTION_ENCODINGS}, got {encoding!r}")
+    if len(observation_shape) == 1:
+        return "onehot"
+    cells = observation_shape[1] * observation_shape[2]
+    fits = num_actions in (cells, cells + 1)
+    if encoding == "spatial" and not fits:
+        raise ValueError(f"action_encoding 'spatial' needs num_actions == H * W ({cells}) or "
+                         f"H * W + 1, got {num_actions}")
+    if encoding == "auto":
+        return "spatial" if fits else "onehot"
+    return encoding
+
+
+def action_planes(encoding: str, num_actions: int, board: tuple[int, int]) -> int:
+    """How many planes ``encode_actions`` gives a board model."""
+    if encoding == "onehot":
+        return num_actions
+    return 1 if num_actions == board[0] * board[1] else 2
+
+
+def encode_actions(actions: torch.Tensor, encoding: str, num_actions: int,
+                   board: tuple[int, int] | None, dtype: torch.dtype) -> torch.Tensor:
+    """actions [B] int -> [B, A] one-hot (``board`` None) or [B, planes, H, W] planes."""
+    onehot = F.one_hot(actions.long(), num_actions).to(dtype)  # [B, A]
+    if board is None:
+        return onehot
+    h, w = board
+    if encoding == "onehot":
+        return onehot[:, :, None, None].expand(-1, -1, h, w)
+    cells = onehot[:, : h * w].view(-1, 1, h, w)
+    if num_actions == h * w:
+        return cells
+    passed = onehot[:, h * w, None, None, None].expand(-1, 1, h, w)
+    return torch.cat([cells, passed], dim=1)
+
+
+class Representation(nn.Module):
+    """h: obs [B, *observation_shape] -> hidden [B, *hidden_shape], scaled to [0, 1]."""
+
+    def __init__(self, observation_shape: tuple[int, ...], channels: int, blocks: int):
+        super().__init__()
+        self.tower = make_tower(observation_shape, channels, blocks)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        return min_max_scale(self.tower(obs))
+
+
+class Dynamics(nn.Module):
+    """g: (hidden [B, *hidden_shape], action [B, *action_shape]) -> (reward logits, next hidden).
+
+    The reward comes from the trunk's output before scaling; the next hidden state is scaled.
+    """
+
+    def __init__(self, hidden_shape: tuple[int, ...], action_channels: int, blocks: int,
+                 hidden: int, reward_outputs: int, value_channels: int):
+        super().__init__()
+        channels = hidden_shape[0]
+        self.tower = make_tower((channels + action_channels, *hidden_shape[1:]), channels, blocks)
+        self.reward = ScalarHead(hidden_shape, hidden, reward_outputs, value_channels)
+
+    def forward(self, hidden_state: torch.Tensor, encoded_actions: torch.Tensor
+                ) -> tuple[torch.Tensor, torch.Tensor]:
+        features = self.tower(torch.cat([hidden_state, encoded_actions], dim=1))
+        return self.reward(features), min_max_scale(features)
+
+
+class Prediction(nn.Module):
+    """f: hidden [B, *hidden_shape] -> (policy logits [B, A], value logits [B, 2 S + 1])."""
+
+    def __init__(self, hidden_shape: tuple[int, ...], num_actions: int, blocks: int, hidden: int,
+                 value_outputs: int, policy_channels: int, value_channels: int):
+        super().__init__()
+        block = ResidualBlock if len(hidden_shape) == 3 else ResidualMLPBlock
+        self.blocks = nn.Sequential(*(block(hidden_shape[0]) for _ in range(blocks)))
+        self.policy = PolicyHead(hidden_shape, num_actions, policy_channels)
+        self.value = ScalarHead(hidden_shape, hidden, value_outputs, value_channels)
+
+    def forward(self, hidden_state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        features = self.blocks(hidden_state)
+        return self.policy(features), self.value(features)
+
+
+class MuZeroNet(SpecMixin, nn.Module):
+    """Representation, dynamics and prediction for one game's shapes.
+
+    Args:
+        observation_shape: ``[C, H, W]`` (conv trunks) or ``[F]`` (MLP trunks).
+        num_actions: A.
+        blocks: residual blocks of the representation and of the dynamics trunk (each).
+        channels: trunk width (conv channels or MLP units): the hidden state's leading size.
+        hidden: units of the hidden layer of the value and reward heads.
+        support_size: S of the value support (2 S + 1 logits); 300 in MuZero (Atari).
+        reward_support_size: S of the reward support; 300 in MuZero (Atari).
+        prediction_blocks: residual blocks of the prediction function before its heads.
+        action_encoding: see ``ACTION_ENCODINGS`` (board observations only).
+        policy_channels, value_channels: 1x1-conv widths of the conv heads (2 and 1).
+    """
+
+    def __init__(self, observation_shape, num_actions: int, *, blocks: int = 5,
+                 channels: int = 64, hidden: int = 64, support_size: int = 300,
+                 reward_support_size: int = 300, prediction_blocks: int = 0,
+                 action_encoding: str = "auto", policy_channels: int = 2,
+                 value_channels: int = 1):
+        super().__init__()
+        shape = check_shape(observation_shape)
+        check_positive(num_actions=num_actions, channels=channels, hidden=hidden,
+                       support_size=support_size, reward_support_size=reward_support_size,
+                       policy_channels=policy_channels, value_channels=value_channels)
+        check_nonnegative(blocks=blocks, prediction_blocks=prediction_blocks)
+        self._spec = dict(observation_shape=list(shape), num_actions=num_actions, blocks=blocks,
+                          channels=channels, hidden=hidden, support_size=support_size,
+                          reward_support_size=reward_support_size,
+                          prediction_blocks=prediction_blocks, action_encoding=action_encoding,
+                          policy_channels=policy_channels, value_channels=value_channels)
+        self.observation_shape = shape
+        self.num_actions = num_actions
+        self.support_size = support_size
+        self.reward_support_size = reward_support_size
+        self.action_encoding = resolve_action_encoding(action_encoding, shape, num_actions)
+        self.hidden_shape = (channels, *shape[1:])  # [channels, H, W] or [channels]
+        self._board = tuple(shape[1:]) if len(shape) == 3 else None
+        if self._board is None:
+            action_channels = num_actions
+        else:
+            action_channels = action_planes(self.action_encoding, num_actions, self._board)
+        self.representation = Representation(shape, channels, blocks)
+        self.dynamics = Dynamics(self.hidden_shape, action_channels, blocks, hidden,
+                                 2 * reward_support_size + 1, value_channels)
+        self.prediction = Prediction(self.hidden_shape, num_actions, prediction_blocks, hidden,
+                                     2 * support_size + 1, policy_channels, value_channels)
+
+    def initial_inference(self, obs: torch.Tensor) -> InitialInference:
+        """obs [B, *observation_shape] float32 -> h(obs) and f of it."""
+        hidden_state = self.representation(obs)
+        policy_logits, value_logits = self.prediction(hidden_state)
+        return InitialInference(hidden_state, policy_logits,
+                                support_to_scalar(value_logits, self.support_size), value_logits)
+
+    def recurrent_inference(self, hidden_state: torch.Tensor, actions: torch.Tensor
+                            ) -> RecurrentInference:
+        """hidden [B, *hidden_shape], actions [B] int in [0, A) -> g(hidden, action) and f of
+        the next hidden state."""
+        encoded = encode_actions(actions, self.action_encoding, self.num_actions, self._board,
+                                 hidden_state.dtype)
+        reward_logits, next_hidden = self.dynamics(hidden_state, encoded)
+        policy_logits, value_logits = self.prediction(next_hidden)
+        return RecurrentInference(
+            next_hidden, support_to_scalar(reward_logits, self.reward_support_size),
+            reward_logits, policy_logits, support_to_scalar(value_logits, self.support_size),
+            value_logits)
