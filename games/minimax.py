@@ -1,4 +1,8 @@
-"""Exact minimax of small two-player games over the State protocol (the tic-tac-toe oracle)."""
+"""Exact minimax of small two-player zero-sum games over the State protocol.
+
+The oracle for tic-tac-toe (4520 reachable positions): tests, benchmarks and the arena's
+``minimax`` player (a perfect player that picks uniformly among the optimal moves).
+"""
 
 from __future__ import annotations
 
@@ -58,3 +62,18 @@ def reachable_states(game) -> list:
             child.apply_action(action)
             stack.append(child)
     return list(seen.values())
+
+
+class MinimaxPlayer:
+    """A perfect player for small games: a uniformly random optimal move (arena Player)."""
+
+    def __init__(self, name: str = "minimax"):
+        self.name = name
+        self.oracle = Minimax()
+
+    def choose(self, states, rng) -> np.ndarray:
+        actions = []
+        for state in states:
+            optimal = sorted(self.oracle.optimal_actions(state))
+            actions.append(optimal[rng.integers(len(optimal))])
+        return np.asarray(actions, np.int64)

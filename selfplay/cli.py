@@ -50,6 +50,90 @@ def _cmd_analyze(args) -> int:
     return EXIT_USAGE if failed else 0
 
 
+def _cmd_train(args) -> int:
+    from selfplay.checkpoint import latest_checkpoint, load_checkpoint
+    from selfplay.config import apply_overrides, config_from_dict, load_config
+    from selfplay.train import train
+
+    if args.resume:
+        last = latest_checkpoint(args.run_dir)
+        if last is None:
+            raise ValueError(f"--resume: no checkpoint in {args.run_dir!r}")
+        if args.config:
+            raise ValueError("--resume continues with the run's own config; pass changes with "
+                             "--set, not --config")
+        config = apply_overrides(config_from_dict(load_checkpoint(last).config), args.set)
+    else:
+        config = load_config(args.game, args.config, args.set)
+    summary = train(args.game, config, args.run_dir, minutes=args.minutes, steps=args.steps,
+                    resume=args.resume, progress=not args.no_progress)
+    print(summary.line())
+    return 0
+
+
+def _cmd_arena(args) -> int:
+    import games
+    from selfplay.arena import parse_player, round_robin
+
+    if len(args.players) < 2:
+        raise ValueError(f"arena needs at least two players, got {len(args.players)}")
+    if len(set(args.players)) != len(args.players):
+        raise ValueError("arena players must be distinct specs")
+    game = games.make(args.game)
+    players = [parse_player(spec, game, default_simulations=args.sims) for spec in args.players]
+    rng = np.random.default_rng(args.seed)
+    results, elo = round_robin(game, players, args.games, rng, opening_plies=args.opening_plies)
+    if args.json:
+        print(json.dumps({
+            "pairs": [{"first": r.first, "second": r.second, "wins": r.wins, "draws": r.draws,
+                       "losses": r.losses, "score": r.score} for r in results],
+            "elo": {str(n): {"rating": float(elo.ratings[i]), "lower": float(elo.lower[i]),
+                             "upper": float(elo.upper[i])} for i, n in enumerate(elo.names)},
+        }))
+    else:
+        for r in results:
+            print(f"{r.first} vs {r.second}: {r.wins} wins, {r.draws} draws, {r.losses} losses "
+                  f"(score {r.score:.3f})")
+        print(elo.format_table())
+    return 0
+
+
+def _cmd_play(args) -> int:
+    import games
+    from selfplay.play import play_interactive
+
+    game = games.make(args.game)
+    rng = np.random.default_rng(args.seed)
+    return play_interactive(game, args.checkpoint, num_simulations=args.sims,
+                            human_first=args.first, rng=rng)
+
+
+def _cmd_eval(args) -> int:
+    import games
+    from selfplay.agents import load_network_evaluator
+    from selfplay.arena import SearchPlayer
+    from selfplay.evaluate import mistake_rate, read_benchmark
+
+    game = games.make(args.game)
+    if game.name != "connect4":
+        raise ValueError(f"eval has labelled benchmarks for connect4 only, got {game.name!r}")
+    benchmarks = [(path, read_benchmark(path)) for path in args.benchmark]
+    player = SearchPlayer(game, load_network_evaluator(args.checkpoint, game), args.sims,
+                          name=args.checkpoint)
+    rng = np.random.default_rng(args.seed)
+    rows = []
+    for path, positions in benchmarks:
+        mistakes, total = mistake_rate(game, positions, lambda s: player.choose(s, rng))
+        rows.append({"file": path, "positions": total, "mistakes": mistakes,
+                     "mistake_rate": mistakes / total if total else 0.0})
+        if not args.json:
+            print(f"{path}: {mistakes}/{total} mistakes ({100 * mistakes / max(total, 1):.1f}%)",
+                  flush=True)
+    if args.json:
+        print(json.dumps(rows))
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="zeroplay", description=__doc__.splitlines()[0])
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
@@ -70,6 +154,50 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--positions", metavar="FILE", help="positions file (default: standard input)")
     p.set_defaults(run=_cmd_analyze)
+
+    p = verbs.add_parser("train", help="learn a game by self-play (AlphaZero, known rules)")
+    p.add_argument("game")
+    p.add_argument("--config", metavar="FILE", help="JSON or TOML config file")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a config key, e.g. --set search.num_simulations=64")
+    p.add_argument("--run-dir", default=None, metavar="DIR",
+                   help="checkpoints, buffer and logs (default runs/GAME)")
+    budget = p.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=float, default=None, help="wall-time budget (default 5)")
+    budget.add_argument("--steps", type=_positive_int, default=None, help="training steps")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(run=_cmd_train)
+
+    p = verbs.add_parser("arena", help="play players against each other and fit Elo ratings")
+    p.add_argument("players", nargs="+", metavar="SPEC",
+                   help="random | minimax | mcts:SIMS | CHECKPOINT[:SIMS]")
+    p.add_argument("--game", required=True)
+    p.add_argument("--games", type=_positive_int, default=20, help="games per pair")
+    p.add_argument("--sims", type=_positive_int, default=100,
+                   help="simulations for checkpoints without :SIMS")
+    p.add_argument("--opening-plies", type=int, default=2,
+                   help="random opening moves shared by each colour-swapped pair of games")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true", help="one JSON object for programs")
+    p.set_defaults(run=_cmd_arena)
+
+    p = verbs.add_parser("play", help="play against a checkpoint in the terminal")
+    p.add_argument("game")
+    p.add_argument("--checkpoint", required=True, metavar="PATH")
+    p.add_argument("--sims", type=_positive_int, default=200)
+    p.add_argument("--first", action="store_true", help="you move first")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(run=_cmd_play)
+
+    p = verbs.add_parser("eval", help="mistake rates on solver-labelled positions (connect4)")
+    p.add_argument("game")
+    p.add_argument("--checkpoint", required=True, metavar="PATH")
+    p.add_argument("--benchmark", required=True, nargs="+", metavar="FILE")
+    p.add_argument("--sims", type=_positive_int, default=600)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--json", action="store_true")
+    p.set_defaults(run=_cmd_eval)
     return parser
 
 
@@ -86,6 +214,8 @@ def _positive_int(text: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    if getattr(args, "run_dir", "unset") is None:
+        args.run_dir = f"runs/{args.game}"
     try:
         return args.run(args)
     except ValueError as error:  # user mistakes: one line, no traceback, exit 2

@@ -5,7 +5,7 @@ import pytest
 
 import games
 from engine import RandomBot, search_states
-from tests.engine.minimax import Minimax, reachable_states
+from games.minimax import Minimax, reachable_states
 
 BATCH = 256
 

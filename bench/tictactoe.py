@@ -1,0 +1,91 @@
+"""Tic-tac-toe learning benchmark: time to perfect play of `zeroplay train tictactoe`.
+
+Trains with the default config for --minutes (or reads an existing run), then rates every
+checkpoint of the run with a small search budget (16 simulations, so the figure shows what the
+network learned): the share of the 4520 reachable non-terminal positions where it picks a
+minimax-optimal move, and its losses in 100 games against a perfect player with each colour.
+For reference, an untrained network with 100 simulations finds an optimal move in about 97%.
+
+Usage: python bench/tictactoe.py [--minutes 5] [--run-dir DIR] [--sims 16] [--skip-train]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import games  # noqa: E402
+from engine import search_states  # noqa: E402
+from games.minimax import Minimax, MinimaxPlayer, reachable_states  # noqa: E402
+from networks import NetworkEvaluator  # noqa: E402
+from selfplay.arena import SearchPlayer, play_match  # noqa: E402
+from selfplay.checkpoint import list_checkpoints, load_checkpoint  # noqa: E402
+from selfplay.config import load_config  # noqa: E402
+from selfplay.model_io import network_from_checkpoint  # noqa: E402
+from selfplay.train import train  # noqa: E402
+
+
+def optimal_share(game, evaluator, sims, positions, oracle, rng) -> float:
+    correct = 0
+    for start in range(0, len(positions), 512):
+        chunk = positions[start:start + 512]
+        out = search_states(game, chunk, evaluator, num_simulations=sims, rng=rng,
+                            dirichlet_fraction=0.0, temperature=0.0)
+        correct += sum(int(a) in oracle.optimal_actions(s) for a, s in zip(out.action, chunk))
+    return correct / len(positions)
+
+
+def rate(game, path, sims, positions, oracle, rng):
+    checkpoint = load_checkpoint(path, expected_game="tictactoe")
+    evaluator = NetworkEvaluator(network_from_checkpoint(checkpoint))
+    share = optimal_share(game, evaluator, sims, positions, oracle, rng)
+    engine = SearchPlayer(game, evaluator, sims, name="engine")
+    result = play_match(game, engine, MinimaxPlayer(), 200, rng)  # 100 with each colour
+    return {"step": checkpoint.step,
+            "minutes": round(checkpoint.extra.get("elapsed_seconds", float("nan")) / 60, 2),
+            "optimal_share": round(share, 4), "losses_vs_perfect_200_games": result.losses,
+            "draws": result.draws}
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--minutes", type=float, default=5.0)
+    parser.add_argument("--run-dir", default=None)
+    parser.add_argument("--sims", type=int, default=16)
+    parser.add_argument("--skip-train", action="store_true", help="rate an existing --run-dir")
+    args = parser.parse_args()
+    run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-ttt-"))
+    if not args.skip_train:
+        summary = train("tictactoe", load_config("tictactoe"), run_dir, minutes=args.minutes,
+                        progress=False)
+        print(summary.line())
+    game = games.make("tictactoe")
+    oracle = Minimax()
+    positions = reachable_states(game)
+    rng = np.random.default_rng(0)
+    rows = []
+    perfect_at = None
+    for _, path in list_checkpoints(run_dir):
+        row = rate(game, path, args.sims, positions, oracle, rng)
+        rows.append(row)
+        print(f"step {row['step']:>6} at {row['minutes']:>5} min: optimal move in "
+              f"{100 * row['optimal_share']:.2f}% of {len(positions)} positions, "
+              f"{row['losses_vs_perfect_200_games']} losses / {row['draws']} draws in 200 games "
+              f"vs perfect play ({args.sims} sims)", flush=True)
+        if (perfect_at is None and row["optimal_share"] >= 0.99
+                and row["losses_vs_perfect_200_games"] == 0):
+            perfect_at = row["minutes"]
+    print(f"time to perfect play (>= 99% optimal, no loss in 100 games per colour): "
+          f"{perfect_at if perfect_at is not None else 'not reached'} min; target <= 5 min")
+    print(json.dumps({"perfect_play_minutes": perfect_at, "checkpoints": rows}))
+
+
+if __name__ == "__main__":
+    main()

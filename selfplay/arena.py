@@ -1,0 +1,165 @@
+"""Arena matches: players (random, pure MCTS, checkpoints) play each other with colours
+alternated, many games in lockstep, and the results are fitted to Elo ratings."""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from engine import RolloutEvaluator, search_states
+from selfplay.elo import EloResult, fit_elo
+
+
+class Player:
+    """Chooses moves for many positions at once."""
+
+    name: str
+
+    def choose(self, states: list, rng: np.random.Generator) -> np.ndarray:
+        raise NotImplementedError
+
+
+class RandomPlayer(Player):
+    def __init__(self, name: str = "random"):
+        self.name = name
+
+    def choose(self, states, rng):
+        actions = []
+        for state in states:
+            legal = np.flatnonzero(state.legal_actions_mask())
+            actions.append(int(legal[rng.integers(len(legal))]))
+        return np.asarray(actions, np.int64)
+
+
+class SearchPlayer(Player):
+    """Known-rules search with an evaluator (rollouts or a network): the most visited move,
+    no root noise. All positions handed to ``choose`` are searched in one batch."""
+
+    def __init__(self, game, evaluator, num_simulations: int, name: str, **search_kwargs):
+        self.game = game
+        self.evaluator = evaluator
+        self.num_simulations = num_simulations
+        self.name = name
+        self.search_kwargs = {"dirichlet_fraction": 0.0, "temperature": 0.0, **search_kwargs}
+
+    def choose(self, states, rng):
+        out = search_states(self.game, states, self.evaluator,
+                            num_simulations=self.num_simulations, rng=rng, **self.search_kwargs)
+        return out.action
+
+
+@dataclass(frozen=True)
+class PairResult:
+    """Results of a match, from the first player's point of view."""
+
+    first: str
+    second: str
+    wins: int
+    draws: int
+    losses: int
+
+    @property
+    def games(self) -> int:
+        return self.wins + self.draws + self.losses
+
+    @property
+    def score(self) -> float:
+        return (self.wins + 0.5 * self.draws) / self.games if self.games else 0.5
+
+
+def random_openings(game, count: int, plies: int, rng: np.random.Generator) -> list:
+    """``count`` positions after ``plies`` uniformly random moves (never a finished game)."""
+    openings = []
+    while len(openings) < count:
+        state = game.new_initial_state()
+        for _ in range(plies):
+            legal = np.flatnonzero(state.legal_actions_mask())
+            state.apply_action(int(legal[rng.integers(len(legal))]))
+            if state.is_terminal():
+                break
+        if not state.is_terminal():
+            openings.append(state)
+    return openings
+
+
+def play_match(game, first: Player, second: Player, num_games: int, rng: np.random.Generator,
+               *, opening_plies: int = 0) -> PairResult:
+    """``num_games`` games, colours alternated: game 2i has ``first`` moving first, game 2i+1
+    the same opening with colours swapped (so deterministic players still play distinct,
+    balanced games when ``opening_plies`` > 0)."""
+    openings = random_openings(game, (num_games + 1) // 2, opening_plies, rng)
+    states = [openings[i // 2].clone() for i in range(num_games)]
+    # seat[i][p]: the player object in seat p of game i
+    starts = [openings[i // 2].current_player() for i in range(num_games)]
+    first_seat = [starts[i] if i % 2 == 0 else 1 - starts[i] for i in range(num_games)]
+    players = (first, second)
+    while True:
+        live = [i for i, s in enumerate(states) if not s.is_terminal()]
+        if not live:
+            break
+        for which in (0, 1):
+            idx = [i for i in live if not states[i].is_terminal()
+                   and (states[i].current_player() == first_seat[i]) == (which == 0)]
+            if idx:
+                actions = players[which].choose([states[i] for i in idx], rng)
+                for i, action in zip(idx, actions):
+                    states[i].apply_action(int(action))
+    wins = draws = losses = 0
+    for i, state in enumerate(states):
+        outcome = state.returns()[first_seat[i]]
+        wins += outcome > 0
+        draws += outcome == 0
+        losses += outcome < 0
+    return PairResult(first.name, second.name, int(wins), int(draws), int(losses))
+
+
+def round_robin(game, players: list[Player], num_games: int, rng: np.random.Generator,
+                *, opening_plies: int = 0) -> tuple[list[PairResult], EloResult]:
+    """Every pair plays ``num_games``; Elo ratings with 95% intervals fitted over all pairs."""
+    results = [play_match(game, a, b, num_games, rng, opening_plies=opening_plies)
+               for a, b in itertools.combinations(players, 2)]
+    return results, ratings(results, [p.name for p in players])
+
+
+def ratings(results: list[PairResult], names: list[str]) -> EloResult:
+    """Elo over all pairs, anchored at ``names[0]`` (0 Elo)."""
+    return fit_elo([(r.first, r.second, r.wins, r.draws, r.losses) for r in results],
+                   anchor=names[0])
+
+
+def parse_player(spec: str, game, *, default_simulations: int) -> Player:
+    """``random``, ``minimax`` (tic-tac-toe's perfect player), ``mcts:SIMS`` (pure MCTS with
+    rollouts), or ``PATH[:SIMS]`` (a checkpoint)."""
+    from selfplay.agents import load_network_evaluator
+
+    if spec == "random":
+        return RandomPlayer()
+    if spec == "minimax":
+        if game.name != "tictactoe":
+            raise ValueError(f"player 'minimax' (exact search) is for tictactoe only, not "
+                             f"{game.name!r}")
+        from games.minimax import MinimaxPlayer
+
+        return MinimaxPlayer()
+    if spec.startswith("mcts"):
+        _, _, sims = spec.partition(":")
+        return SearchPlayer(game, RolloutEvaluator(game.num_actions),
+                            _simulations(spec, sims or str(default_simulations)), name=spec)
+    path, sims = spec, str(default_simulations)
+    head, sep, tail = spec.rpartition(":")
+    if sep and tail.isdigit():
+        path, sims = head, tail
+    if not Path(path).exists():
+        raise ValueError(f"player {spec!r}: expected 'random', 'minimax', 'mcts:SIMS' or a checkpoint "
+                         f"path[:SIMS]; no file {path!r}")
+    evaluator = load_network_evaluator(path, game)
+    return SearchPlayer(game, evaluator, _simulations(spec, sims), name=spec)
+
+
+def _simulations(spec: str, text: str) -> int:
+    if not text.isdigit() or int(text) < 1:
+        raise ValueError(f"player {spec!r}: simulations must be a positive integer, got {text!r}")
+    return int(text)

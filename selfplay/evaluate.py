@@ -1,0 +1,65 @@
+"""`zeroplay eval`: Pons-style mistake rates on solver-labelled Connect Four positions.
+
+A benchmark file has one JSON object per line: ``moves`` (1-indexed columns, Pons' notation) and
+``move_scores`` (the solver's score of each column for the side to move, null where full). A
+move is a mistake when another legal move has a strictly better outcome sign (win > draw > loss).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from games import play_actions
+
+EVAL_BATCH = 128  # positions searched at once
+
+
+@dataclass(frozen=True)
+class LabelledPosition:
+    actions: list[int]  # zeroplay connect4 actions (column - 1)
+    move_scores: list[int | None]  # [7] solver score per column, None where illegal
+
+    def mistake(self, action: int) -> bool:
+        signs = [np.sign(s) for s in self.move_scores if s is not None]
+        chosen = self.move_scores[action]
+        return chosen is None or np.sign(chosen) < max(signs)
+
+
+def read_benchmark(path: str | Path) -> list[LabelledPosition]:
+    """Reads a labelled file; a malformed line is an error naming the file and line number."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as error:
+        raise ValueError(f"cannot read benchmark file {str(path)!r}: {error.strerror}") from None
+    positions = []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            record = json.loads(line)
+            moves = str(record["moves"])
+            actions = [int(c) - 1 for c in moves]
+            scores = record["move_scores"]
+            if len(scores) != 7 or any(s is not None and not isinstance(s, int) for s in scores):
+                raise ValueError("move_scores must be 7 integers or nulls")
+        except (ValueError, KeyError, TypeError) as error:
+            raise ValueError(f"{path.name} line {number}: expected {{\"moves\": \"3246\", "
+                             f"\"move_scores\": [7 ints or null]}} ({error})") from None
+        positions.append(LabelledPosition(actions, list(scores)))
+    return positions
+
+
+def mistake_rate(game, positions: list[LabelledPosition], choose) -> tuple[int, int]:
+    """(mistakes, positions) of ``choose(states) -> actions`` over the labelled positions."""
+    mistakes = 0
+    for start in range(0, len(positions), EVAL_BATCH):
+        chunk = positions[start:start + EVAL_BATCH]
+        states = [play_actions(game, p.actions) for p in chunk]
+        actions = choose(states)
+        mistakes += sum(p.mistake(int(a)) for p, a in zip(chunk, actions))
+    return mistakes, len(positions)

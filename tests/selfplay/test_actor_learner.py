@@ -1,0 +1,134 @@
+"""Actor trajectories, resignation bookkeeping, learner steps and augmentation."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+import games
+from networks import NetworkEvaluator
+from selfplay.actor import Actor
+from selfplay.config import load_config
+from selfplay.learner import Learner, TrainingBatch, augment, learning_rate
+from selfplay.model_io import build_network
+
+
+def _setup(game_name="tictactoe", overrides=()):
+    game = games.make(game_name)
+    config = load_config(game_name, None, ["selfplay.num_parallel_games=8",
+                                           "search.num_simulations=8", *overrides])
+    net = build_network(game, config.network, seed=0)
+    return game, config, net
+
+
+def _play_games(actor, count):
+    finished = []
+    while len(finished) < count:
+        finished += actor.play_move()
+    return finished
+
+
+def test_actor_trajectories_are_consistent_games():
+    game, config, net = _setup()
+    actor = Actor(game, NetworkEvaluator(net), config.search, config.selfplay,
+                  np.random.default_rng(0))
+    for trajectory in _play_games(actor, 10):
+        state = game.new_initial_state()
+        for t, action in enumerate(trajectory.actions):
+            assert trajectory.players[t] == state.current_player()
+            np.testing.assert_array_equal(trajectory.legal_masks[t], state.legal_actions_mask())
+            np.testing.assert_array_equal(trajectory.observations[t],
+                                          state.observation(state.current_player()))
+            assert trajectory.policies[t][~trajectory.legal_masks[t]].sum() == 0
+            assert trajectory.policies[t].sum() == pytest.approx(1.0, abs=1e-5)
+            state.apply_action(int(action))
+        assert state.is_terminal()
+        np.testing.assert_array_equal(trajectory.returns, state.returns())
+        # z is the outcome for the player to move: alternating signs in a decisive game
+        z = trajectory.value_targets
+        assert (z == trajectory.returns[trajectory.players]).all()
+
+
+def test_actor_is_deterministic_by_seed():
+    game, config, net = _setup()
+
+    def run():
+        actor = Actor(game, NetworkEvaluator(net), config.search, config.selfplay,
+                      np.random.default_rng(5))
+        return [t.actions.tolist() for t in _play_games(actor, 8)]
+
+    assert run() == run()
+
+
+def test_resignation_ends_games_and_check_games_measure_false_positives():
+    game, config, net = _setup(overrides=["selfplay.resign_threshold=0.99",
+                                          "selfplay.resign_check_fraction=0.5"])
+    actor = Actor(game, NetworkEvaluator(net), config.search, config.selfplay,
+                  np.random.default_rng(0))
+    finished = _play_games(actor, 30)
+    resigned = [t for t in finished if t.resigned]
+    assert resigned  # a threshold of 0.99 makes nearly every player resign at once
+    for t in resigned:
+        assert sorted(t.returns.tolist()) == [-1.0, 1.0]
+    stats = actor.resign_stats
+    assert stats.would_resign > 0
+    assert 0.0 <= stats.false_positive_rate <= 1.0
+
+
+def test_learner_reduces_loss_on_a_fixed_batch():
+    game, config, net = _setup()
+    rng = np.random.default_rng(0)
+    # Distinct positions (batch norm needs variety); target: the first legal move, value 0.5.
+    states = []
+    while len(states) < 64:
+        state = game.new_initial_state()
+        for _ in range(rng.integers(0, 5)):
+            state.apply_action(int(rng.choice(state.legal_actions())))
+        states.append(state)
+    obs = np.stack([s.observation(s.current_player()) for s in states])
+    legal = np.stack([s.legal_actions_mask() for s in states])
+    policy = np.zeros((64, 9), np.float32)
+    policy[np.arange(64), legal.argmax(axis=1)] = 1.0
+    batch = TrainingBatch(obs, legal, policy, np.full(64, 0.5, np.float32))
+    learner = Learner(net, dataclasses.replace(config.learner, lr=1e-2), rng=rng)
+    first = learner.train_step(batch, augment_symmetries=False)["loss"]
+    for _ in range(30):
+        last = learner.train_step(batch, augment_symmetries=False)["loss"]
+    assert last < 0.5 * first
+    assert learner.version == 31
+    with torch.no_grad():
+        logits, value = net.eval()(torch.from_numpy(obs))
+    masked = logits.masked_fill(~torch.from_numpy(legal), -1e9)
+    assert (masked.argmax(dim=1).numpy() == legal.argmax(axis=1)).mean() > 0.9
+    assert abs(float(value.mean()) - 0.5) < 0.2
+
+
+def test_augmentation_keeps_observation_policy_and_mask_consistent():
+    game = games.make("connect4")
+    state = game.state_from_actions([0, 0, 1])
+    obs = state.observation(state.current_player())[None]
+    legal = state.legal_actions_mask()[None]
+    policy = np.zeros((1, 7), np.float32)
+    policy[0, 1] = 1.0
+    batch = TrainingBatch(np.repeat(obs, 32, 0), np.repeat(legal, 32, 0),
+                          np.repeat(policy, 32, 0), np.zeros(32, np.float32))
+    out = augment(batch, game.symmetries, np.random.default_rng(0))
+    mirrored = game.state_from_actions([6, 6, 5])
+    for i in range(32):
+        if out.policies[i, 5] == 1.0:  # the mirror image
+            np.testing.assert_array_equal(out.observations[i],
+                                          mirrored.observation(mirrored.current_player()))
+        else:
+            np.testing.assert_array_equal(out.observations[i], obs[0])
+    assert {int(p.argmax()) for p in out.policies} == {1, 5}
+
+
+def test_learning_rate_schedules():
+    _, config, _ = _setup()
+    step = dataclasses.replace(config.learner, lr=1.0, lr_schedule="step", lr_decay_steps=10,
+                               lr_decay_factor=0.1)
+    assert learning_rate(step, 9) == 1.0 and learning_rate(step, 10) == pytest.approx(0.1)
+    cosine = dataclasses.replace(step, lr_schedule="cosine")
+    assert learning_rate(cosine, 0) == 1.0 and learning_rate(cosine, 10) == pytest.approx(0.0)
+    assert learning_rate(cosine, 5) == pytest.approx(0.5)
