@@ -113,7 +113,8 @@ class ResidualMLPBlock(nn.Module):
 
 
 class ConvTower(nn.Sequential):
-    """[B, in_channels, H, W] -> [B, channels, H, W]: conv-bn-relu stem, ``blocks`` residual blocks."""
+    """[B, in_channels, H, W] -> [B, channels, H, W]: conv-bn-relu stem, ``blocks`` residual
+    blocks."""
 
     def __init__(self, in_channels: int, channels: int, blocks: int):
         super().__init__(

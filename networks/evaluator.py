@@ -1,0 +1,138 @@
+"""A network as the engine's leaf evaluator (engine.types.Evaluator).
+
+Every call is one batched forward pass of all the requested states under
+``torch.inference_mode()`` in eval mode (batch norm uses its running statistics, so row i's
+output never depends on row j).
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import numpy as np
+import torch
+from torch import nn
+
+# Defaults, from `python -m bench.networks` (torch 2.13 CPU, Xeon with AVX-512 bf16 + AMX, one
+# thread, 2-core machine shared with other jobs, load ~0.7; medians of 5, positions/s and the
+# ratio to fp32 of the same run, through NetworkEvaluator.predict):
+#
+#   connect4 [2,6,7] 5x64    batch 1     16      64      256
+#     fp32                         787   3021    3976    3446
+#     channels_last              1.25x  1.04x   1.03x   1.02x
+#     bf16 autocast              0.63x  1.45x   2.13x   2.41x
+#     channels_last + bf16       0.79x  2.02x   3.19x   4.41x
+#     compile (fp32)             1.27x  1.10x   1.08x   1.31x
+#     compile + cl + bf16        0.87x  2.39x   3.44x   5.11x
+#   connect4 4x64   cl + bf16:   0.95x  1.59x   3.12x   4.10x  (channels_last 1.55x at batch 1)
+#   connect4 2x32   cl + bf16:   0.49x  1.05x   2.09x   2.63x  (channels_last 1.24x at batch 1)
+#   tictactoe 2x32  cl + bf16:   0.43x  1.01x   1.15x   1.74x  (channels_last 1.25x at 16)
+#   flat MLP [4] 2x64  bf16:     0.97x  0.44x   0.46x   0.61x
+#
+# A second run under heavier load (load ~3.6) kept the order: cl + bf16 1.5-5x for the connect4
+# nets from batch 16, below fp32 at batch 1, bf16 0.3-0.5x for the MLP. bf16 moved the policy
+# argmax on 0-0.6% of 4096 random positions and the value by at most 0.001 (conv nets; 0.01 for
+# the MLP). Autocast re-casts the weights on every call, which is why it loses at batch 1 and on
+# small linear layers; channels-last is what makes the bf16 convolutions fast. Hence the
+# defaults: channels-last for conv nets, and bf16 for conv nets from batch 16 up. torch.compile
+# gives -20% to +30% on top, takes ~30 s per net and recompiles per batch size and autocast
+# state (it reached dynamo's recompile limit in the benchmark), so it stays opt-in.
+
+BF16_MIN_BATCH = 16
+"""Smallest batch that ``autocast_bf16="auto"`` runs in bf16 (see ``NetworkEvaluator``)."""
+
+
+def cpu_has_fast_bf16() -> bool:
+    """Whether oneDNN has native bf16 kernels here (AVX-512 bf16 / AMX); elsewhere bf16 is emulated
+    and slow."""
+    try:
+        return bool(torch.backends.mkldnn.is_available()
+                    and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+    except (AttributeError, RuntimeError):
+        return False
+
+
+class NetworkEvaluator:
+    """Priors and values from a network ``obs [B, *shape] -> (logits [B, A], value [B])``.
+
+    Implements ``engine.types.Evaluator``. The net needs ``num_actions`` and
+    ``observation_shape`` attributes (``AlphaZeroNet`` has them). It is moved to ``device``,
+    and to channels-last when asked, in place (as ``nn.Module.to`` does); a net left in
+    training mode by a learner is put in eval mode for each call and back afterwards. Thread
+    counts are the caller's business (one intra-op thread per actor process:
+    ``torch.set_num_threads(1)``).
+
+    Args:
+        net: the network.
+        device: where the forward pass runs.
+        autocast_bf16: run under ``torch.autocast(device.type, dtype=torch.bfloat16)``: True,
+            False, or ``"auto"``: for board (conv) nets on a CPU with native bf16, batches of
+            ``BF16_MIN_BATCH`` or more; fp32 otherwise (see the measurements above).
+        channels_last: store conv weights and inputs channels-last (board nets only).
+        compile: wrap the net in ``torch.compile`` (the first calls per batch size and autocast
+            state compile, for tens of seconds).
+    """
+
+    def __init__(self, net: nn.Module, *, device: str | torch.device = "cpu",
+                 autocast_bf16: bool | str = "auto", channels_last: bool = True,
+                 compile: bool = False):
+        if autocast_bf16 not in (True, False, "auto"):
+            raise ValueError(f"autocast_bf16 must be True, False or 'auto', got {autocast_bf16!r}")
+        self.device = torch.device(device)
+        self.net = net.to(self.device)
+        self.num_actions = int(net.num_actions)
+        self.observation_shape = tuple(int(d) for d in net.observation_shape)
+        self.autocast_bf16 = autocast_bf16
+        if autocast_bf16 == "auto":
+            # measured on CPU only; elsewhere, and for MLPs (where it lost), "auto" stays fp32
+            conv = len(self.observation_shape) == 3
+            self._bf16_min_batch = (BF16_MIN_BATCH if conv and self.device.type == "cpu"
+                                    and cpu_has_fast_bf16() else None)
+        else:
+            self._bf16_min_batch = 1 if autocast_bf16 else None
+        self.channels_last = channels_last and len(self.observation_shape) == 3
+        if self.channels_last:
+            self.net.to(memory_format=torch.channels_last)
+        self._forward = torch.compile(self.net) if compile else self.net
+
+    def evaluate(self, pool, slots: np.ndarray, rng: np.random.Generator
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """``(prior_logits [K, A] float32, value [K] float64)`` for ``pool``'s ``slots``, each
+        from the point of view of its player to move. ``rng`` is unused (the net is
+        deterministic)."""
+        if len(slots) == 0:
+            return self._empty()
+        return self.predict(pool.observations(slots))
+
+    def predict(self, observations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """observations [K, *observation_shape] -> (logits [K, A] float32, value [K] float64)."""
+        obs = np.asarray(observations, dtype=np.float32)
+        if obs.ndim != len(self.observation_shape) + 1 or obs.shape[1:] != self.observation_shape:
+            raise ValueError(f"expected observations of shape [K, *{list(self.observation_shape)}]"
+                             f", got {list(obs.shape)}")
+        if len(obs) == 0:
+            return self._empty()
+        if not (obs.flags.writeable and obs.flags.c_contiguous):
+            obs = obs.copy()  # torch.from_numpy wants an owned, writable, contiguous buffer
+        x = torch.from_numpy(obs).to(self.device)
+        if self.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        was_training = self.net.training
+        if was_training:
+            self.net.eval()
+        try:
+            with torch.inference_mode(), self._autocast(len(obs)):
+                logits, value = self._forward(x)
+        finally:
+            if was_training:
+                self.net.train()
+        return (logits.to(torch.float32).cpu().numpy(),
+                value.to(torch.float64).cpu().numpy())
+
+    def _autocast(self, batch: int):
+        if self._bf16_min_batch is None or batch < self._bf16_min_batch:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=torch.bfloat16)
+
+    def _empty(self) -> tuple[np.ndarray, np.ndarray]:
+        return np.zeros((0, self.num_actions), np.float32), np.zeros(0, np.float64)
