@@ -309,8 +309,8 @@ class PettingZooGame:
         self.env_name = env_name
         self.clone_method = clone
         self._env_kwargs = dict(env_kwargs)
-        args = "".join(f",{k}={v!r}" for k, v in sorted(env_kwargs.items()))
-        self.name = f"pettingzoo:{env_name}{args}"
+        # The name games.make takes; the constructor arguments are the game's options.
+        self.name = f"pettingzoo:{env_name}"
 
         import pettingzoo
 
@@ -376,5 +376,17 @@ class PettingZooGame:
     def state_from_actions(self, actions: list[int]) -> PettingZooState:
         return play_actions(self, actions)
 
+    def _options(self) -> dict:
+        """The env's constructor arguments (two games are equal when env and options are)."""
+        return dict(self._env_kwargs)
+
+    def __eq__(self, other) -> bool:
+        return (isinstance(other, PettingZooGame) and other.env_name == self.env_name
+                and other._env_kwargs == self._env_kwargs)
+
+    def __hash__(self) -> int:
+        return hash((self.env_name, tuple(sorted(self._env_kwargs.items()))))
+
     def __repr__(self) -> str:
-        return f"PettingZooGame({self.name!r})"
+        args = "".join(f", {k}={v!r}" for k, v in sorted(self._env_kwargs.items()))
+        return f"PettingZooGame({self.env_name!r}{args})"

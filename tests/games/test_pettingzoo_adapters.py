@@ -4,6 +4,7 @@ to_pettingzoo (Game -> PettingZoo AEC env)."""
 from __future__ import annotations
 
 import copy
+import functools
 import importlib
 import warnings
 
@@ -98,6 +99,17 @@ def test_bad_arguments_raise_value_error():
         PettingZooGame("tictactoe_v3", render_mode="human")
     with pytest.raises(ValueError, match="bad arguments"):
         PettingZooGame("tictactoe_v3", board_size=5)
+
+
+def test_registry_makes_pettingzoo_games_by_name():
+    registry = pytest.importorskip("games.registry")
+    assert all(f"pettingzoo:{name}" in registry.available() for name in SUPPORTED)
+    game = registry.make("pettingzoo:go_v6", board_size=5)
+    assert game == pz_game("go_v6") == pz_game("go_v6", "replay")
+    assert game != pz_game("go_v6", board_size=7) and game != pz_game("tictactoe_v3")
+    assert hash(game) == hash(pz_game("go_v6"))
+    assert game.name == "pettingzoo:go_v6" and game._options() == {"board_size": 5}
+    assert repr(game) == "PettingZooGame('go_v6', board_size=5)"
 
 
 @pytest.mark.parametrize("name, num_actions, shape, max_length", [
@@ -306,20 +318,34 @@ def test_object_pool_over_a_pettingzoo_game_is_consistent():
 # ------------------------------------------------------------------------- conformance suite
 
 
-def _conformance():
+def _conformance_module():
     try:
         module = importlib.import_module("tests.games.test_conformance")
     except ImportError:
         pytest.skip("tests/games/test_conformance.py is not there yet")
     if not hasattr(module, "check_game_conformance"):
         pytest.skip("test_conformance has no check_game_conformance yet")
-    return module.check_game_conformance
+    return module
 
 
-@pytest.mark.parametrize("name", ["tictactoe_v3", "connect_four_v3", "go_v6"])
-def test_pettingzoo_game_passes_the_conformance_suite(name):
-    check_game_conformance = _conformance()
-    check_game_conformance(pz_game(name), num_playouts=3, seed=0)
+# PettingZoo's go steps in ~0.25 ms, and the suite's rollout check (3 x 3000 random games, exact
+# random-play values solved with up to 500 nodes per try) takes ~35 s on it. Fewer rollouts keep
+# the same 4.5-sigma test with a wider tolerance; a smaller budget gives up sooner on positions
+# whose random-play tree is too big (it still finds positions to solve for these seeds).
+ROLLOUT_OPTIONS = {
+    "tictactoe_v3": {},
+    "connect_four_v3": {"num_rollouts": 500},
+    "go_v6": {"num_rollouts": 300, "solve_budget": 150},
+}
+
+
+@pytest.mark.parametrize("name", list(ROLLOUT_OPTIONS))
+def test_pettingzoo_game_passes_the_conformance_suite(name, monkeypatch):
+    module = _conformance_module()
+    if ROLLOUT_OPTIONS[name]:
+        monkeypatch.setattr(module, "check_rollouts",
+                            functools.partial(module.check_rollouts, **ROLLOUT_OPTIONS[name]))
+    module.check_game_conformance(pz_game(name), num_playouts=3, seed=0)
 
 
 # ------------------------------------------------------------------- Game -> PettingZoo AEC env
