@@ -157,6 +157,7 @@ class RunConfig(_Section):
     gating_threshold: float = _f(0.55, ge=0, le=1)  # gating only: score (draws count half) a new checkpoint needs in the arena; AlphaGo Zero: 0.55
     seed: int = _f(0, ge=0)  # seed of the run's numpy Generator and torch (seeded once, by the CLI)
     log_every: int = _f(100, ge=1)  # training steps between log lines
+    processes: int = _f(1, ge=1, le=2)  # 1: self-play and learning interleaved in one process; 2: self-play in a second process beside the learner (uses both cores; not bit-reproducible, as it depends on timing)
 
 
 _SECTION_TYPES: dict[str, type] = {

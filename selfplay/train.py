@@ -17,13 +17,13 @@ import torch
 
 import games
 from networks import NetworkEvaluator
-from selfplay.actor import Actor
 from selfplay.arena import PairResult, SearchPlayer, play_match, ratings
 from selfplay.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
 from selfplay.config import TrainConfig, config_to_dict
 from selfplay.learner import Learner, TrainingBatch
 from selfplay.model_io import build_network, network_from_checkpoint, network_spec
 from selfplay.replay import ReplayBuffer
+from selfplay.sources import LocalSelfPlay, ProcessSelfPlay
 
 BUFFER_FILE = "buffer.npz"
 ARENA_OPENING_PLIES = 2  # random opening moves per arena game pair, so deterministic nets differ
@@ -155,9 +155,14 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
     elapsed_before = 0.0  # wall time of the earlier runs this one resumes
     if resume:
         elapsed_before = float((checkpoint.extra or {}).get("elapsed_seconds", 0.0))
-    actor_net = copy.deepcopy(net).eval()
-    actor_rng = np.random.default_rng([seed, 2, learner.step])
-    actor = Actor(game, NetworkEvaluator(actor_net), config.search, config.selfplay, actor_rng)
+    if config.run.processes == 2:
+        source = ProcessSelfPlay(game_name, game_options, net, network_spec(net), config,
+                                 seed=[seed, 2, learner.step])
+    else:
+        source = LocalSelfPlay(game, net, config, np.random.default_rng([seed, 2, learner.step]))
+    # Self-play may run this many positions ahead of what the learner has consumed.
+    lead = (max(config.learner.min_buffer_positions - len(buffer), 0)
+            + 16 * config.selfplay.num_parallel_games)
     arena_rng = np.random.default_rng([seed, 3, learner.step])
 
     logger = _Logger(run_dir, progress, None if minutes is None else minutes * 60, steps)
@@ -165,6 +170,7 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
     start_step = learner.step
     games_played = positions = 0
     owed_samples = 0.0
+    learner_samples = 0  # samples trained on in this run (throttles a self-play process)
     last_metrics: dict = {}
     last_elo: float | None = None
     gate_net = copy.deepcopy(net).eval()  # the weights the actors use when gating
@@ -214,8 +220,8 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
         return elo
 
     def publish() -> None:
-        source = gate_net if config.run.gating else net
-        actor_net.load_state_dict(source.state_dict())
+        weights = gate_net if config.run.gating else net
+        source.publish(weights.state_dict(), learner.version)
 
     if not history:
         history.append((learner.step, save()))
@@ -226,14 +232,15 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
                 break
             if steps is not None and learner.step - start_step >= steps:
                 break
-            before = actor.positions_played
-            for trajectory in actor.play_move():
+            source.allow(lead + learner_samples / config.learner.samples_per_position)
+            new_positions = 0
+            for trajectory in source.collect():
                 buffer.add_game(
                     observations=trajectory.observations, legal_masks=trajectory.legal_masks,
                     policies=trajectory.policies, values=trajectory.value_targets,
                     players=trajectory.players)
                 games_played += 1
-            new_positions = actor.positions_played - before
+                new_positions += len(trajectory)
             positions += new_positions
             if len(buffer) < max(config.learner.min_buffer_positions, 1):
                 logger.progress(_done(learner.step - start_step, elapsed, steps),
@@ -244,10 +251,13 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
             while owed_samples >= config.learner.batch_size:
                 if steps is not None and learner.step - start_step >= steps:
                     break
+                if minutes is not None and time.perf_counter() - start >= minutes * 60:
+                    break
                 sample = buffer.sample(config.learner.batch_size, learner_rng)
                 last_metrics = learner.train_step(_to_batch(sample),
                                                   augment_symmetries=config.selfplay.augment_symmetries)
                 owed_samples -= config.learner.batch_size
+                learner_samples += config.learner.batch_size
                 trained = True
                 if learner.step % config.run.log_every == 0:
                     seconds = time.perf_counter() - start
@@ -257,7 +267,7 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
                         "selfplay/games": games_played,
                         "learner/samples_per_s": learner.samples_per_second,
                         "selfplay/resign_false_positive_rate":
-                            actor.resign_stats.false_positive_rate,
+                            source.resign_stats.false_positive_rate,
                     })
                 if learner.step % config.run.checkpoint_every_steps == 0:
                     arena(save())
@@ -268,6 +278,7 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
                 "games": games_played, "pos/s": f"{positions / seconds:.0f}",
                 "step": learner.step, "loss": f"{last_metrics.get('loss', float('nan')):.3f}"})
     finally:
+        source.close()
         final = history[-1][1] if history and history[-1][0] == learner.step else None
         if final is None:
             final = save()

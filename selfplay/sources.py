@@ -1,0 +1,121 @@
+"""Where the learner's games come from: an actor in the same process (interleaved), or an actor
+in a second process (self-play on one core, learning on the other).
+
+Both have one face: ``collect()`` returns finished trajectories, ``publish(weights, version)``
+hands new weights to the actor, ``allow(positions)`` caps how far self-play may run ahead of the
+learner (so that ``samples_per_position`` holds whichever side is faster).
+"""
+
+from __future__ import annotations
+
+import copy
+import multiprocessing as mp
+import queue
+import time
+
+import numpy as np
+import torch
+
+from networks import NetworkEvaluator
+from selfplay.actor import Actor, ResignStats, Trajectory
+
+
+class LocalSelfPlay:
+    """The actor runs inside ``collect``: one move of all its games per call."""
+
+    def __init__(self, game, net, config, rng: np.random.Generator):
+        self.net = copy.deepcopy(net).eval()
+        self.actor = Actor(game, NetworkEvaluator(self.net), config.search, config.selfplay, rng)
+
+    @property
+    def resign_stats(self) -> ResignStats:
+        return self.actor.resign_stats
+
+    def collect(self) -> list[Trajectory]:
+        return self.actor.play_move()
+
+    def publish(self, weights: dict, version: int) -> None:
+        self.net.load_state_dict(weights)
+
+    def allow(self, positions: int) -> None:
+        pass  # interleaved: the loop itself alternates self-play and learning
+
+    def close(self) -> None:
+        pass
+
+
+def _actor_process(game_name, game_options, config, network_spec, weights, seed, trajectories,
+                   weight_updates, allowed, stop):
+    """Body of the self-play process: plays moves while allowed, ships finished games."""
+    import games
+    from selfplay.model_io import network_from_spec
+
+    torch.set_num_threads(1)
+    game = games.make(game_name, **game_options)
+    net = network_from_spec(network_spec)
+    net.load_state_dict(weights)
+    source = LocalSelfPlay(game, net, config, np.random.default_rng(seed))
+    positions = 0
+    while not stop.is_set():
+        latest = None
+        while True:  # keep only the newest weights
+            try:
+                latest = weight_updates.get_nowait()
+            except queue.Empty:
+                break
+        if latest is not None:
+            source.publish(*latest)
+        if positions >= allowed.value:
+            time.sleep(0.01)
+            continue
+        finished = source.collect()
+        if finished:
+            positions += sum(len(t) for t in finished)
+            stats = source.resign_stats
+            trajectories.put((finished, stats.would_resign, stats.false_positives))
+
+
+class ProcessSelfPlay:
+    """An actor in a child process (spawned: a clean interpreter, its own numba and torch)."""
+
+    def __init__(self, game_name, game_options, net, network_spec, config, seed):
+        context = mp.get_context("spawn")
+        self.trajectories = context.Queue()
+        self.weight_updates = context.Queue()
+        self.allowed = context.Value("q", 0)
+        self.stop = context.Event()
+        self.resign_stats = ResignStats()
+        weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        self.process = context.Process(
+            target=_actor_process, daemon=True,
+            args=(game_name, game_options, config, network_spec, weights, seed,
+                  self.trajectories, self.weight_updates, self.allowed, self.stop))
+        self.process.start()
+
+    def collect(self) -> list[Trajectory]:
+        finished: list[Trajectory] = []
+        timeout = 0.05
+        while True:
+            try:
+                batch, would_resign, false_positives = self.trajectories.get(timeout=timeout)
+            except queue.Empty:
+                break
+            finished.extend(batch)
+            self.resign_stats = ResignStats(would_resign, false_positives)
+            timeout = 0.0 if finished else timeout
+        if not finished and not self.process.is_alive():
+            raise RuntimeError(f"the self-play process died (exit code {self.process.exitcode})")
+        return finished
+
+    def publish(self, weights: dict, version: int) -> None:
+        self.weight_updates.put(({k: v.detach().clone() for k, v in weights.items()}, version))
+
+    def allow(self, positions: int) -> None:
+        self.allowed.value = int(positions)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.process.join(timeout=10)
+        if self.process.is_alive():
+            self.process.terminate()
+            self.process.join(timeout=5)

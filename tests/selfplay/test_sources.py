@@ -1,0 +1,52 @@
+"""Self-play sources: in-process and in a second process, behind the same face."""
+
+import time
+
+import numpy as np
+
+import games
+from selfplay.config import load_config
+from selfplay.model_io import build_network, network_spec
+from selfplay.sources import LocalSelfPlay, ProcessSelfPlay
+
+TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4"]
+
+
+def test_local_source_plays_whole_games_and_takes_weights():
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, TINY)
+    net = build_network(game, config.network, seed=0)
+    source = LocalSelfPlay(game, net, config, np.random.default_rng(0))
+    finished = []
+    while len(finished) < 4:
+        finished += source.collect()
+    assert all(len(t) >= 5 for t in finished)
+    other = build_network(game, config.network, seed=1)
+    source.publish(other.state_dict(), 1)
+    for name, value in source.net.state_dict().items():
+        assert (value == other.state_dict()[name]).all()
+
+
+def test_process_source_waits_for_allowance_then_ships_games():
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, TINY)
+    net = build_network(game, config.network, seed=0)
+    source = ProcessSelfPlay("tictactoe", {}, net, network_spec(net), config, seed=0)
+    try:
+        time.sleep(1.0)
+        assert source.collect() == []  # nothing allowed yet
+        source.allow(20)
+        finished = []
+        deadline = time.monotonic() + 60
+        while sum(len(t) for t in finished) < 20 and time.monotonic() < deadline:
+            finished += source.collect()
+        assert sum(len(t) for t in finished) >= 20
+        for t in finished:
+            state = game.new_initial_state()
+            for action in t.actions:
+                state.apply_action(int(action))
+            assert state.is_terminal()
+        source.publish(net.state_dict(), 1)
+    finally:
+        source.close()
+    assert not source.process.is_alive()
