@@ -29,7 +29,6 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
-
 from numba import njit
 
 from ._rng import draw_seed
@@ -40,8 +39,9 @@ PLAYER = 0  # player to move, or TERMINAL once the game is over
 OUTCOME = 1  # the final return of player 0 (+1, -1, 0); 0 until the end
 PLY = 2  # number of actions played
 
+# The slot of a State's one-row array. Left writeable (never written): a read-only array would
+# make numba compile every kernel a second time.
 _SLOT0 = np.zeros(1, dtype=np.int64)
-_SLOT0.setflags(write=False)
 
 
 @njit(cache=True)
@@ -287,7 +287,7 @@ class BoardState(NativeState):
         start = CELLS + int(row[SIZE]) ** 2
         return row[start:start + int(row[PLY])].tolist()
 
-    def _board_lines(self) -> list[str]:
+    def __str__(self) -> str:
         """The board with column numbers on top and row numbers on the left."""
         size = int(self._data[0, SIZE])
         cells = self._data[0, CELLS:CELLS + size * size].reshape(size, size)
@@ -296,12 +296,8 @@ class BoardState(NativeState):
         for r in range(size):
             marks = " ".join(self._marks[v].rjust(width) for v in cells[r])
             lines.append(f"{str(r).rjust(width)} {marks}")
-        return lines
-
-    def __str__(self) -> str:
-        size = int(self._data[0, SIZE])
-        return "\n".join(self._board_lines()
-                         + [self._status(self._marks[1:], f"row * {size} + column")])
+        lines.append(self._status(self._marks[1:], f"row * {size} + column"))
+        return "\n".join(lines)
 
 
 # --- symmetries --------------------------------------------------------------------------------

@@ -115,7 +115,8 @@ class StatePool(Protocol):
 
     def rollout(self, slots: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         """[K] float64: outcome of one uniformly random playout from each slot (slots unchanged),
-        for the player to move there."""
+        for the player to move there; 0 for a finished game. Slots may repeat: each entry is an
+        independent playout. The same ``rng`` state gives the same outcomes."""
 
 
 @runtime_checkable

@@ -21,13 +21,18 @@ GAMES = {
 PLAYOUTS = {"tictactoe": 60, "connect4": 30, "gomoku(size=5,k=4)": 20, "othello": 8}
 
 
-def check_game_conformance(game: Game, num_playouts: int, seed: int) -> None:
-    """Runs every check of this suite on ``game``; raises AssertionError on the first failure."""
+def check_game_conformance(game: Game, num_playouts: int, seed: int, *,
+                           rollout_options: dict | None = None) -> None:
+    """Runs every check of this suite on ``game``; raises AssertionError on the first failure.
+
+    ``rollout_options`` go to check_rollouts (``num_rollouts``, ``solve_budget``): fewer for a
+    game whose pool steps slowly.
+    """
     check_static_facts(game)
     check_random_playouts(game, num_playouts, seed)
     check_pool_matches_states(game, num_playouts, seed)
     check_pool_copy(game, seed)
-    check_rollouts(game, seed)
+    check_rollouts(game, seed, **(rollout_options or {}))
     check_symmetries(game, num_playouts, seed)
 
 
@@ -121,9 +126,8 @@ def check_random_playouts(game: Game, num_playouts: int, seed: int) -> None:
                 state.apply_action(action)
         returns = state.returns()
         assert returns.dtype == np.float64 and returns.shape == (num_players,)
-        assert np.all(np.abs(returns) <= 1.0)
-        if game.zero_sum:
-            assert returns.sum() == pytest.approx(0.0)
+        if game.zero_sum:  # board games: win, draw or loss
+            assert np.all(np.abs(returns) <= 1.0) and returns.sum() == pytest.approx(0.0)
         assert state.rewards().shape == (num_players,)
         assert isinstance(str(state), str) and str(state)
         # The rules are deterministic: replaying the history gives the same game.
@@ -219,11 +223,13 @@ def check_rollouts(game: Game, seed: int, num_rollouts: int = 3000, solve_budget
                    ) -> None:
     """Rollouts: the same seed gives the same outcomes, slots stay unchanged, a finished game
     gives 0, and near the end of a game the mean outcome matches the exact value of random play
-    (which checks both the uniform choice and the point of view). Two-player zero-sum games."""
+    (which checks both the uniform choice and the point of view); the last two for two-player
+    zero-sum games only."""
+    bounded = game.zero_sum and game.num_players == 2
     rng = np.random.default_rng(seed)
     finished = random_playout(game, rng)[-1]
     near_end = []  # (state, exact value): per playout, the earliest of its last states that fits
-    for _ in range(30):
+    for _ in range(30 if bounded else 0):
         found = None
         for state in reversed(random_playout(game, rng)[-6:-1]):
             try:
@@ -234,7 +240,7 @@ def check_rollouts(game: Game, seed: int, num_rollouts: int = 3000, solve_budget
             near_end.append(found)
         if len(near_end) == 3:
             break
-    assert near_end, "no position near the end of a game was small enough to solve"
+    assert near_end or not bounded, "no position near the end of a game was small enough to solve"
     pool = game.new_pool(len(near_end) + 2)
     pool.set_state(0, game.new_initial_state())
     pool.set_state(1, finished)
@@ -245,7 +251,8 @@ def check_rollouts(game: Game, seed: int, num_rollouts: int = 3000, solve_budget
     first = pool.rollout(slots, np.random.default_rng(seed))
     np.testing.assert_array_equal(first, pool.rollout(slots, np.random.default_rng(seed)))
     assert first.dtype == np.float64 and first.shape == (len(slots),)
-    assert np.all(np.abs(first) <= 1.0) and first[1] == 0.0
+    assert first[1] == 0.0
+    assert np.all(np.abs(first) <= 1.0) or not bounded
     for slot, state in zip(slots, before):
         assert_same_state(pool.get_state(int(slot)), state, game.num_players)
     # Many rollouts of the same slot in one call are independent draws.
