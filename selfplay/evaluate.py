@@ -15,7 +15,7 @@ import numpy as np
 
 from games import play_actions
 
-EVAL_BATCH = 128  # positions searched at once
+EVAL_BATCH = 500  # positions searched at once (large batches make bf16 inference pay)
 
 
 @dataclass(frozen=True)
