@@ -106,25 +106,47 @@ def completed_q(node_visits, node_value, raw_value, children_index, children_pri
 
 
 @numba.njit(cache=True)
+def improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
+                    children_reward, children_discount, legal, b, node, prior_row, c_visit,
+                    c_scale, out):
+    """out[a] = logit(a) + sigma(completed Q(a)) on legal edges, -inf elsewhere (Gumbel MuZero's
+    improved policy logits, sigma(q) = (c_visit + max visits) * c_scale * q)."""
+    num_actions = children_index.shape[2]
+    max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
+                             children_reward, children_discount, legal, b, node, prior_row, out)
+    sigma = (c_visit + max_visits) * c_scale
+    for a in range(num_actions):
+        if legal[b, node, a]:
+            out[a] = math.log(max(prior_row[a], 1e-30)) + sigma * out[a]
+        else:
+            out[a] = -np.inf
+    return max_visits
+
+
+@numba.njit(cache=True)
+def softmax_legal(logits, out):
+    """Softmax of ``logits`` into ``out`` over the finite entries (-inf ones get 0)."""
+    top = -np.inf
+    for a in range(len(logits)):
+        top = max(top, logits[a])
+    total = 0.0
+    for a in range(len(logits)):
+        out[a] = math.exp(logits[a] - top) if logits[a] > -np.inf else 0.0
+        total += out[a]
+    for a in range(len(logits)):
+        out[a] /= total
+
+
+@numba.njit(cache=True)
 def _gumbel_interior_action(node_visits, node_value, raw_value, children_index, children_prior,
                             children_reward, children_discount, legal, b, node, prior_row,
                             c_visit, c_scale, scratch):
     """Deterministic selection inside the tree: argmax of pi'(a) - N(a) / (1 + sum N)."""
     num_actions = children_index.shape[2]
-    max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
-                             children_reward, children_discount, legal, b, node, prior_row,
-                             scratch)
-    sigma = (c_visit + max_visits) * c_scale
-    top = -np.inf
-    for a in range(num_actions):
-        if legal[b, node, a]:
-            scratch[a] = math.log(max(prior_row[a], 1e-30)) + sigma * scratch[a]
-            top = max(top, scratch[a])
-    total = 0.0
-    for a in range(num_actions):
-        if legal[b, node, a]:
-            scratch[a] = math.exp(scratch[a] - top)
-            total += scratch[a]
+    improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
+                    children_reward, children_discount, legal, b, node, prior_row, c_visit,
+                    c_scale, scratch)
+    softmax_legal(scratch, scratch)
     sum_visits = node_visits[b, node] - 1
     best = -np.inf
     best_a = -1
@@ -133,7 +155,7 @@ def _gumbel_interior_action(node_visits, node_value, raw_value, children_index, 
             continue
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
-        score = scratch[a] / total - visits / (1.0 + sum_visits)
+        score = scratch[a] - visits / (1.0 + sum_visits)
         if score > best:
             best = score
             best_a = a
@@ -143,17 +165,15 @@ def _gumbel_interior_action(node_visits, node_value, raw_value, children_index, 
 @numba.njit(cache=True)
 def gumbel_root_scores(node_visits, node_value, raw_value, children_index, children_prior,
                        children_reward, children_discount, legal, b, prior_row, gumbel_row,
-                       c_visit, c_scale, scratch, out):
-    """out[a] = g(a) + logit(a) + sigma(completed Q(a)) for the legal root edges, -inf elsewhere."""
-    num_actions = children_index.shape[2]
-    max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
-                             children_reward, children_discount, legal, b, 0, prior_row, scratch)
-    sigma = (c_visit + max_visits) * c_scale
-    for a in range(num_actions):
-        if legal[b, 0, a]:
-            out[a] = gumbel_row[a] + math.log(max(prior_row[a], 1e-30)) + sigma * scratch[a]
-        else:
-            out[a] = -np.inf
+                       c_visit, c_scale, out):
+    """out[a] = g(a) + logit(a) + sigma(completed Q(a)) for the legal root edges, -inf elsewhere.
+    Returns the largest root edge visit count."""
+    max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
+                                 children_prior, children_reward, children_discount, legal, b, 0,
+                                 prior_row, c_visit, c_scale, out)
+    for a in range(len(out)):
+        out[a] += gumbel_row[a]
+    return max_visits
 
 
 @numba.njit(cache=True)
@@ -185,7 +205,7 @@ def select(node_visits, node_value, raw_value, node_terminal, children_index, ch
             if mode == MODE_GUMBEL and node == 0:
                 gumbel_root_scores(node_visits, node_value, raw_value, children_index,
                                    children_prior, children_reward, children_discount, legal, b,
-                                   prior_row, gumbel[b], c_visit, c_scale, scratch, scores)
+                                   prior_row, gumbel[b], c_visit, c_scale, scores)
                 a = -1
                 best = -np.inf
                 for i in range(num_actions):
@@ -290,30 +310,16 @@ def gumbel_root_result(node_visits, node_value, raw_value, children_index, child
     """Gumbel MuZero's outputs per row: the improved policy softmax(logits + sigma(completed Q))
     and the action, the best g + logits + sigma(Q) among the most visited root edges."""
     batch, capacity, num_actions = children_index.shape
-    scratch = np.empty(num_actions)
     scores = np.empty(num_actions)
     for b in range(batch):
         out_action[b] = -1
         out_policy[b, :] = 0.0
         if not active[b]:
             continue
-        prior_row = root_prior[b]
-        max_visits = completed_q(node_visits, node_value, raw_value, children_index,
-                                 children_prior, children_reward, children_discount, legal, b, 0,
-                                 prior_row, scratch)
-        sigma = (c_visit + max_visits) * c_scale
-        top = -np.inf
-        for a in range(num_actions):
-            if legal[b, 0, a]:
-                scores[a] = math.log(max(prior_row[a], 1e-30)) + sigma * scratch[a]
-                top = max(top, scores[a])
-        total = 0.0
-        for a in range(num_actions):
-            if legal[b, 0, a]:
-                out_policy[b, a] = math.exp(scores[a] - top)
-                total += out_policy[b, a]
-        for a in range(num_actions):
-            out_policy[b, a] /= total
+        max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
+                                     children_prior, children_reward, children_discount, legal,
+                                     b, 0, root_prior[b], c_visit, c_scale, scores)
+        softmax_legal(scores, out_policy[b])
         best = -np.inf
         for a in range(num_actions):
             c = children_index[b, 0, a]
