@@ -13,10 +13,8 @@ mid-save leaves every earlier checkpoint intact and never a half-written ``ckpt_
 
 from __future__ import annotations
 
-import os
 import pickle
 import re
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +22,7 @@ from typing import Any
 
 import torch
 
+from selfplay._io import atomic_write
 from selfplay.errors import CheckpointError
 
 __all__ = [
@@ -85,20 +84,6 @@ def _check_plain(value: Any, where: str) -> None:
                     f"holds only tensors, dict/list/tuple, str, int, float, bool and None")
 
 
-def _fsync_dir(directory: Path) -> None:
-    """Makes a rename in ``directory`` durable (best effort: not every platform allows it)."""
-    try:
-        fd = os.open(directory, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 def save_checkpoint(path: str | Path, *, model_state: dict, optimizer_state: dict | None = None,
                     config: dict, game: str, game_options: dict, step: int, network_version: int,
                     network_spec: dict, extra: dict | None = None) -> Path:
@@ -143,20 +128,7 @@ def save_checkpoint(path: str | Path, *, model_state: dict, optimizer_state: dic
     for key, value in payload.items():
         _check_plain(value, key)
 
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    tmp = Path(tmp_name)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            torch.save(payload, f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    _fsync_dir(path.parent)
-    return path
+    return atomic_write(path, lambda f: torch.save(payload, f))
 
 
 def _reason(error: BaseException) -> str:

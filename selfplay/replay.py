@@ -19,8 +19,6 @@ fine at the sizes here; a sum tree would be the next step.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from selfplay._io import atomic_write
 from selfplay.errors import ReplayError
 
 __all__ = ["Batch", "ReplayBuffer", "ReplayError"]
@@ -283,20 +282,9 @@ class ReplayBuffer:
 
     def save(self, path: str | Path) -> Path:
         """Writes the buffer to ``path`` (an .npz) atomically; returns the path."""
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
         arrays = {name: array[: self._size] for name, array in self._columns().items()}
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, meta=np.array(json.dumps(self._meta())), **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp_name, path)
-        except BaseException:
-            Path(tmp_name).unlink(missing_ok=True)
-            raise
-        return path
+        meta = np.array(json.dumps(self._meta()))
+        return atomic_write(path, lambda f: np.savez(f, meta=meta, **arrays))
 
     @classmethod
     def load(cls, path: str | Path, *, observation_shape: tuple[int, ...] | None = None,
