@@ -1,0 +1,245 @@
+"""The `zeroplay` command line: a tiny subprocess smoke run of every verb, and user mistakes as
+one line on stderr with exit code 2 (DESIGN.md "Errors")."""
+
+import json
+import os
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import games
+
+from selfplay.cli import main
+from selfplay.config import load_config
+from selfplay.play import play_interactive
+from selfplay.train import train
+
+SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
+_SCRIPT = Path(sys.executable).with_name("zeroplay")
+ZEROPLAY = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "selfplay.cli"]
+TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4",
+        "learner.min_buffer_positions=30", "learner.batch_size=16", "run.arena_games=0",
+        "network.blocks=1", "network.channels=8", "network.hidden=16"]
+ANALYSIS_KEYS = {"actions", "to_play", "legal", "visits", "policy", "value", "best_action"}
+
+
+def zeroplay(*args, stdin: str = "", timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([*ZEROPLAY, *map(str, args)], input=stdin, capture_output=True,
+                          text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def checkpoints(tmp_path_factory):
+    """Tiny trained checkpoints: {"tictactoe": path, "connect4": path, "dir": a folder}."""
+    root = tmp_path_factory.mktemp("cli")
+    found = {"dir": root}
+    for game in ("tictactoe", "connect4"):
+        summary = train(game, load_config(game, None, TINY), root / game, steps=2,
+                        progress=False)
+        found[game] = Path(summary.checkpoint)
+    return found
+
+
+def _check_analysis(result: dict, moves: list[int], num_actions: int = 9):
+    assert set(result) == ANALYSIS_KEYS
+    assert result["actions"] == moves
+    assert result["to_play"] == len(moves) % 2
+    assert result["legal"] == [a for a in range(num_actions) if a not in moves]
+    assert len(result["visits"]) == len(result["policy"]) == num_actions
+    assert all(result["visits"][a] == 0 for a in moves)  # no visits to illegal moves
+    assert sum(result["visits"]) > 0
+    assert sum(result["policy"]) == pytest.approx(1.0, abs=1e-3)
+    assert -1.0 <= result["value"] <= 1.0
+    assert result["best_action"] in result["legal"]
+
+
+def test_games_lists_the_native_games():
+    done = zeroplay("games")
+    assert done.returncode == 0, done.stderr
+    rows = {line.split()[0]: line.split()[1:3] for line in done.stdout.splitlines()[1:]}
+    assert rows["tictactoe"] == ["9", "2"]
+    assert rows["connect4"] == ["7", "2"]
+
+
+def test_analyze_prints_one_object_per_line_in_order():
+    lines = ["0 4", "", "0 x", "0 0", "0 3 1 4 2", "4,0", "9", "8 7 6"]
+    done = zeroplay("analyze", "tictactoe", "--sims", 8, stdin="\n".join(lines) + "\n")
+    assert done.returncode == 2  # some lines were bad: exit 2, after every line is answered
+    assert done.stderr == ""
+    results = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(results) == len(lines)
+    _check_analysis(results[0], [0, 4])
+    _check_analysis(results[1], [])
+    assert results[2] == {"error": "line 3: move 2 ('x'): expected an integer action id"}
+    assert set(results[3]) == {"error"} and results[3]["error"].startswith("line 4: move 2 (0)")
+    assert "illegal" in results[3]["error"]
+    assert results[4]["error"].startswith("line 5: ") and "over" in results[4]["error"]
+    _check_analysis(results[5], [4, 0])
+    assert results[6]["error"].startswith("line 7: move 1 (9)")
+    _check_analysis(results[7], [8, 7, 6])
+
+
+def test_analyze_positions_file_with_a_checkpoint_and_rollout_mix(checkpoints, tmp_path):
+    positions = tmp_path / "positions.txt"
+    positions.write_text("4\n0 1 3\n")
+    done = zeroplay("analyze", "tictactoe", "--positions", positions, "--checkpoint",
+                    checkpoints["tictactoe"], "--mix", 0.5, "--sims", 8)
+    assert done.returncode == 0, done.stderr
+    results = [json.loads(line) for line in done.stdout.splitlines()]
+    assert len(results) == 2
+    _check_analysis(results[0], [4])
+    _check_analysis(results[1], [0, 1, 3])
+
+
+def test_arena_json_adds_up():
+    done = zeroplay("arena", "random", "mcts:20", "--game", "tictactoe", "--games", 4, "--json")
+    assert done.returncode == 0, done.stderr
+    report = json.loads(done.stdout)
+    (pair,) = report["pairs"]
+    assert (pair["first"], pair["second"]) == ("random", "mcts:20")
+    assert pair["wins"] + pair["draws"] + pair["losses"] == 4
+    assert pair["score"] == pytest.approx((pair["wins"] + pair["draws"] / 2) / 4)
+    assert set(report["elo"]) == {"random", "mcts:20"}
+    assert report["elo"]["random"]["rating"] == 0.0  # the anchor
+    for row in report["elo"].values():
+        assert row["lower"] <= row["rating"] <= row["upper"]
+
+
+def test_play_reprompts_on_bad_moves_and_ends(checkpoints):
+    # a malformed move, a legal one, the same square again (illegal), a number out of range;
+    # then every square in turn, so that a legal one always comes
+    moves = ["abc", "4", "4", "99"] + [str(a) for a in range(9)] * 2
+    done = zeroplay("play", "tictactoe", "--checkpoint", checkpoints["tictactoe"], "--sims", 4,
+                    "--first", stdin="\n".join(moves) + "\n")
+    assert done.returncode == 0, done.stderr
+    out = done.stdout
+    assert "expected an action id, one of [0, 1, 2, 3, 4, 5, 6, 7, 8]; got 'abc'" in out
+    assert "4 is not legal here; legal actions are [" in out
+    assert "99 is not legal here" in out
+    assert "engine plays " in out
+    assert out.rstrip().splitlines()[-1] in ("you win", "you lose", "draw")
+    assert "bye" not in out  # the game ended, not the input
+
+
+@pytest.mark.parametrize("inputs", [[], ["quit"], ["q"], ["exit"]])
+def test_play_ends_on_quit_or_end_of_input(checkpoints, capsys, inputs):
+    queue = list(inputs)
+
+    def ask(prompt):
+        if not queue:
+            raise EOFError
+        return queue.pop(0)
+
+    code = play_interactive(games.make("tictactoe"), str(checkpoints["tictactoe"]),
+                            num_simulations=4, human_first=True, rng=np.random.default_rng(0),
+                            ask=ask)
+    assert code == 0
+    assert capsys.readouterr().out.rstrip().endswith("bye")
+
+
+def test_eval_on_a_tiny_connect4_checkpoint(checkpoints):
+    done = zeroplay("eval", "connect4", "--checkpoint", checkpoints["connect4"], "--benchmark",
+                    SAMPLE, "--sims", 4)
+    assert done.returncode == 0, done.stderr
+    (line,) = done.stdout.splitlines()
+    assert line.startswith(f"{SAMPLE}: ") and "/20 mistakes (" in line
+
+
+def test_eval_json(checkpoints, capsys):
+    assert main(["eval", "connect4", "--checkpoint", str(checkpoints["connect4"]),
+                 "--benchmark", str(SAMPLE), "--sims", "4", "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["file"] == str(SAMPLE) and row["positions"] == 20
+    assert 0 <= row["mistakes"] <= 20
+    assert row["mistake_rate"] == pytest.approx(row["mistakes"] / 20)
+
+
+# --- user mistakes: one line on stderr, exit 2 ------------------------------------------------
+
+@pytest.fixture(scope="module")
+def bad_files(checkpoints):
+    """Files a user may hand over by mistake."""
+    root = checkpoints["dir"]
+    corrupt = root / "corrupt.pt"
+    corrupt.write_bytes(os.urandom(4096))
+    truncated = root / "truncated.pt"
+    truncated.write_bytes(checkpoints["tictactoe"].read_bytes()[:3000])
+    bare = root / "bare.pt"
+    torch.save({"weight": torch.zeros(3)}, bare)  # a torch file, not a checkpoint
+    benchmark = root / "broken.jsonl"
+    benchmark.write_text(SAMPLE.read_text().splitlines()[0] + "\n{\"moves\": \"4\"}\n")
+    return {"corrupt": corrupt, "truncated": truncated, "bare": bare, "benchmark": benchmark,
+            "missing": root / "missing.pt", "sample": SAMPLE, **checkpoints}
+
+
+ERROR_CASES = {
+    # id: (argv with {placeholders}, what the line must say)
+    "analyze-unknown-game": ("analyze nogame", "unknown game 'nogame'"),
+    "train-unknown-game": ("train nogame --steps 1 --run-dir {dir}/nogame", "unknown game"),
+    "arena-unknown-game": ("arena random mcts:2 --game nogame", "unknown game"),
+    "play-unknown-game": ("play nogame --checkpoint {tictactoe}", "unknown game"),
+    "eval-other-game": ("eval tictactoe --checkpoint {tictactoe} --benchmark {sample}",
+                        "connect4 only"),
+    "play-corrupt": ("play tictactoe --checkpoint {corrupt}", "is not a torch file"),
+    "play-truncated": ("play tictactoe --checkpoint {truncated}", "truncated.pt"),
+    "analyze-corrupt": ("analyze tictactoe --checkpoint {corrupt}", "is not a torch file"),
+    "arena-corrupt": ("arena random {corrupt} --game tictactoe", "is not a torch file"),
+    "eval-corrupt": ("eval connect4 --checkpoint {corrupt} --benchmark {sample}",
+                     "is not a torch file"),
+    "play-other-game": ("play tictactoe --checkpoint {connect4}",
+                        "is for game 'connect4', not 'tictactoe'"),
+    "eval-other-game-checkpoint": ("eval connect4 --checkpoint {tictactoe} --benchmark "
+                                   "{sample}", "is for game 'tictactoe', not 'connect4'"),
+    "arena-other-game": ("arena random {connect4} --game tictactoe", "is for game 'connect4'"),
+    "play-bare-torch-file": ("play tictactoe --checkpoint {bare}", "not a zeroplay checkpoint"),
+    "analyze-bare-torch-file": ("analyze tictactoe --checkpoint {bare}",
+                                "not a zeroplay checkpoint"),
+    "play-missing": ("play tictactoe --checkpoint {missing}", "not found"),
+    "analyze-missing": ("analyze tictactoe --checkpoint {missing}", "not found"),
+    "arena-missing": ("arena random {missing} --game tictactoe", "no file"),
+    "eval-missing": ("eval connect4 --checkpoint {missing} --benchmark {sample}",
+                     "not found"),
+    "analyze-missing-positions": ("analyze tictactoe --positions {missing}",
+                                  "cannot read positions file"),
+    "eval-missing-benchmark": ("eval connect4 --checkpoint {connect4} --benchmark {missing}",
+                               "cannot read benchmark file"),
+    "eval-malformed-benchmark": ("eval connect4 --checkpoint {connect4} --benchmark {benchmark}",
+                                 "broken.jsonl line 2"),
+    "analyze-mix-without-checkpoint": ("analyze tictactoe --mix 0.5", "--mix needs --checkpoint"),
+    "arena-one-player": ("arena random --game tictactoe", "at least two players"),
+    "arena-same-player-twice": ("arena random random --game tictactoe", "distinct"),
+    "arena-minimax-connect4": ("arena minimax random --game connect4", "tictactoe only"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(ERROR_CASES))
+def test_user_mistakes_are_one_line_and_exit_2(bad_files, capfd, case):
+    template, expected = ERROR_CASES[case]
+    argv = [part.format(**bad_files) for part in template.split()]
+    capfd.readouterr()
+    with warnings.catch_warnings(record=True) as caught:  # a warning would be another line
+        warnings.simplefilter("always")
+        code = main(argv)
+    out, err = capfd.readouterr()
+    assert code == 2
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"zeroplay {argv[0]}: error: ")
+    assert expected in lines[0]
+    assert not [str(w.message) for w in caught]
+    assert out == ""
+
+
+@pytest.mark.parametrize("case", ["play-corrupt", "analyze-unknown-game"])
+def test_user_mistakes_through_the_console_script(bad_files, case):
+    template, expected = ERROR_CASES[case]
+    done = zeroplay(*[part.format(**bad_files) for part in template.split()])
+    assert done.returncode == 2
+    assert "Traceback" not in done.stderr
+    assert len(done.stderr.splitlines()) == 1, done.stderr
+    assert expected in done.stderr

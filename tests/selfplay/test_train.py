@@ -1,0 +1,287 @@
+"""The local training loop: a tiny tic-tac-toe run writes checkpoints that load and play; a run
+killed mid-way resumes from its last checkpoint with its buffer and optimiser; same seed, same
+weights; bad input is a one-line error that leaves the run's files as they were."""
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import games
+from selfplay.arena import RandomPlayer, parse_player, play_match
+from selfplay.checkpoint import list_checkpoints, load_checkpoint
+from selfplay.cli import main
+from selfplay.config import config_from_dict, load_config
+from selfplay.replay import ReplayBuffer
+from selfplay.train import BUFFER_FILE, train
+
+TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4",
+        "learner.min_buffer_positions=50", "learner.batch_size=16",
+        "learner.optimizer=adam", "run.checkpoint_every_steps=5", "run.arena_games=2",
+        "run.arena_simulations=4", "network.channels=8", "network.hidden=16", "run.log_every=1"]
+SETS = [arg for key in TINY for arg in ("--set", key)]
+SUMMARY = re.compile(r"trained tictactoe: (\d+) steps \(network v(\d+)\), (\d+) games, ")
+_SCRIPT = Path(sys.executable).with_name("zeroplay")
+ZEROPLAY = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "selfplay.cli"]
+
+
+def _tiny_config(*extra):
+    return load_config("tictactoe", None, [*TINY, *extra])
+
+
+def _snapshot(run_dir: Path) -> dict:
+    """{relative path: bytes} of every file in a run directory."""
+    return {str(p.relative_to(run_dir)): p.read_bytes() for p in sorted(run_dir.rglob("*"))
+            if p.is_file()}
+
+
+def _steps(run_dir) -> list[int]:
+    return [step for step, _ in list_checkpoints(run_dir)]
+
+
+def _states_equal(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+
+def _one_error_line(capfd, verb="train") -> str:
+    out, err = capfd.readouterr()
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith(f"zeroplay {verb}: error: ")
+    assert "Traceback" not in err
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A finished 6-step run (checkpoints at steps 0, 5 and 6)."""
+    run_dir = tmp_path_factory.mktemp("tiny") / "run"
+    config = _tiny_config()
+    summary = train("tictactoe", config, run_dir, steps=6, progress=False)
+    return run_dir, config, summary
+
+
+def test_tiny_run_writes_checkpoints_that_load_and_play(tiny_run):
+    run_dir, config, summary = tiny_run
+    assert summary.steps == 6 and summary.network_version == 6
+    assert summary.checkpoint == str(run_dir / "ckpt_000006.pt")
+    assert _steps(run_dir) == [0, 5, 6]
+    assert (run_dir / BUFFER_FILE).is_file()
+    assert not [p.name for p in run_dir.iterdir() if p.name.endswith(".tmp")]
+    metrics = (run_dir / "metrics.jsonl").read_text().splitlines()
+    assert len(metrics) >= 6  # log_every=1: a line per step (plus arena lines)
+
+    raw = torch.load(summary.checkpoint, weights_only=True)
+    assert raw["step"] == 6 and raw["game"] == "tictactoe"
+    checkpoint = load_checkpoint(summary.checkpoint, expected_game="tictactoe")
+    assert (checkpoint.step, checkpoint.network_version) == (6, 6)
+    assert config_from_dict(checkpoint.config) == config
+    assert checkpoint.optimizer_state is not None
+    assert ReplayBuffer.load(run_dir / BUFFER_FILE).total_added >= 50
+
+    game = games.make("tictactoe")
+    player = parse_player(f"{summary.checkpoint}:4", game, default_simulations=4)
+    rng = np.random.default_rng(0)
+    state = game.new_initial_state()
+    while not state.is_terminal():  # the checkpoint plays both sides, legally, to the end
+        action = int(player.choose([state], rng)[0])
+        assert state.legal_actions_mask()[action], (action, state.legal_actions())
+        state.apply_action(action)
+    assert sorted(state.returns()) in ([-1.0, 1.0], [0.0, 0.0])
+    result = play_match(game, player, RandomPlayer(), 2, rng)
+    assert result.games == 2
+
+
+def _adam_steps(optimizer_state: dict) -> set[int]:
+    return {int(s["step"]) for s in optimizer_state["state"].values()}
+
+
+def test_killed_run_resumes_from_its_checkpoint_with_buffer_and_optimizer(tmp_path):
+    run_dir = tmp_path / "run"
+    log_path = tmp_path / "first.log"
+    with open(log_path, "w") as log:
+        first = subprocess.Popen([*ZEROPLAY, "train", "tictactoe", "--run-dir", str(run_dir),
+                                  "--steps", "100000", "--no-progress", *SETS],
+                                 stdout=log, stderr=subprocess.STDOUT)
+        try:
+            deadline = time.monotonic() + 120
+            while not [s for s in _steps(run_dir) if s > 0]:
+                assert first.poll() is None, log_path.read_text()
+                assert time.monotonic() < deadline, "no checkpoint after step 0 within 120 s"
+                time.sleep(0.05)
+        finally:
+            os.kill(first.pid, signal.SIGKILL)
+            first.wait()
+    assert first.returncode == -signal.SIGKILL  # killed, not finished
+
+    step, last = list_checkpoints(run_dir)[-1]
+    assert step > 0 and step % 5 == 0
+    before = load_checkpoint(last)
+    assert _adam_steps(before.optimizer_state) == {step}
+    buffer_before = ReplayBuffer.load(run_dir / BUFFER_FILE)
+    assert buffer_before.total_added >= 50
+    steps_before = _steps(run_dir)
+    kept = {p.name: p.read_bytes() for _, p in list_checkpoints(run_dir)}
+    metrics_before = (run_dir / "metrics.jsonl").read_text()
+
+    resumed = subprocess.run([*ZEROPLAY, "train", "tictactoe", "--run-dir", str(run_dir),
+                              "--resume", "--steps", "3", "--no-progress"],
+                             capture_output=True, text=True, timeout=120)
+    assert resumed.returncode == 0, resumed.stderr
+    match = SUMMARY.search(resumed.stdout)
+    assert match, resumed.stdout
+    steps, version, games_played = map(int, match.groups())
+    assert (steps, version) == (step + 3, step + 3)  # continued, not restarted at 0
+
+    assert _steps(run_dir) == [*steps_before, step + 3]
+    for name, content in kept.items():  # the killed run's checkpoints are untouched
+        assert (run_dir / name).read_bytes() == content
+    after = load_checkpoint(run_dir / f"ckpt_{step + 3:06d}.pt", expected_game="tictactoe")
+    assert (after.step, after.network_version) == (step + 3, step + 3)
+    # Adam's per-parameter step counts went on from the checkpoint's: its state was loaded
+    assert _adam_steps(after.optimizer_state) == {step + 3}
+    # the buffer went on from the saved one: its games plus this run's
+    buffer_after = ReplayBuffer.load(run_dir / BUFFER_FILE)
+    assert buffer_after.games_added == buffer_before.games_added + games_played
+    assert buffer_after.total_added > buffer_before.total_added
+    assert (run_dir / "metrics.jsonl").read_text().startswith(metrics_before)  # appended
+
+
+def test_resumed_run_does_not_replay_the_first_runs_sampling(tmp_path, monkeypatch):
+    """train.py: "A resumed run must not replay the first run's random numbers." The replay
+    samples of a resumed run must come from a fresh stream, not the first run's again."""
+    seen = []
+    original = ReplayBuffer.sample
+
+    def recording_sample(self, batch_size, rng):
+        seen.append(rng.bit_generator.state["state"]["state"])
+        return original(self, batch_size, rng)
+
+    monkeypatch.setattr(ReplayBuffer, "sample", recording_sample)
+    config = _tiny_config("run.arena_games=0")
+    train("tictactoe", config, tmp_path, steps=5, progress=False)
+    first_run = seen[:]
+    seen.clear()
+    train("tictactoe", config, tmp_path, steps=2, resume=True, progress=False)
+    assert seen and seen[0] != first_run[0]
+
+
+def test_resume_without_a_checkpoint_is_a_one_line_error(tmp_path, capfd):
+    missing = tmp_path / "missing"
+    assert main(["train", "tictactoe", "--run-dir", str(missing), "--resume", "--steps", "1",
+                 "--no-progress"]) == 2
+    assert "no checkpoint in" in _one_error_line(capfd)
+    assert not missing.exists()
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["train", "tictactoe", "--run-dir", str(empty), "--resume", "--steps", "1",
+                 "--no-progress"]) == 2
+    assert "no checkpoint in" in _one_error_line(capfd)
+    assert list(empty.iterdir()) == []
+
+
+def test_same_seed_same_weights(tmp_path):
+    """Two runs, one in this process and one through the CLI, with the same seed and steps."""
+    here = tmp_path / "here"
+    train("tictactoe", _tiny_config(), here, steps=6, progress=False)
+    cli = tmp_path / "cli"
+    done = subprocess.run([*ZEROPLAY, "train", "tictactoe", "--run-dir", str(cli), "--steps", "6",
+                           "--no-progress", *SETS], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert _steps(here) == _steps(cli) == [0, 5, 6]
+    for (_, a), (_, b) in zip(list_checkpoints(here), list_checkpoints(cli)):
+        a, b = load_checkpoint(a), load_checkpoint(b)
+        assert _states_equal(a.model_state, b.model_state), a.path.name
+        assert a.optimizer_state["state"].keys() == b.optimizer_state["state"].keys()
+        for key, value in a.optimizer_state["state"].items():
+            assert _states_equal(value, b.optimizer_state["state"][key]), (a.path.name, key)
+    buffers = [ReplayBuffer.load(d / BUFFER_FILE) for d in (here, cli)]
+    assert buffers[0].total_added == buffers[1].total_added
+    np.testing.assert_array_equal(buffers[0].sample(64, np.random.default_rng(0)).policies,
+                                  buffers[1].sample(64, np.random.default_rng(0)).policies)
+
+
+def test_different_seeds_give_different_weights(tmp_path):
+    a = train("tictactoe", _tiny_config("run.arena_games=0"), tmp_path / "a", steps=1,
+              progress=False)
+    b = train("tictactoe", _tiny_config("run.arena_games=0", "run.seed=1"), tmp_path / "b",
+              steps=1, progress=False)
+    assert not _states_equal(load_checkpoint(a.checkpoint).model_state,
+                             load_checkpoint(b.checkpoint).model_state)
+
+
+def test_config_error_names_the_closest_key_and_writes_nothing(tmp_path, capfd):
+    run_dir = tmp_path / "run"
+    assert main(["train", "tictactoe", "--run-dir", str(run_dir), "--steps", "1", "--no-progress",
+                 "--set", "search.num_simulation=4"]) == 2
+    line = _one_error_line(capfd)
+    assert "'search.num_simulation'" in line and "did you mean 'search.num_simulations'" in line
+    assert not run_dir.exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--set", "search.num_simulation=4"], "did you mean 'search.num_simulations'"),
+    (["--set", "learner.batch_size=0"], "learner.batch_size must be >= 1"),
+    (["--set", "learner.min_buffer_positions=10000000"], "exceeds buffer.capacity_positions"),
+    (["--config", "other.json"], "continues with the run's own config"),
+])
+def test_bad_input_to_a_resume_leaves_the_run_as_it_was(tiny_run, tmp_path, capfd, args, message):
+    run_dir = tmp_path / "run"
+    shutil.copytree(tiny_run[0], run_dir)
+    before = _snapshot(run_dir)
+    assert main(["train", "tictactoe", "--run-dir", str(run_dir), "--resume", "--steps", "1",
+                 "--no-progress", *args]) == 2
+    assert message in _one_error_line(capfd)
+    assert _snapshot(run_dir) == before
+
+
+def test_resume_as_another_game_leaves_the_run_as_it_was(tiny_run, tmp_path, capfd):
+    run_dir = tmp_path / "run"
+    shutil.copytree(tiny_run[0], run_dir)
+    before = _snapshot(run_dir)
+    assert main(["train", "connect4", "--run-dir", str(run_dir), "--resume", "--steps", "1",
+                 "--no-progress"]) == 2
+    assert "is for game 'tictactoe', not 'connect4'" in _one_error_line(capfd)
+    assert _snapshot(run_dir) == before
+
+
+@pytest.mark.parametrize("change", ["network.channels=16", "network.blocks=2"])
+def test_resume_with_another_network_shape_is_a_one_line_error(tiny_run, tmp_path, capfd, change):
+    """The checkpoint's weights do not fit the network --set asks for: a user mistake."""
+    run_dir = tmp_path / "run"
+    shutil.copytree(tiny_run[0], run_dir)
+    before = _snapshot(run_dir)
+    assert main(["train", "tictactoe", "--run-dir", str(run_dir), "--resume", "--steps", "1",
+                 "--no-progress", "--set", change]) == 2
+    _one_error_line(capfd)
+    assert _snapshot(run_dir) == before
+
+
+def test_run_files_are_written_atomically_with_the_usual_permissions(tiny_run, tmp_path):
+    from selfplay._io import atomic_write
+
+    umask = os.umask(0o022)
+    os.umask(umask)
+    run_dir = tiny_run[0]
+    for path in [*(p for _, p in list_checkpoints(run_dir)), run_dir / BUFFER_FILE]:
+        assert path.stat().st_mode & 0o777 == 0o666 & ~umask, path.name  # as open() makes them
+
+    target = tmp_path / "sub" / "file.bin"
+    assert atomic_write(target, lambda f: f.write(b"old")) == target
+    with pytest.raises(RuntimeError, match="disk on fire"):
+        def failing(f):
+            f.write(b"half")
+            raise RuntimeError("disk on fire")
+        atomic_write(target, failing)
+    assert target.read_bytes() == b"old"  # the old file stays whole
+    assert [p.name for p in target.parent.iterdir()] == ["file.bin"]  # no temporary left
+    atomic_write(target, lambda f: f.write(b"new"))
+    assert target.read_bytes() == b"new"
