@@ -93,7 +93,8 @@ def search(
       rng: the only source of randomness (noise, Gumbel draws, temperature sampling).
       tree: a tree kept from the previous move (``engine.tree.keep_subtree``); rows left empty
         have their roots evaluated. None starts afresh.
-      node_capacity: nodes per row when a new tree is made (default ``num_simulations + 1``).
+      node_capacity: nodes per row when a new tree is made (default: the model's
+        ``node_capacity`` if it has one, else ``num_simulations + 1``).
       gumbel: Gumbel root selection with sequential halving instead of PUCT; the policy target is
         then the completed-Q improved policy and selection inside the tree is Gumbel MuZero's
         deterministic rule. Dirichlet noise is not used (the Gumbel draws explore).
@@ -116,7 +117,8 @@ def search(
         raise ValueError(f"num_simulations must be >= 1, got {num_simulations}")
     batch, num_actions = model.batch_size, model.num_actions
     if tree is None:
-        tree = Tree.empty(batch, node_capacity or num_simulations + 1, num_actions)
+        capacity = node_capacity or getattr(model, "node_capacity", num_simulations + 1)
+        tree = Tree.empty(batch, capacity, num_actions)
     elif gumbel and np.any(tree.num_nodes > 0):
         raise ValueError("Gumbel search starts from fresh roots; pass tree=None (sequential "
                          "halving assumes unvisited root edges)")

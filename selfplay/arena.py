@@ -144,7 +144,7 @@ def parse_player(spec: str, game, *, default_simulations: int) -> Player:
         from games.minimax import MinimaxPlayer
 
         return MinimaxPlayer()
-    if spec.startswith("mcts"):
+    if spec == "mcts" or spec.startswith("mcts:"):
         _, _, sims = spec.partition(":")
         return SearchPlayer(game, RolloutEvaluator(game.num_actions),
                             _simulations(spec, sims or str(default_simulations)), name=spec)

@@ -26,7 +26,7 @@ class LabelledPosition:
     def mistake(self, action: int) -> bool:
         signs = [np.sign(s) for s in self.move_scores if s is not None]
         chosen = self.move_scores[action]
-        return chosen is None or np.sign(chosen) < max(signs)
+        return chosen is None or bool(np.sign(chosen) < max(signs))
 
 
 def read_benchmark(path: str | Path) -> list[LabelledPosition]:
@@ -44,10 +44,15 @@ def read_benchmark(path: str | Path) -> list[LabelledPosition]:
             record = json.loads(line)
             moves = str(record["moves"])
             actions = [int(c) - 1 for c in moves]
+            if any(not 0 <= a < 7 for a in actions):
+                raise ValueError(f"moves must be columns 1..7, got {moves!r}")
             scores = record["move_scores"]
-            if len(scores) != 7 or any(s is not None and not isinstance(s, int) for s in scores):
+            if len(scores) != 7 or any(s is not None and (isinstance(s, bool) or not isinstance(s, int))
+                                       for s in scores):
                 raise ValueError("move_scores must be 7 integers or nulls")
-        except (ValueError, KeyError, TypeError) as error:
+        except KeyError as error:
+            raise ValueError(f"{path.name} line {number}: missing key {error}") from None
+        except (ValueError, TypeError) as error:
             raise ValueError(f"{path.name} line {number}: expected {{\"moves\": \"3246\", "
                              f"\"move_scores\": [7 ints or null]}} ({error})") from None
         positions.append(LabelledPosition(actions, list(scores)))

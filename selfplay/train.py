@@ -138,6 +138,9 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
         if last is None:
             raise ValueError(f"--resume: no checkpoint in {str(run_dir)!r}")
         checkpoint = load_checkpoint(last, expected_game=game.name)
+        if checkpoint.network_spec != network_spec(net):
+            raise ValueError(f"--resume keeps the run's network ({checkpoint.network_spec['kwargs']}); "
+                             f"the config asks for {network_spec(net)['kwargs']}")
         net.load_state_dict(checkpoint.model_state)
         if checkpoint.optimizer_state is not None:
             learner.load_optimizer_state(checkpoint.optimizer_state)
@@ -148,7 +151,8 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
             buffer = ReplayBuffer.load(buffer_path)
         extra = checkpoint.extra or {}
         results = [PairResult(**r) for r in extra.get("arena_results", [])]
-        history = [(s, Path(p)) for s, p in extra.get("checkpoints", []) if Path(p).exists()]
+        history = [(s, run_dir / name) for s, name in extra.get("checkpoints", [])
+                   if (run_dir / name).exists()]
         # A resumed run must not replay the first run's random numbers.
         learner.rng = np.random.default_rng([seed, 1, learner.step])
 
@@ -186,7 +190,7 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
             step=learner.step, network_version=learner.version, network_spec=network_spec(net),
             extra={"elapsed_seconds": elapsed_before + time.perf_counter() - start,
                    "arena_results": [r.__dict__ for r in results],
-                   "checkpoints": [[s, str(p)] for s, p in history]})
+                   "checkpoints": [[s, p.name] for s, p in history]})  # names in run_dir
         return path
 
     def arena(new_path: Path) -> float | None:
@@ -253,7 +257,7 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
                     break
                 if minutes is not None and time.perf_counter() - start >= minutes * 60:
                     break
-                sample = buffer.sample(config.learner.batch_size, learner_rng)
+                sample = buffer.sample(config.learner.batch_size, learner.rng)
                 last_metrics = learner.train_step(_to_batch(sample),
                                                   augment_symmetries=config.selfplay.augment_symmetries)
                 owed_samples -= config.learner.batch_size
