@@ -3,6 +3,7 @@ with versioned weights for the actors."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from dataclasses import dataclass
@@ -12,6 +13,7 @@ import torch
 import torch.nn.functional as F
 
 from engine import ILLEGAL_LOGIT
+from networks.evaluator import cpu_has_fast_bf16
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,12 @@ class Learner:
         else:
             self.optimizer = torch.optim.Adam(net.parameters(), lr=config.lr,
                                               weight_decay=config.weight_decay)
+        conv = len(getattr(net, "observation_shape", ())) == 3
+        mode = getattr(config, "mixed_precision", "off")
+        self.bf16 = mode == "bf16" or (mode == "auto" and conv and cpu_has_fast_bf16())
+        self.channels_last = self.bf16 and conv  # what makes bf16 convolutions fast on CPU
+        if self.channels_last:
+            net.to(memory_format=torch.channels_last)
         self.step = 0
         self.version = 0
         self.samples_seen = 0
@@ -79,10 +87,14 @@ class Learner:
             group["lr"] = learning_rate(self.config, self.step)
         self.net.train()
         obs = torch.from_numpy(np.ascontiguousarray(batch.observations, np.float32))
+        if self.channels_last:
+            obs = obs.contiguous(memory_format=torch.channels_last)
         legal = torch.from_numpy(np.ascontiguousarray(batch.legal_masks, bool))
         target_policy = torch.from_numpy(np.ascontiguousarray(batch.policies, np.float32))
         target_value = torch.from_numpy(np.ascontiguousarray(batch.values, np.float32))
-        logits, value = self.net(obs)
+        with self._autocast():
+            logits, value = self.net(obs)
+        logits, value = logits.float(), value.float()
         log_policy = F.log_softmax(logits.masked_fill(~legal, ILLEGAL_LOGIT), dim=-1)
         policy_loss = -(target_policy * log_policy).sum(-1).mean()
         value_loss = F.mse_loss(value, target_value)
@@ -107,6 +119,11 @@ class Learner:
             "value_error": float((value.detach() - target_value).abs().mean()),
             "lr": self.optimizer.param_groups[0]["lr"],
         }
+
+    def _autocast(self):
+        if not self.bf16:
+            return contextlib.nullcontext()
+        return torch.autocast("cpu", dtype=torch.bfloat16)
 
     @property
     def samples_per_second(self) -> float:
