@@ -124,23 +124,24 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
     torch.set_num_threads(1)  # small nets: one intra-op thread is fastest (DESIGN.md)
 
     net = build_network(game, config.network, seed=seed)
-    learner_rng = np.random.default_rng([seed, 1])
     learner = Learner(net, config.learner,
                       symmetries=game.symmetries if config.selfplay.augment_symmetries else (),
-                      rng=learner_rng)
+                      rng=np.random.default_rng([seed, 1]))
     buffer = ReplayBuffer(config.buffer.capacity_positions, game.observation_shape,
                           game.num_actions, prioritized=config.buffer.prioritized,
                           priority_exponent=config.buffer.priority_exponent)
     history: list[tuple[int, Path]] = []  # (step, path) of this run's checkpoints
     results: list[PairResult] = []
+    elapsed_before = 0.0  # wall time of the earlier runs this one resumes
     if resume:
         last = latest_checkpoint(run_dir)
         if last is None:
             raise ValueError(f"--resume: no checkpoint in {str(run_dir)!r}")
         checkpoint = load_checkpoint(last, expected_game=game.name)
         if checkpoint.network_spec != network_spec(net):
-            raise ValueError(f"--resume keeps the run's network ({checkpoint.network_spec['kwargs']}); "
-                             f"the config asks for {network_spec(net)['kwargs']}")
+            raise ValueError(f"--resume keeps the run's network "
+                             f"({checkpoint.network_spec['kwargs']}); the config asks for "
+                             f"{network_spec(net)['kwargs']}")
         net.load_state_dict(checkpoint.model_state)
         if checkpoint.optimizer_state is not None:
             learner.load_optimizer_state(checkpoint.optimizer_state)
@@ -153,12 +154,10 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
         results = [PairResult(**r) for r in extra.get("arena_results", [])]
         history = [(s, run_dir / name) for s, name in extra.get("checkpoints", [])
                    if (run_dir / name).exists()]
+        elapsed_before = float(extra.get("elapsed_seconds", 0.0))
         # A resumed run must not replay the first run's random numbers.
         learner.rng = np.random.default_rng([seed, 1, learner.step])
 
-    elapsed_before = 0.0  # wall time of the earlier runs this one resumes
-    if resume:
-        elapsed_before = float((checkpoint.extra or {}).get("elapsed_seconds", 0.0))
     if config.run.processes == 2:
         source = ProcessSelfPlay(game_name, game_options, net, network_spec(net), config,
                                  seed=[seed, 2, learner.step])
