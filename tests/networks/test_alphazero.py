@@ -4,6 +4,7 @@ import json
 import pytest
 import torch
 
+from tests.networks.helpers import make_net, observations
 from networks import AlphaZeroNet, build_alphazero_net
 
 torch.set_num_threads(1)
@@ -13,13 +14,11 @@ FLAT = dict(observation_shape=(5,), num_actions=3, blocks=2, channels=16, hidden
 
 
 def make(kwargs, seed=0, **overrides):
-    torch.manual_seed(seed)
-    return AlphaZeroNet(**{**kwargs, **overrides}).eval()
+    return make_net(AlphaZeroNet, kwargs, seed, **overrides)
 
 
 def obs_for(kwargs, batch=4, seed=1):
-    gen = torch.Generator().manual_seed(seed)
-    return torch.rand(batch, *kwargs["observation_shape"], generator=gen)
+    return observations(kwargs, batch, seed)
 
 
 @pytest.mark.parametrize("kwargs", [BOARD, FLAT], ids=["conv", "mlp"])

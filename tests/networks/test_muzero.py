@@ -4,6 +4,7 @@ import math
 import pytest
 import torch
 
+from tests.networks.helpers import make_net, observations
 from networks import (MuZeroNet, inverse_value_transform, min_max_scale, scalar_to_support,
                       support_to_scalar, value_transform)
 from networks.muzero import encode_actions
@@ -109,13 +110,11 @@ def test_min_max_scale_maps_each_row_onto_unit_interval():
 # --- the model -----------------------------------------------------------------------------
 
 def make(kwargs, seed=0, **overrides):
-    torch.manual_seed(seed)
-    return MuZeroNet(**{**kwargs, **overrides}).eval()
+    return make_net(MuZeroNet, kwargs, seed, **overrides)
 
 
 def obs_for(kwargs, batch=3, seed=1):
-    gen = torch.Generator().manual_seed(seed)
-    return torch.rand(batch, *kwargs["observation_shape"], generator=gen)
+    return observations(kwargs, batch, seed)
 
 
 @pytest.mark.parametrize("kwargs, hidden_shape", [(BOARD, (8, 6, 7)), (FLAT, (16,))],
