@@ -24,6 +24,7 @@ class TrainingBatch:
     legal_masks: np.ndarray  # [N, A] bool
     policies: np.ndarray  # [N, A] float32, search policy targets
     values: np.ndarray  # [N] float32, outcome z for the player to move
+    weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
 
 
 def augment(batch: TrainingBatch, symmetries, rng: np.random.Generator) -> TrainingBatch:
@@ -39,7 +40,7 @@ def augment(batch: TrainingBatch, symmetries, rng: np.random.Generator) -> Train
             obs[idx] = symmetry.transform_observation(batch.observations[idx])
             legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
             policy[idx] = symmetry.transform_policy(batch.policies[idx])
-    return TrainingBatch(obs, legal, policy, batch.values)
+    return TrainingBatch(obs, legal, policy, batch.values, batch.weights)
 
 
 def learning_rate(config, step: int) -> float:
@@ -96,8 +97,10 @@ class Learner:
             logits, value = self.net(obs)
         logits, value = logits.float(), value.float()
         log_policy = F.log_softmax(logits.masked_fill(~legal, ILLEGAL_LOGIT), dim=-1)
-        policy_loss = -(target_policy * log_policy).sum(-1).mean()
-        value_loss = F.mse_loss(value, target_value)
+        weights = (torch.ones_like(target_value) if batch.weights is None
+                   else torch.from_numpy(np.asarray(batch.weights, np.float32)))
+        policy_loss = (-(target_policy * log_policy).sum(-1) * weights).mean()
+        value_loss = ((value - target_value) ** 2 * weights).mean()
         loss = policy_loss + value_loss
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
@@ -109,6 +112,8 @@ class Learner:
             probs = log_policy.exp()
             entropy = -(probs * log_policy.clamp_min(-30)).sum(-1).mean()
             target_entropy = -(target_policy * torch.log(target_policy.clamp_min(1e-12))).sum(-1).mean()
+        # |v - z| per sample: the new priorities under prioritised replay (MuZero)
+        self.last_value_errors = (value.detach() - target_value).abs().numpy()
         self.train_seconds += time.perf_counter() - start
         return {
             "loss": float(loss.detach()),

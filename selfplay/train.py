@@ -99,9 +99,14 @@ class _Logger:
         self.metrics.close()
 
 
-def _to_batch(sample) -> TrainingBatch:
+def _to_batch(sample, buffer_size: int, prioritized: bool) -> TrainingBatch:
+    weights = None
+    if prioritized:
+        # Importance weights 1 / (N P(i)), normalised by the largest (beta = 1: full correction).
+        weights = 1.0 / (buffer_size * sample.probabilities)
+        weights = (weights / weights.max()).astype(np.float32)
     return TrainingBatch(observations=sample.observations, legal_masks=sample.legal_masks,
-                         policies=sample.policies, values=sample.values)
+                         policies=sample.policies, values=sample.values, weights=weights)
 
 
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
@@ -257,8 +262,11 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
                 if minutes is not None and time.perf_counter() - start >= minutes * 60:
                     break
                 sample = buffer.sample(config.learner.batch_size, learner.rng)
-                last_metrics = learner.train_step(_to_batch(sample),
+                prioritized = config.buffer.prioritized
+                last_metrics = learner.train_step(_to_batch(sample, len(buffer), prioritized),
                                                   augment_symmetries=config.selfplay.augment_symmetries)
+                if prioritized:
+                    buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)
                 owed_samples -= config.learner.batch_size
                 learner_samples += config.learner.batch_size
                 trained = True

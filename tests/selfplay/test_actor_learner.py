@@ -132,3 +132,36 @@ def test_learning_rate_schedules():
     cosine = dataclasses.replace(step, lr_schedule="cosine")
     assert learning_rate(cosine, 0) == 1.0 and learning_rate(cosine, 10) == pytest.approx(0.0)
     assert learning_rate(cosine, 5) == pytest.approx(0.5)
+
+
+def test_importance_weights_scale_the_loss():
+    game, config, net = _setup()
+    state = game.new_initial_state()
+    obs = np.stack([state.observation(0)] * 2)
+    legal = np.stack([state.legal_actions_mask()] * 2)
+    policy = np.full((2, 9), 1 / 9, np.float32)
+    values = np.array([1.0, -1.0], np.float32)
+    learner = Learner(net, dataclasses.replace(config.learner, lr=1e-9), rng=np.random.default_rng(0))
+    plain = learner.train_step(TrainingBatch(obs, legal, policy, values), augment_symmetries=False)
+    errors = learner.last_value_errors.copy()
+    weighted = learner.train_step(TrainingBatch(obs, legal, policy, values,
+                                                np.array([1.0, 0.0], np.float32)),
+                                  augment_symmetries=False)
+    # value loss with weights (1, 0) keeps only the first sample's squared error, halved
+    assert weighted["value_loss"] == pytest.approx(errors[0] ** 2 / 2, rel=1e-2)
+    assert plain["value_loss"] == pytest.approx((errors ** 2).mean(), rel=1e-2)
+
+
+def test_prioritised_training_run_updates_priorities(tmp_path):
+    from selfplay.train import train
+
+    config = load_config("tictactoe", None, [
+        "selfplay.num_parallel_games=4", "search.num_simulations=4", "buffer.prioritized=true",
+        "learner.min_buffer_positions=40", "learner.batch_size=16", "run.arena_games=0",
+        "run.checkpoint_every_steps=100"])
+    train("tictactoe", config, tmp_path, steps=5, progress=False)
+    from selfplay.replay import ReplayBuffer
+
+    buffer = ReplayBuffer.load(tmp_path / "buffer.npz")
+    batch = buffer.sample(256, np.random.default_rng(0))
+    assert len(set(np.round(batch.probabilities, 12))) > 1  # priorities are no longer uniform
