@@ -1,6 +1,6 @@
 """Inference throughput of the AlphaZero nets through NetworkEvaluator.predict, one thread.
 
-Run from the repository root: ``python -m bench.networks [--repeats 5] [--no-compile]``.
+Usage: ``python bench/networks.py [--repeats 5] [--no-compile]``.
 
 For each net (connect4 [2, 6, 7] / 7 actions at 5x64, 4x64, 2x32; tictactoe [2, 3, 3] / 9 at
 2x32; a flat [4] / 2 MLP at 2x64) and batch size (1, 16, 64, 256 by default) it times the
@@ -18,12 +18,16 @@ import argparse
 import copy
 import json
 import statistics
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
 
-from networks import AlphaZeroNet, NetworkEvaluator
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from networks import AlphaZeroNet, NetworkEvaluator  # noqa: E402
 
 NETS = (
     # name, observation shape, actions, constructor kwargs
