@@ -138,6 +138,11 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
     history: list[tuple[int, Path]] = []  # (step, path) of this run's checkpoints
     results: list[PairResult] = []
     elapsed_before = 0.0  # wall time of the earlier runs this one resumes
+    existing = latest_checkpoint(run_dir)
+    if existing is not None and not resume:
+        # A fresh run would overwrite this run's checkpoints and buffer.
+        raise ValueError(f"{str(run_dir)!r} already holds a run (last checkpoint "
+                         f"{existing.name}); pass --resume to continue it, or another --run-dir")
     if resume:
         last = latest_checkpoint(run_dir)
         if last is None:

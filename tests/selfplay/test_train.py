@@ -285,3 +285,15 @@ def test_run_files_are_written_atomically_with_the_usual_permissions(tiny_run, t
     assert [p.name for p in target.parent.iterdir()] == ["file.bin"]  # no temporary left
     atomic_write(target, lambda f: f.write(b"new"))
     assert target.read_bytes() == b"new"
+
+
+def test_a_fresh_run_into_an_existing_run_dir_is_refused_and_touches_nothing(tmp_path, capfd):
+    run_dir = tmp_path / "run"
+    train("tictactoe", _tiny_config(), run_dir, steps=2, progress=False)
+    before = _snapshot(run_dir)
+    code = main(["train", "tictactoe", "--run-dir", str(run_dir), "--steps", "2", "--no-progress",
+                 *[a for kv in TINY for a in ("--set", kv)]])
+    assert code == 2
+    line = _one_error_line(capfd)
+    assert "already holds a run" in line and "--resume" in line
+    assert _snapshot(run_dir) == before
