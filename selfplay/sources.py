@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import multiprocessing as mp
 import queue
+import signal
 import time
 
 import numpy as np
@@ -50,6 +51,8 @@ def _actor_process(game_name, game_options, config, network_spec, weights, seed,
     import games
     from selfplay.model_io import network_from_spec
 
+    # Ctrl-C reaches the whole process group: the learner shuts this process down itself.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     torch.set_num_threads(1)
     game = games.make(game_name, **game_options)
     net = network_from_spec(network_spec)
