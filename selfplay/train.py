@@ -16,12 +16,12 @@ import numpy as np
 import torch
 
 import games
-from networks import NetworkEvaluator
+from selfplay.agents import load_network_evaluator
 from selfplay.arena import PairResult, SearchPlayer, play_match, ratings
 from selfplay.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
 from selfplay.config import TrainConfig, config_to_dict
 from selfplay.learner import Learner, TrainingBatch
-from selfplay.model_io import build_network, network_from_checkpoint, network_spec
+from selfplay.model_io import build_network, network_spec
 from selfplay.replay import ReplayBuffer
 from selfplay.sources import LocalSelfPlay, ProcessSelfPlay
 
@@ -314,5 +314,5 @@ def _done(step_count: int, elapsed: float, steps: int | None) -> float:
 
 
 def _checkpoint_player(game, path: Path, simulations: int) -> SearchPlayer:
-    net = network_from_checkpoint(load_checkpoint(path, expected_game=game.name))
-    return SearchPlayer(game, NetworkEvaluator(net), simulations, name=path.name)
+    return SearchPlayer(game, load_network_evaluator(str(path), game), simulations,
+                        name=path.name)
