@@ -18,6 +18,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -62,9 +63,11 @@ def main():
     parser.add_argument("--skip-train", action="store_true", help="rate an existing --run-dir")
     args = parser.parse_args()
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-ttt-"))
+    torch.set_num_threads(1)  # what the CLI sets for `zeroplay train`
     if not args.skip_train:
-        summary = train("tictactoe", load_config("tictactoe"), run_dir, minutes=args.minutes,
-                        progress=False)
+        # Every checkpoint is rated, so the run keeps them all (retention off).
+        config = load_config("tictactoe", None, ["run.keep_checkpoints=0"])
+        summary = train("tictactoe", config, run_dir, minutes=args.minutes, progress=False)
         print(summary.line())
     game = games.make("tictactoe")
     oracle = Minimax()

@@ -4,6 +4,7 @@ alternated, many games in lockstep, and the results are fitted to Elo ratings.""
 from __future__ import annotations
 
 import itertools
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -85,11 +86,18 @@ def random_openings(game, count: int, plies: int, rng: np.random.Generator) -> l
     return openings
 
 
+class ArenaTimeout(TimeoutError):
+    """A match passed its deadline before its games ended (a training run's time budget)."""
+
+
 def play_match(game, first: Player, second: Player, num_games: int, rng: np.random.Generator,
-               *, opening_plies: int = 0) -> PairResult:
+               *, opening_plies: int = 0, deadline: float | None = None) -> PairResult:
     """``num_games`` games, colours alternated: game 2i has ``first`` moving first, game 2i+1
     the same opening with colours swapped (so deterministic players still play distinct,
-    balanced games when ``opening_plies`` > 0)."""
+    balanced games when ``opening_plies`` > 0).
+
+    ``deadline`` (a ``time.monotonic()`` value) abandons the match with :class:`ArenaTimeout`
+    once passed: a half-played match has no result worth fitting."""
     openings = random_openings(game, (num_games + 1) // 2, opening_plies, rng)
     states = [openings[i // 2].clone() for i in range(num_games)]
     # seat[i][p]: the player object in seat p of game i
@@ -101,6 +109,9 @@ def play_match(game, first: Player, second: Player, num_games: int, rng: np.rand
         if not live:
             break
         for which in (0, 1):
+            if deadline is not None and time.monotonic() > deadline:
+                raise ArenaTimeout(f"{first.name} vs {second.name}: deadline passed with "
+                                   f"{len(live)} of {num_games} games unfinished")
             idx = [i for i in live if not states[i].is_terminal()
                    and (states[i].current_player() == first_seat[i]) == (which == 0)]
             if idx:

@@ -35,6 +35,7 @@ __all__ = [
     "checkpoint_path",
     "list_checkpoints",
     "latest_checkpoint",
+    "prune_checkpoints",
 ]
 
 FORMAT_KEY = "zeroplay_checkpoint"
@@ -218,3 +219,26 @@ def latest_checkpoint(run_dir: str | Path) -> Path | None:
     """The checkpoint in ``run_dir`` with the highest step, or None if there is none."""
     found = list_checkpoints(run_dir)
     return found[-1][1] if found else None
+
+
+def prune_checkpoints(run_dir: str | Path, *, keep_last: int, keep_every: int,
+                      keep_steps: tuple[int, ...] = ()) -> list[Path]:
+    """Deletes the checkpoints of ``run_dir`` that no rule keeps; returns the deleted paths.
+
+    Kept: the newest ``keep_last`` (0 keeps all), every step that is a multiple of
+    ``keep_every`` (0: none), and the steps in ``keep_steps`` (e.g. the arena's anchor). The
+    newest checkpoint is always kept, so ``--resume`` always has one to start from.
+    """
+    if keep_last < 0 or keep_every < 0:
+        raise ValueError(f"keep_last and keep_every must be >= 0, got {keep_last} and {keep_every}")
+    found = list_checkpoints(run_dir)
+    if keep_last == 0 or not found:
+        return []
+    newest = {step for step, _ in found[-max(keep_last, 1):]}
+    deleted = []
+    for step, path in found:
+        if step in newest or step in keep_steps or (keep_every and step % keep_every == 0):
+            continue
+        path.unlink(missing_ok=True)
+        deleted.append(path)
+    return deleted

@@ -11,6 +11,21 @@ import sys
 import numpy as np
 
 EXIT_USAGE = 2
+DEFAULT_THREADS = 1  # intra-op threads: one is fastest for the small nets zeroplay ships (DESIGN.md)
+
+
+def configure_threads(threads: int) -> None:
+    """The one place that sets torch's intra-op thread count, for every verb.
+
+    Small nets spend each operator waiting for threads the OS has not scheduled when another
+    process keeps a core busy, so the default is one thread. The environment variables reach
+    torch when it is imported later (light verbs never import it) and child processes; an
+    already imported torch is set directly.
+    """
+    for variable in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ[variable] = str(threads)
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
 
 
 def _cmd_games(args) -> int:
@@ -138,11 +153,18 @@ def _cmd_eval(args) -> int:
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="zeroplay", description=__doc__.splitlines()[0])
     verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+    common = argparse.ArgumentParser(add_help=False)  # options every verb takes
+    common.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS, metavar="N",
+                        help=f"torch intra-op threads (default {DEFAULT_THREADS}: fastest for "
+                             f"small nets, and unharmed by a busy second core)")
 
-    p = verbs.add_parser("games", help="list the games with their numbers of actions and players")
+    def verb(*names, **kwargs) -> argparse.ArgumentParser:
+        return verbs.add_parser(*names, parents=[common], **kwargs)
+
+    p = verb("games", help="list the games with their numbers of actions and players")
     p.set_defaults(run=_cmd_games)
 
-    p = verbs.add_parser("analyze", aliases=["analyse"],
+    p = verb("analyze", aliases=["analyse"],
                          help="search positions (one move list per line) and print JSON")
     p.add_argument("game")
     source = p.add_mutually_exclusive_group()
@@ -156,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--positions", metavar="FILE", help="positions file (default: standard input)")
     p.set_defaults(run=_cmd_analyze)
 
-    p = verbs.add_parser("train", help="learn a game by self-play (AlphaZero, known rules)")
+    p = verb("train", help="learn a game by self-play (AlphaZero, known rules)")
     p.add_argument("game")
     p.add_argument("--config", metavar="FILE", help="JSON or TOML config file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -170,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(run=_cmd_train)
 
-    p = verbs.add_parser("arena", help="play players against each other and fit Elo ratings")
+    p = verb("arena", help="play players against each other and fit Elo ratings")
     p.add_argument("players", nargs="+", metavar="SPEC",
                    help="random | minimax | mcts:SIMS | CHECKPOINT[:SIMS]")
     p.add_argument("--game", required=True)
@@ -183,7 +205,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="one JSON object for programs")
     p.set_defaults(run=_cmd_arena)
 
-    p = verbs.add_parser("play", help="play against a checkpoint in the terminal")
+    p = verb("play", help="play against a checkpoint in the terminal")
     p.add_argument("game")
     p.add_argument("--checkpoint", required=True, metavar="PATH")
     p.add_argument("--sims", type=_positive_int, default=200)
@@ -191,7 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(run=_cmd_play)
 
-    p = verbs.add_parser("eval", help="mistake rates on solver-labelled positions (connect4)")
+    p = verb("eval", help="mistake rates on solver-labelled positions (connect4)")
     p.add_argument("game")
     p.add_argument("--checkpoint", required=True, metavar="PATH")
     p.add_argument("--benchmark", required=True, nargs="+", metavar="FILE")
@@ -217,6 +239,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if getattr(args, "run_dir", "unset") is None:
         args.run_dir = f"runs/{args.game}"
+    configure_threads(args.threads)
     try:
         return args.run(args)
     except ValueError as error:  # user mistakes: one line, no traceback, exit 2

@@ -158,7 +158,9 @@ class RunConfig(_Section):
     gating_threshold: float = _f(0.55, ge=0, le=1)  # gating only: score (draws count half) a new checkpoint needs in the arena; AlphaGo Zero: 0.55
     seed: int = _f(0, ge=0)  # seed of the run's numpy Generator and torch (seeded once, by the CLI)
     log_every: int = _f(100, ge=1)  # training steps between log lines
-    processes: int = _f(1, ge=1, le=2)  # 1: self-play and learning interleaved in one process; 2: self-play in a second process beside the learner (uses both cores; not bit-reproducible, as it depends on timing)
+    backend: Literal["local", "process"] = "local"  # where self-play runs: "local" interleaves it with learning in one process (bit-reproducible for a seed); "process" runs it in a second process beside the learner (both cores; not bit-reproducible, as it depends on timing). The old key run.processes=1|2 is read as local|process
+    keep_checkpoints: int = _f(5, ge=0)  # the newest checkpoints kept in the run directory (0 = keep all); the run's first checkpoint (the arena's anchor) is always kept
+    keep_every: int = _f(10_000, ge=0)  # also keep every checkpoint whose step is a multiple of this, for the history (0 = none); connect4 at ~20k steps/h and 4.5 MB a file: ~0.2 GB a day
 
 
 _SECTION_TYPES: dict[str, type] = {
@@ -311,10 +313,26 @@ def _merge(sections: _Sections, data: Any) -> _Sections:
         if not isinstance(values, Mapping):
             raise ConfigError(f"config section {section!r} must be a mapping of keys, "
                               f"got {values!r} ({type(values).__name__})")
+        values = _legacy_keys(section, values)
         for key in values:
             _field_type(section, key)
         sections[section] = dataclasses.replace(sections[section], **values)
     return sections
+
+
+def _legacy_keys(section: str, values: Mapping[str, Any]) -> Mapping[str, Any]:
+    """Keys that were renamed, read as their new form (so old checkpoints and commands work):
+    ``run.processes`` 1 / 2 is ``run.backend`` "local" / "process"."""
+    if section != "run" or "processes" not in values:
+        return values
+    values = dict(values)
+    processes = values.pop("processes")
+    backends = {1: "local", 2: "process"}
+    if isinstance(processes, bool) or processes not in backends:
+        raise ConfigError(f"run.processes (now run.backend) must be 1 or 2, got {processes!r}; "
+                          f"use run.backend=local or run.backend=process")
+    values.setdefault("backend", backends[processes])
+    return values
 
 
 def config_to_dict(config: TrainConfig) -> dict[str, dict[str, Any]]:
@@ -415,7 +433,8 @@ def _apply_overrides(sections: _Sections, overrides: Sequence[str]) -> _Sections
             section, dot, name = key.partition(".")
             if not dot or "." in name:
                 raise _unknown_key(key)
-            value = _parse_value(raw.strip(), _field_type(section, name))
+            legacy = (section, name) == ("run", "processes")  # renamed: see _legacy_keys
+            value = _parse_value(raw.strip(), int if legacy else _field_type(section, name))
             sections = _merge(sections, {section: {name: value}})
         except ConfigError as e:
             if str(e).startswith("malformed override"):

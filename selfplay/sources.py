@@ -1,5 +1,6 @@
-"""Where the learner's games come from: an actor in the same process (interleaved), or an actor
-in a second process (self-play on one core, learning on the other).
+"""Where the learner's games come from, by backend name (``run.backend``): ``local``, an actor in
+the same process (interleaved), or ``process``, an actor in a second process (self-play on one
+core, learning on the other).
 
 Both have one face: ``collect()`` returns finished trajectories, ``publish(weights, version)``
 hands new weights to the actor, ``allow(positions)`` caps how far self-play may run ahead of the
@@ -45,15 +46,15 @@ class LocalSelfPlay:
         pass
 
 
-def _actor_process(game_name, game_options, config, network_spec, weights, seed, trajectories,
-                   weight_updates, allowed, stop):
+def _actor_process(game_name, game_options, config, network_spec, weights, seed, threads,
+                   trajectories, weight_updates, allowed, stop):
     """Body of the self-play process: plays moves while allowed, ships finished games."""
     import games
     from selfplay.model_io import network_from_spec
 
     # Ctrl-C reaches the whole process group: the learner shuts this process down itself.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    torch.set_num_threads(1)
+    torch.set_num_threads(threads)  # the learner's count: a spawned child starts at torch's default
     game = games.make(game_name, **game_options)
     net = network_from_spec(network_spec)
     net.load_state_dict(weights)
@@ -79,9 +80,13 @@ def _actor_process(game_name, game_options, config, network_spec, weights, seed,
 
 
 class ProcessSelfPlay:
-    """An actor in a child process (spawned: a clean interpreter, its own numba and torch)."""
+    """An actor in a child process (spawned: a clean interpreter, its own numba and torch).
 
-    def __init__(self, game_name, game_options, net, network_spec, config, seed):
+    The child runs torch with ``threads`` intra-op threads (default: the creating process's
+    count, which the CLI sets once)."""
+
+    def __init__(self, game_name, game_options, net, network_spec, config, seed,
+                 threads: int | None = None):
         context = mp.get_context("spawn")
         self.trajectories = context.Queue()
         self.weight_updates = context.Queue()
@@ -92,7 +97,7 @@ class ProcessSelfPlay:
         self.process = context.Process(
             target=_actor_process, daemon=True,
             args=(game_name, game_options, config, network_spec, weights, seed,
-                  self.trajectories, self.weight_updates, self.allowed, self.stop))
+                  threads or torch.get_num_threads(), self.trajectories, self.weight_updates, self.allowed, self.stop))
         self.process.start()
 
     def collect(self) -> list[Trajectory]:
@@ -122,3 +127,17 @@ class ProcessSelfPlay:
         if self.process.is_alive():
             self.process.terminate()
             self.process.join(timeout=5)
+
+
+BACKENDS = ("local", "process")
+
+
+def make_source(backend: str, game_name: str, game_options: dict, game, net, config, *, seed):
+    """The self-play source called ``backend``, starting from ``net``'s weights."""
+    if backend == "local":
+        return LocalSelfPlay(game, net, config, np.random.default_rng(seed))
+    if backend == "process":
+        from selfplay.model_io import network_spec
+
+        return ProcessSelfPlay(game_name, game_options, net, network_spec(net), config, seed=seed)
+    raise ValueError(f"unknown run.backend {backend!r}; expected one of {', '.join(BACKENDS)}")

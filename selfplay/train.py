@@ -1,32 +1,44 @@
-"""The local training loop (the embedded default): self-play and learning interleaved in one
-process, checkpoints with the replay buffer every interval, arena Elo for each checkpoint.
+"""The training loop: self-play, learning, checkpoints with the replay buffer, arena Elo for each
+checkpoint, within a time or step budget.
 
-Nothing to start by hand: ``train(...)`` (or ``zeroplay train GAME``) runs everything here.
+Nothing to start by hand: ``train(...)`` (or ``zeroplay train GAME``) runs everything here. The
+loop is a :class:`Trainer` whose parts read top to bottom in :meth:`Trainer.run`: resume, then
+repeat (collect, learn, publish, checkpoint, rate), then a final checkpoint. Where self-play runs
+is the backend's business (``selfplay.sources``), chosen by ``run.backend``.
+
+A ``minutes`` budget bounds the whole run, the final checkpoint and its arena included: the loop
+stops early enough to leave them the time they are expected to take, and an arena that would not
+fit is skipped with a message saying so.
 """
 
 from __future__ import annotations
 
 import copy
 import json
+import sys
 import time
-from dataclasses import dataclass
+from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
 
 import games
 from selfplay.agents import load_network_evaluator
-from selfplay.arena import PairResult, SearchPlayer, play_match, ratings
-from selfplay.checkpoint import checkpoint_path, latest_checkpoint, load_checkpoint, save_checkpoint
+from networks import NetworkEvaluator
+from selfplay.arena import (ArenaTimeout, PairResult, SearchPlayer, play_match, random_openings,
+                            ratings)
+from selfplay.checkpoint import (checkpoint_path, latest_checkpoint, load_checkpoint,
+                                 prune_checkpoints, save_checkpoint)
 from selfplay.config import TrainConfig, config_to_dict
 from selfplay.learner import Learner, TrainingBatch
 from selfplay.model_io import build_network, network_spec
 from selfplay.replay import ReplayBuffer
-from selfplay.sources import LocalSelfPlay, ProcessSelfPlay
+from selfplay.sources import make_source
 
 BUFFER_FILE = "buffer.npz"
 ARENA_OPENING_PLIES = 2  # random opening moves per arena game pair, so deterministic nets differ
+CLOSE_RESERVE_SECONDS = {"local": 0.0, "process": 2.0}  # stopping the source (joining its process)
 
 
 @dataclass(frozen=True)
@@ -44,15 +56,19 @@ class TrainSummary:
     last_loss: float | None
     checkpoint: str
     elo: float | None  # the last checkpoint's rating against the earlier ones (run's first = 0)
+    phase_seconds: dict = field(default_factory=dict)  # wall seconds per phase of the loop
+    notes: tuple[str, ...] = ()  # what the run chose to skip, and why (e.g. the final arena)
 
     def line(self) -> str:
         loss = "n/a" if self.last_loss is None else f"{self.last_loss:.3f}"
         elo = "" if self.elo is None else f", elo {self.elo:+.0f}"
+        phases = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in self.phase_seconds.items())
+        notes = "".join(f"; {note}" for note in self.notes)
         return (f"trained {self.game}: {self.steps} steps (network v{self.network_version}), "
                 f"{self.games} games, {self.positions} positions in {self.seconds / 60:.1f} min "
                 f"({self.positions_per_second:.0f} positions/s, learner "
                 f"{self.learner_samples_per_second:.0f} samples/s), loss {loss}{elo}; "
-                f"checkpoint {self.checkpoint}")
+                f"time: {phases}{notes}; checkpoint {self.checkpoint}")
 
 
 class _Logger:
@@ -85,6 +101,13 @@ class _Logger:
         self.metrics.write(json.dumps({"step": step, **values}) + "\n")
         self.metrics.flush()
 
+    def note(self, text: str) -> None:
+        """A message for the person watching (stderr, above the progress bar)."""
+        if self.bar is not None:
+            self.bar.write(text, file=sys.stderr)
+        else:
+            print(text, file=sys.stderr, flush=True)
+
     def progress(self, done: float, postfix: dict) -> None:
         if self.bar is not None:
             self.bar.n = min(done, self.bar.total)
@@ -99,6 +122,21 @@ class _Logger:
         self.metrics.close()
 
 
+class _PhaseClock:
+    """Wall seconds spent in each phase of the loop, for the summary line."""
+
+    def __init__(self, names: tuple[str, ...]):
+        self.seconds = {name: 0.0 for name in names}
+
+    @contextmanager
+    def __call__(self, name: str):
+        start = time.monotonic()
+        try:
+            yield
+        finally:
+            self.seconds[name] += time.monotonic() - start
+
+
 def _to_batch(sample, buffer_size: int, prioritized: bool) -> TrainingBatch:
     weights = None
     if prioritized:
@@ -109,208 +147,356 @@ def _to_batch(sample, buffer_size: int, prioritized: bool) -> TrainingBatch:
                          policies=sample.policies, values=sample.values, weights=weights)
 
 
-def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
-          minutes: float | None = None, steps: int | None = None, resume: bool = False,
-          progress: bool = True, game_options: dict | None = None) -> TrainSummary:
-    """Learns ``game_name`` from scratch by self-play (AlphaZero with the game's known rules).
+class Trainer:
+    """One training run in ``run_dir``: the roles (source of games, buffer, learner) and the
+    bookkeeping around them (checkpoints, arena, budget, logs).
 
-    Stops after ``minutes`` of wall time or ``steps`` training steps (whichever is given; the
-    default is 5 minutes). With ``resume`` it continues from the last checkpoint in ``run_dir``
-    with its optimiser state and replay buffer. A checkpoint (and the buffer) is written every
-    ``run.checkpoint_every_steps`` steps and at exit, atomically.
+    Args:
+      game_name, game_options: the game, as ``games.make`` takes it.
+      config: the run's TrainConfig.
+      run_dir: checkpoints, buffer and logs.
+      progress: show a progress bar.
+
+    Threads: the Trainer leaves torch's intra-op thread count as the caller set it (the CLI sets
+    it once); a self-play process uses the same count.
     """
-    if minutes is None and steps is None:
-        minutes = 5.0
-    game_options = dict(game_options or {})
-    game = games.make(game_name, **game_options)
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    seed = config.run.seed
-    torch.set_num_threads(1)  # small nets: one intra-op thread is fastest (DESIGN.md)
 
-    net = build_network(game, config.network, seed=seed)
-    learner = Learner(net, config.learner,
-                      symmetries=game.symmetries if config.selfplay.augment_symmetries else (),
-                      rng=np.random.default_rng([seed, 1]))
-    buffer = ReplayBuffer(config.buffer.capacity_positions, game.observation_shape,
-                          game.num_actions, prioritized=config.buffer.prioritized,
-                          priority_exponent=config.buffer.priority_exponent)
-    history: list[tuple[int, Path]] = []  # (step, path) of this run's checkpoints
-    results: list[PairResult] = []
-    elapsed_before = 0.0  # wall time of the earlier runs this one resumes
-    existing = latest_checkpoint(run_dir)
-    if existing is not None and not resume:
-        # A fresh run would overwrite this run's checkpoints and buffer.
-        raise ValueError(f"{str(run_dir)!r} already holds a run (last checkpoint "
-                         f"{existing.name}); pass --resume to continue it, or another --run-dir")
-    if resume:
-        last = latest_checkpoint(run_dir)
-        if last is None:
-            raise ValueError(f"--resume: no checkpoint in {str(run_dir)!r}")
-        checkpoint = load_checkpoint(last, expected_game=game.name)
-        if checkpoint.network_spec != network_spec(net):
+    def __init__(self, game_name: str, config: TrainConfig, run_dir: str | Path, *,
+                 game_options: dict | None = None, progress: bool = True):
+        self.game_name = game_name
+        self.game_options = dict(game_options or {})
+        self.game = games.make(game_name, **self.game_options)
+        self.config = config
+        self.run_dir = Path(run_dir)
+        self.progress = progress
+        seed = config.run.seed
+        self.net = build_network(self.game, config.network, seed=seed)
+        symmetries = self.game.symmetries if config.selfplay.augment_symmetries else ()
+        self.learner = Learner(self.net, config.learner, symmetries=symmetries,
+                               rng=np.random.default_rng([seed, 1]))
+        self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
+                                   self.game.num_actions, prioritized=config.buffer.prioritized,
+                                   priority_exponent=config.buffer.priority_exponent)
+        self.history: list[tuple[int, Path]] = []  # (step, path) of the run's checkpoints
+        self.results: list[PairResult] = []  # every arena match of the run
+        self.elapsed_before = 0.0  # wall time of the earlier runs this one resumes
+        self.gate_net = None  # the weights the actors use when gating
+        self.notes: list[str] = []
+        # counters of this invocation
+        self.games_played = self.positions = 0
+        self.owed_samples = 0.0
+        self.learner_samples = 0
+        self.last_metrics: dict = {}
+        self.last_elo: float | None = None
+        self.rated_steps: set[int] = set()
+        self.seconds_per_match: float | None = None  # measured by this run's arenas
+        self.last_save_seconds = 1.0
+        self.seconds_per_arena_move: float | None = None  # one arena search, timed once
+
+    # --- the run, top to bottom ----------------------------------------------------------
+
+    def run(self, *, minutes: float | None = None, steps: int | None = None,
+            resume: bool = False) -> TrainSummary:
+        """Trains until ``minutes`` of wall time (everything included) or ``steps`` training
+        steps, whichever is given (default: 5 minutes)."""
+        if minutes is None and steps is None:
+            minutes = 5.0
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self._resume_or_refuse(resume)
+        self.start = time.monotonic()
+        self.deadline = None if minutes is None else self.start + minutes * 60
+        self.max_steps = steps
+        self.start_step = self.learner.step
+        self.clock = _PhaseClock(("self-play" if self.config.run.backend == "local"
+                                  else "waiting for self-play", "learning", "arena", "checkpoints"))
+        self.logger = _Logger(self.run_dir, self.progress,
+                              None if minutes is None else minutes * 60, steps)
+        self.gate_net = copy.deepcopy(self.net).eval()
+        seed, step = self.config.run.seed, self.learner.step
+        self.arena_rng = np.random.default_rng([seed, 3, step])
+        self.source = make_source(self.config.run.backend, self.game_name, self.game_options,
+                                  self.game, self.net, self.config, seed=[seed, 2, step])
+        try:
+            if not self.history:
+                self._checkpoint()
+            while not self._budget_spent():
+                self._collect()
+                if len(self.buffer) >= max(self.config.learner.min_buffer_positions, 1):
+                    self._learn()
+                self._show_progress()
+        finally:
+            self.source.close()
+            self._final_checkpoint()
+            self.logger.close()
+        return self._summary()
+
+    def _resume_or_refuse(self, resume: bool) -> None:
+        existing = latest_checkpoint(self.run_dir)
+        if existing is not None and not resume:
+            # A fresh run would overwrite this run's checkpoints and buffer.
+            raise ValueError(f"{str(self.run_dir)!r} already holds a run (last checkpoint "
+                             f"{existing.name}); pass --resume to continue it, or another --run-dir")
+        if not resume:
+            return
+        if existing is None:
+            raise ValueError(f"--resume: no checkpoint in {str(self.run_dir)!r}")
+        checkpoint = load_checkpoint(existing, expected_game=self.game.name)
+        if checkpoint.network_spec != network_spec(self.net):
             raise ValueError(f"--resume keeps the run's network "
                              f"({checkpoint.network_spec['kwargs']}); the config asks for "
-                             f"{network_spec(net)['kwargs']}")
-        net.load_state_dict(checkpoint.model_state)
+                             f"{network_spec(self.net)['kwargs']}")
+        self.net.load_state_dict(checkpoint.model_state)
         if checkpoint.optimizer_state is not None:
-            learner.load_optimizer_state(checkpoint.optimizer_state)
-        learner.step = checkpoint.step
-        learner.version = checkpoint.network_version
-        buffer_path = run_dir / BUFFER_FILE
+            self.learner.load_optimizer_state(checkpoint.optimizer_state)
+        self.learner.step = checkpoint.step
+        self.learner.version = checkpoint.network_version
+        buffer_path = self.run_dir / BUFFER_FILE
         if buffer_path.exists():
-            buffer = ReplayBuffer.load(buffer_path)
+            self.buffer = ReplayBuffer.load(buffer_path)
         extra = checkpoint.extra or {}
-        results = [PairResult(**r) for r in extra.get("arena_results", [])]
-        history = [(s, run_dir / name) for s, name in extra.get("checkpoints", [])
-                   if (run_dir / name).exists()]
-        elapsed_before = float(extra.get("elapsed_seconds", 0.0))
+        self.results = [PairResult(**r) for r in extra.get("arena_results", [])]
+        # Pruned checkpoints are gone from the disk; their results stay in self.results.
+        self.history = [(s, self.run_dir / name) for s, name in extra.get("checkpoints", [])
+                        if (self.run_dir / name).exists()]
+        self.elapsed_before = float(extra.get("elapsed_seconds", 0.0))
+        self.rated_steps = {s for s, _ in self.history}  # rated (or skipped) by the earlier run
         # A resumed run must not replay the first run's random numbers.
-        learner.rng = np.random.default_rng([seed, 1, learner.step])
+        self.learner.rng = np.random.default_rng([self.config.run.seed, 1, self.learner.step])
 
-    if config.run.processes == 2:
-        source = ProcessSelfPlay(game_name, game_options, net, network_spec(net), config,
-                                 seed=[seed, 2, learner.step])
-    else:
-        source = LocalSelfPlay(game, net, config, np.random.default_rng([seed, 2, learner.step]))
-    # Self-play may run this many positions ahead of what the learner has consumed.
-    lead = (max(config.learner.min_buffer_positions - len(buffer), 0)
-            + 16 * config.selfplay.num_parallel_games)
-    arena_rng = np.random.default_rng([seed, 3, learner.step])
-
-    logger = _Logger(run_dir, progress, None if minutes is None else minutes * 60, steps)
-    start = time.perf_counter()
-    start_step = learner.step
-    games_played = positions = 0
-    owed_samples = 0.0
-    learner_samples = 0  # samples trained on in this run (throttles a self-play process)
-    last_metrics: dict = {}
-    last_elo: float | None = None
-    gate_net = copy.deepcopy(net).eval()  # the weights the actors use when gating
-
-    def save(step_path: Path | None = None) -> Path:
-        path = step_path or checkpoint_path(run_dir, learner.step)
-        buffer.save(run_dir / BUFFER_FILE)
-        if not history or history[-1][0] != learner.step:
-            history.append((learner.step, path))
-        save_checkpoint(
-            path, model_state=net.state_dict(), optimizer_state=learner.optimizer_state(),
-            config=config_to_dict(config), game=game.name, game_options=game_options,
-            step=learner.step, network_version=learner.version, network_spec=network_spec(net),
-            extra={"elapsed_seconds": elapsed_before + time.perf_counter() - start,
-                   "arena_results": [r.__dict__ for r in results],
-                   "checkpoints": [[s, p.name] for s, p in history]})  # names in run_dir
-        return path
-
-    def arena(new_path: Path) -> float | None:
-        """Rates the new checkpoint against the previous and the first; returns its Elo."""
-        nonlocal last_elo
-        if config.run.arena_games == 0 or len(history) < 2:
-            return None
-        sims = config.run.arena_simulations
-        opponents = {history[-2][1], history[0][1]}
-        new_player = _checkpoint_player(game, new_path, sims)
-        new_score = None
-        for opponent_path in sorted(opponents):
-            opponent = _checkpoint_player(game, opponent_path, sims)
-            result = play_match(game, new_player, opponent, config.run.arena_games, arena_rng,
-                                opening_plies=ARENA_OPENING_PLIES)
-            results.append(result)
-            if opponent_path == history[-2][1]:
-                new_score = result.score
-        names = [history[0][1].name] + [p.name for _, p in history[1:]]
-        try:
-            elo = ratings(results, names).rating(new_path.name)
-        except ValueError:
-            elo = None
-        last_elo = elo
-        logged = {"arena/score_vs_previous": new_score}
-        if elo is not None:
-            logged["arena/elo"] = elo
-        logger.scalars(learner.step, logged)
-        if config.run.gating and new_score is not None and new_score >= config.run.gating_threshold:
-            gate_net.load_state_dict(net.state_dict())
-        return elo
-
-    def publish() -> None:
-        weights = gate_net if config.run.gating else net
-        source.publish(weights.state_dict(), learner.version)
-
-    if not history:
-        history.append((learner.step, save()))
-    try:
-        while True:
-            elapsed = time.perf_counter() - start
-            if minutes is not None and elapsed >= minutes * 60:
-                break
-            if steps is not None and learner.step - start_step >= steps:
-                break
-            source.allow(lead + learner_samples / config.learner.samples_per_position)
+    def _collect(self) -> None:
+        """Finished games from the source into the buffer (one move of all games, locally)."""
+        lead = (max(self.config.learner.min_buffer_positions - len(self.buffer), 0)
+                + 16 * self.config.selfplay.num_parallel_games)
+        # Self-play may run this many positions ahead of what the learner has consumed.
+        self.source.allow(lead + self.learner_samples / self.config.learner.samples_per_position)
+        phase = next(iter(self.clock.seconds))
+        with self.clock(phase):
             new_positions = 0
-            for trajectory in source.collect():
-                buffer.add_game(
+            for trajectory in self.source.collect():
+                self.buffer.add_game(
                     observations=trajectory.observations, legal_masks=trajectory.legal_masks,
                     policies=trajectory.policies, values=trajectory.value_targets,
                     players=trajectory.players)
-                games_played += 1
+                self.games_played += 1
                 new_positions += len(trajectory)
-            positions += new_positions
-            if len(buffer) < max(config.learner.min_buffer_positions, 1):
-                logger.progress(_done(learner.step - start_step, elapsed, steps),
-                                {"games": games_played, "buffer": len(buffer)})
-                continue
-            owed_samples += config.learner.samples_per_position * new_positions
-            trained = False
-            while owed_samples >= config.learner.batch_size:
-                if steps is not None and learner.step - start_step >= steps:
-                    break
-                if minutes is not None and time.perf_counter() - start >= minutes * 60:
-                    break
-                sample = buffer.sample(config.learner.batch_size, learner.rng)
-                prioritized = config.buffer.prioritized
-                last_metrics = learner.train_step(_to_batch(sample, len(buffer), prioritized),
-                                                  augment_symmetries=config.selfplay.augment_symmetries)
-                if prioritized:
-                    buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)
-                owed_samples -= config.learner.batch_size
-                learner_samples += config.learner.batch_size
-                trained = True
-                if learner.step % config.run.log_every == 0:
-                    seconds = time.perf_counter() - start
-                    logger.scalars(learner.step, {
-                        **{f"loss/{k}": v for k, v in last_metrics.items()},
-                        "selfplay/positions_per_s": positions / seconds,
-                        "selfplay/games": games_played,
-                        "learner/samples_per_s": learner.samples_per_second,
-                        "selfplay/resign_false_positive_rate":
-                            source.resign_stats.false_positive_rate,
-                    })
-                if learner.step % config.run.checkpoint_every_steps == 0:
-                    arena(save())
-            if trained:
-                publish()
-            seconds = time.perf_counter() - start
-            logger.progress(_done(learner.step - start_step, seconds, steps), {
-                "games": games_played, "pos/s": f"{positions / seconds:.0f}",
-                "step": learner.step, "loss": f"{last_metrics.get('loss', float('nan')):.3f}"})
-    finally:
-        source.close()
-        final = history[-1][1] if history and history[-1][0] == learner.step else None
-        if final is None:
-            final = save()
-            arena(final)
-        logger.close()
-    seconds = time.perf_counter() - start
-    return TrainSummary(
-        game=game.name, steps=learner.step, network_version=learner.version,
-        games=games_played, positions=positions, seconds=seconds,
-        positions_per_second=positions / seconds if seconds else 0.0,
-        learner_samples_per_second=learner.samples_per_second,
-        last_loss=last_metrics.get("loss"), checkpoint=str(final), elo=last_elo)
+        self.positions += new_positions
+        if len(self.buffer) >= max(self.config.learner.min_buffer_positions, 1):
+            self.owed_samples += self.config.learner.samples_per_position * new_positions
+
+    def _learn(self) -> None:
+        """The training steps the new positions paid for; checkpoints on the way; publish."""
+        config = self.config
+        trained = False
+        while self.owed_samples >= config.learner.batch_size and not self._budget_spent():
+            with self.clock("learning"):
+                self._train_step()
+            trained = True
+            if self.learner.step % config.run.checkpoint_every_steps == 0:
+                self._checkpoint()
+        if trained:
+            weights = self.gate_net if config.run.gating else self.net
+            self.source.publish(weights.state_dict(), self.learner.version)
+
+    def _train_step(self) -> None:
+        config, learner = self.config, self.learner
+        sample = self.buffer.sample(config.learner.batch_size, learner.rng)
+        prioritized = config.buffer.prioritized
+        self.last_metrics = learner.train_step(
+            _to_batch(sample, len(self.buffer), prioritized),
+            augment_symmetries=config.selfplay.augment_symmetries)
+        if prioritized:
+            self.buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)
+        self.owed_samples -= config.learner.batch_size
+        self.learner_samples += config.learner.batch_size
+        if learner.step % config.run.log_every == 0:
+            seconds = max(time.monotonic() - self.start, 1e-9)
+            self.logger.scalars(learner.step, {
+                **{f"loss/{k}": v for k, v in self.last_metrics.items()},
+                "selfplay/positions_per_s": self.positions / seconds,
+                "selfplay/games": self.games_played,
+                "learner/samples_per_s": learner.samples_per_second,
+                "selfplay/resign_false_positive_rate": self.source.resign_stats.false_positive_rate,
+            })
+
+    def _checkpoint(self) -> None:
+        """Save, rate the new checkpoint in the arena, then drop what retention lets go."""
+        path = self._save()
+        self._rate(path)
+        self._prune()
+
+    def _final_checkpoint(self) -> None:
+        if not self.history or self.history[-1][0] != self.learner.step:
+            self._save()
+        if self.learner.step not in self.rated_steps:
+            self._rate(self.history[-1][1])
+        self._prune()
+
+    # --- the parts -----------------------------------------------------------------------
+
+    def _save(self) -> Path:
+        with self.clock("checkpoints"):
+            started = time.monotonic()
+            path = checkpoint_path(self.run_dir, self.learner.step)
+            self.buffer.save(self.run_dir / BUFFER_FILE)
+            if not self.history or self.history[-1][0] != self.learner.step:
+                self.history.append((self.learner.step, path))
+            save_checkpoint(
+                path, model_state=self.net.state_dict(),
+                optimizer_state=self.learner.optimizer_state(),
+                config=config_to_dict(self.config), game=self.game.name,
+                game_options=self.game_options, step=self.learner.step,
+                network_version=self.learner.version, network_spec=network_spec(self.net),
+                extra={"elapsed_seconds": self.elapsed_before + time.monotonic() - self.start,
+                       "arena_results": [r.__dict__ for r in self.results],
+                       "checkpoints": [[s, p.name] for s, p in self.history]})  # names in run_dir
+            self.last_save_seconds = time.monotonic() - started
+        return path
+
+    def _rate(self, new_path: Path) -> None:
+        """Rates the new checkpoint against the previous and the first, if the budget allows."""
+        config = self.config
+        self.rated_steps.add(self.learner.step)
+        if config.run.arena_games == 0 or len(self.history) < 2:
+            return
+        opponents = sorted({self.history[-2][1], self.history[0][1]})
+        needed = self._arena_estimate(len(opponents))
+        left = self._seconds_left()
+        if left is not None and needed is not None and needed > left:
+            self._skip_arena(new_path, f"expected to take {needed:.0f} s, {max(left, 0):.0f} s "
+                                       f"of the budget left")
+            return
+        sims = config.run.arena_simulations
+        new_score = None
+        with self.clock("arena"):
+            started = time.monotonic()
+            try:
+                new_player = _checkpoint_player(self.game, new_path, sims)
+                played = []
+                for opponent_path in opponents:
+                    opponent = _checkpoint_player(self.game, opponent_path, sims)
+                    played.append(play_match(self.game, new_player, opponent, config.run.arena_games,
+                                             self.arena_rng, opening_plies=ARENA_OPENING_PLIES,
+                                             deadline=self.deadline))
+            except ArenaTimeout:
+                self._skip_arena(new_path, "the budget ran out during its games")
+                return
+            self.seconds_per_match = (time.monotonic() - started) / len(opponents)
+        for opponent_path, result in zip(opponents, played):
+            self.results.append(result)
+            if opponent_path == self.history[-2][1]:
+                new_score = result.score
+        names = [self.history[0][1].name] + [p.name for _, p in self.history[1:]]
+        try:
+            elo = ratings(self.results, names).rating(new_path.name)
+        except ValueError:
+            elo = None
+        self.last_elo = elo
+        logged = {"arena/score_vs_previous": new_score}
+        if elo is not None:
+            logged["arena/elo"] = elo
+        self.logger.scalars(self.learner.step, logged)
+        if config.run.gating and new_score is not None and new_score >= config.run.gating_threshold:
+            self.gate_net.load_state_dict(self.net.state_dict())
+
+    def _skip_arena(self, path: Path, why: str) -> None:
+        note = f"arena for {path.name} skipped: {why}"
+        self.notes.append(note)
+        self.logger.note(f"zeroplay train: {note}")
+        self.logger.scalars(self.learner.step, {"arena/skipped": 1})
+
+    def _prune(self) -> None:
+        run = self.config.run
+        first = (self.history[0][0],) if self.history else ()  # the arena's anchor
+        prune_checkpoints(self.run_dir, keep_last=run.keep_checkpoints, keep_every=run.keep_every,
+                          keep_steps=first)
+
+    # --- the budget ----------------------------------------------------------------------
+
+    def _seconds_left(self) -> float | None:
+        return None if self.deadline is None else self.deadline - time.monotonic()
+
+    def _budget_spent(self) -> bool:
+        if self.max_steps is not None and self.learner.step - self.start_step >= self.max_steps:
+            return True
+        left = self._seconds_left()
+        return left is not None and left <= self._final_reserve()
+
+    def _final_reserve(self) -> float:
+        """Seconds to keep for what follows the loop: closing the source, the final save and
+        its arena (when one would be played and can be estimated)."""
+        reserve = CLOSE_RESERVE_SECONDS[self.config.run.backend] + 2 * self.last_save_seconds
+        if self.config.run.arena_games and self.history:
+            opponents = len({self.history[-1][1], self.history[0][1]})
+            reserve += self._arena_estimate(opponents) or 0.0
+        return reserve
+
+    def _arena_estimate(self, matches: int) -> float | None:
+        """Expected seconds of ``matches`` arena matches: as long as this run's last ones took,
+        or, before any, a timed arena search times the searches a match makes."""
+        if self.seconds_per_match is not None:
+            return matches * self.seconds_per_match
+        if self.games_played == 0:
+            return None  # no game length to go by yet
+        if self.seconds_per_arena_move is None:
+            self.seconds_per_arena_move = self._time_arena_search()
+        # A match plays its games in lockstep: one search per side per ply of its games (an
+        # overestimate, as finished games drop out of the searches).
+        game_length = self.positions / self.games_played
+        return matches * 2 * game_length * self.seconds_per_arena_move
+
+    def _time_arena_search(self) -> float:
+        """Seconds of one arena search: half the arena's games (one side's) at its simulations,
+        with the current network (best of two, the first may warm up)."""
+        run = self.config.run
+        player = SearchPlayer(self.game, NetworkEvaluator(copy.deepcopy(self.gate_net)),
+                              run.arena_simulations, name="probe")
+        rng = np.random.default_rng([run.seed, 4, self.learner.step])  # not the arena's stream
+        states = random_openings(self.game, max(run.arena_games // 2, 1), ARENA_OPENING_PLIES, rng)
+        times = []
+        with self.clock("arena"):
+            for _ in range(2):
+                started = time.monotonic()
+                player.choose(states, rng)
+                times.append(time.monotonic() - started)
+        return min(times)
+
+    # --- reporting -----------------------------------------------------------------------
+
+    def _show_progress(self) -> None:
+        seconds = max(time.monotonic() - self.start, 1e-9)
+        done = self.learner.step - self.start_step if self.max_steps is not None else seconds
+        if len(self.buffer) < max(self.config.learner.min_buffer_positions, 1):
+            self.logger.progress(done, {"games": self.games_played, "buffer": len(self.buffer)})
+            return
+        self.logger.progress(done, {
+            "games": self.games_played, "pos/s": f"{self.positions / seconds:.0f}",
+            "step": self.learner.step,
+            "loss": f"{self.last_metrics.get('loss', float('nan')):.3f}"})
+
+    def _summary(self) -> TrainSummary:
+        seconds = time.monotonic() - self.start
+        return TrainSummary(
+            game=self.game.name, steps=self.learner.step, network_version=self.learner.version,
+            games=self.games_played, positions=self.positions, seconds=seconds,
+            positions_per_second=self.positions / seconds if seconds else 0.0,
+            learner_samples_per_second=self.learner.samples_per_second,
+            last_loss=self.last_metrics.get("loss"), checkpoint=str(self.history[-1][1]),
+            elo=self.last_elo, phase_seconds=dict(self.clock.seconds), notes=tuple(self.notes))
 
 
-def _done(step_count: int, elapsed: float, steps: int | None) -> float:
-    return step_count if steps is not None else elapsed
+def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
+          minutes: float | None = None, steps: int | None = None, resume: bool = False,
+          progress: bool = True, game_options: dict | None = None) -> TrainSummary:
+    """Learns ``game_name`` by self-play (AlphaZero with the game's known rules).
+
+    Stops after ``minutes`` of wall time (the final checkpoint and arena included) or ``steps``
+    training steps (whichever is given; the default is 5 minutes). With ``resume`` it continues
+    from the last checkpoint in ``run_dir`` with its optimiser state and replay buffer. A
+    checkpoint (and the buffer) is written every ``run.checkpoint_every_steps`` steps and at exit,
+    atomically; ``run.keep_checkpoints`` / ``run.keep_every`` say which stay on disk.
+    """
+    trainer = Trainer(game_name, config, run_dir, game_options=game_options, progress=progress)
+    return trainer.run(minutes=minutes, steps=steps, resume=resume)
 
 
 def _checkpoint_player(game, path: Path, simulations: int) -> SearchPlayer:

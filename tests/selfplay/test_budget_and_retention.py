@@ -1,0 +1,148 @@
+"""A run's resources: `--minutes` bounds the whole run (final arena included), checkpoint
+retention keeps exactly what it promises and `--resume` works after a prune, and every CLI verb
+sets torch's thread count in its one set-up place."""
+
+import os
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from selfplay import cli
+from selfplay.checkpoint import list_checkpoints, load_checkpoint, prune_checkpoints
+from selfplay.config import load_config
+from selfplay.train import train
+
+TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4",
+        "learner.min_buffer_positions=50", "learner.batch_size=16", "learner.optimizer=adam",
+        "network.blocks=1", "network.channels=8", "network.hidden=16", "run.log_every=1000"]
+
+
+def _steps(run_dir) -> list[int]:
+    return [step for step, _ in list_checkpoints(run_dir)]
+
+
+# --- retention -------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("keep_last, keep_every, keep_steps, kept", [
+    (2, 0, (), [35, 40]),
+    (2, 20, (), [0, 20, 35, 40]),
+    (2, 0, (0,), [0, 35, 40]),
+    (1, 15, (5,), [0, 5, 15, 30, 40]),
+    (0, 20, (), list(range(0, 45, 5))),  # 0 keeps all
+    (100, 0, (), list(range(0, 45, 5))),
+])
+def test_prune_keeps_the_newest_the_multiples_and_the_named_steps(tmp_path, keep_last, keep_every,
+                                                                   keep_steps, kept):
+    for step in range(0, 45, 5):
+        (tmp_path / f"ckpt_{step:06d}.pt").write_bytes(b"x")
+    (tmp_path / "buffer.npz").write_bytes(b"y")
+    deleted = prune_checkpoints(tmp_path, keep_last=keep_last, keep_every=keep_every,
+                                keep_steps=keep_steps)
+    assert _steps(tmp_path) == kept
+    assert sorted(p.name for p in deleted) == [f"ckpt_{s:06d}.pt" for s in range(0, 45, 5)
+                                                 if s not in kept]
+    assert (tmp_path / "buffer.npz").exists()  # only checkpoints are pruned
+
+
+def test_a_run_keeps_exactly_the_promised_checkpoints_and_resumes_after_pruning(tmp_path):
+    config = load_config("tictactoe", None, [
+        *TINY, "run.checkpoint_every_steps=5", "run.keep_checkpoints=2", "run.keep_every=10",
+        "run.arena_games=2", "run.arena_simulations=2"])
+    train("tictactoe", config, tmp_path, steps=27, progress=False)
+    # newest two (25, 27), multiples of 10 (0, 10, 20), and the anchor (0)
+    assert _steps(tmp_path) == [0, 10, 20, 25, 27]
+    results_before = len(load_checkpoint(tmp_path / "ckpt_000027.pt").extra["arena_results"])
+
+    summary = train("tictactoe", config, tmp_path, steps=8, resume=True, progress=False)
+    assert summary.steps == 35
+    assert _steps(tmp_path) == [0, 10, 20, 30, 35]
+    last = load_checkpoint(tmp_path / "ckpt_000035.pt")
+    # the Elo history of pruned checkpoints survives in the newest checkpoint
+    assert len(last.extra["arena_results"]) > results_before
+    assert "ckpt_000005.pt" in {r["second"] for r in last.extra["arena_results"]}
+
+
+# --- the time budget -------------------------------------------------------------------------
+
+def test_minutes_bound_the_whole_run_final_arena_included(tmp_path):
+    # An arena worth several seconds: the loop must stop early enough to fit it, or skip it.
+    config = load_config("tictactoe", None, [
+        *TINY, "run.checkpoint_every_steps=100000", "run.arena_games=40",
+        "run.arena_simulations=16"])
+    budget = 15.0
+    start = time.monotonic()
+    summary = train("tictactoe", config, tmp_path, minutes=budget / 60, progress=False)
+    wall = time.monotonic() - start
+    assert 0.9 * budget <= wall <= 1.1 * budget, (wall, summary.line())
+    assert summary.steps > 0
+    assert set(summary.phase_seconds) == {"self-play", "learning", "arena", "checkpoints"}
+    assert "time: self-play" in summary.line()
+    arena_played = summary.phase_seconds["arena"] > 0 and not summary.notes
+    skipped = any("arena for" in note and "skipped" in note for note in summary.notes)
+    assert arena_played or skipped, summary.line()
+    assert sum(summary.phase_seconds.values()) <= wall
+
+
+# --- threads -------------------------------------------------------------------------------
+
+VERB_ARGS = {
+    "games": ["games"],
+    "analyze": ["analyze", "tictactoe"],
+    "train": ["train", "tictactoe"],
+    "arena": ["arena", "random", "random", "--game", "tictactoe"],
+    "play": ["play", "tictactoe", "--checkpoint", "x.pt"],
+    "eval": ["eval", "connect4", "--checkpoint", "x.pt", "--benchmark", "b.jsonl"],
+}
+
+
+@pytest.fixture
+def restore_threads():
+    before = torch.get_num_threads(), {k: os.environ.get(k) for k in ("OMP_NUM_THREADS",
+                                                                       "MKL_NUM_THREADS")}
+    yield
+    torch.set_num_threads(before[0])
+    for key, value in before[1].items():
+        if value is None:
+            os.environ.pop(key, None)
+        else:
+            os.environ[key] = value
+
+
+@pytest.mark.parametrize("verb", sorted(VERB_ARGS))
+@pytest.mark.parametrize("threads, expected", [([], 1), (["--threads", "3"], 3)])
+def test_every_verb_runs_with_the_thread_count_set(verb, threads, expected, monkeypatch,
+                                                   restore_threads):
+    seen = {}
+
+    def record(args):
+        seen["threads"] = torch.get_num_threads()
+        return 0
+
+    monkeypatch.setattr(cli, f"_cmd_{verb}", record)
+    torch.set_num_threads(2)
+    assert cli.main([*VERB_ARGS[verb], *threads]) == 0
+    assert seen == {"threads": expected}
+
+
+@pytest.mark.skipif((os.cpu_count() or 1) < 2, reason="torch's default is already 1 thread")
+def test_threads_reach_a_torch_imported_after_the_set_up():
+    """Light verbs import torch late or never: the set-up must reach it through the
+    environment, in this process and in the processes it starts (torch caps an environment
+    count at the cores, so the check sets 1 where torch's default is the core count)."""
+    code = ("import sys; from selfplay.cli import configure_threads; configure_threads(1); "
+            "import torch, subprocess; print(torch.get_num_threads()); "
+            "print(subprocess.run([sys.executable, '-c', 'import torch; "
+            "print(torch.get_num_threads())'], capture_output=True, text=True).stdout.strip())")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True).stdout.split()
+    assert out == ["1", "1"]
+
+
+def test_threads_must_be_positive(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        cli.main(["games", "--threads", "0"])
+    assert exit_info.value.code == 2
+    assert "expected a positive integer, got '0'" in capsys.readouterr().err
