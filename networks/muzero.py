@@ -8,7 +8,12 @@
 Values and rewards are categorical over ``2 S + 1`` support points (see ``networks.support``);
 the inference methods return both the logits (for the losses) and the scalars (for search).
 Board observations ``[C, H, W]`` give hidden states ``[channels, H, W]``; flat ``[F]`` give
-``[channels]``.
+``[channels]``; image frames with ``stem="downsample"`` give ``[channels, ceil(H / 16),
+ceil(W / 16)]`` (84x84 -> 6x6, MuZero's Atari representation).
+
+Optionally (``projection > 0``) a SimSiam-style projector and predictor for EfficientZero's
+temporal consistency loss: ``project(g(s, a))`` is pulled towards ``project(h(o'),
+predictor=False)`` of the real next observation, see :func:`consistency_loss`.
 """
 
 from __future__ import annotations
@@ -20,8 +25,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from .support import support_to_scalar
-from .trunks import (PolicyHead, ResidualBlock, ResidualMLPBlock, ScalarHead, SpecMixin,
-                     check_nonnegative, check_positive, check_shape, make_tower)
+from .trunks import (DownsampleStem, PolicyHead, ResidualBlock, ResidualMLPBlock, ScalarHead,
+                     SpecMixin, check_nonnegative, check_positive, check_shape, downsampled_size,
+                     make_tower)
 
 ACTION_ENCODINGS = ("auto", "spatial", "onehot")
 """How a board model's dynamics sees the action (flat models always take a one-hot vector):
@@ -30,6 +36,17 @@ ACTION_ENCODINGS = ("auto", "spatial", "onehot")
   plane of ones for the last action (pass), as MuZero does for Go;
 - ``onehot``: A constant planes, plane ``a`` all ones, as MuZero does for Atari;
 - ``auto``: ``spatial`` when A fits the board that way, else ``onehot``.
+
+Behind a downsampling stem the hidden grid no longer matches the board's cells, so only
+``onehot`` planes (beside the hidden state, as in MuZero's Atari dynamics) apply there.
+"""
+
+STEMS = ("plain", "downsample")
+"""The representation's stem for ``[C, H, W]`` observations:
+
+- ``plain``: a full-resolution conv-bn-relu stem (board games), hidden ``[channels, H, W]``;
+- ``downsample``: :class:`networks.trunks.DownsampleStem` (image frames, e.g. 84x84 Atari),
+  hidden ``[channels, ceil(H / 16), ceil(W / 16)]``.
 """
 
 
@@ -66,11 +83,17 @@ def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
 
 
 def resolve_action_encoding(encoding: str, observation_shape: tuple[int, ...],
-                            num_actions: int) -> str:
-    """The concrete encoding (``spatial``, ``onehot``; ``onehot`` for flat observations)."""
+                            num_actions: int, *, downsampled: bool = False) -> str:
+    """The concrete encoding (``spatial``, ``onehot``; ``onehot`` for flat observations and behind
+    a downsampling stem)."""
     if encoding not in ACTION_ENCODINGS:
         raise ValueError(f"action_encoding must be one of {ACTION_ENCODINGS}, got {encoding!r}")
     if len(observation_shape) == 1:
+        return "onehot"
+    if downsampled:
+        if encoding == "spatial":
+            raise ValueError("action_encoding 'spatial' needs a full-resolution hidden state; "
+                             "with stem 'downsample' use 'onehot' or 'auto'")
         return "onehot"
     cells = observation_shape[1] * observation_shape[2]
     fits = num_actions in (cells, cells + 1)
@@ -106,11 +129,21 @@ def encode_actions(actions: torch.Tensor, encoding: str, num_actions: int,
 
 
 class Representation(nn.Module):
-    """h: obs [B, *observation_shape] -> hidden [B, *hidden_shape], scaled to [0, 1]."""
+    """h: obs [B, *observation_shape] -> hidden [B, *hidden_shape], scaled to [0, 1].
 
-    def __init__(self, observation_shape: tuple[int, ...], channels: int, blocks: int):
+    ``stem="downsample"`` (image observations only): :class:`DownsampleStem` with
+    ``stem_blocks`` per stage, then ``blocks`` residual blocks at the reduced resolution.
+    """
+
+    def __init__(self, observation_shape: tuple[int, ...], channels: int, blocks: int,
+                 stem: str = "plain", stem_blocks: int = 1):
         super().__init__()
-        self.tower = make_tower(observation_shape, channels, blocks)
+        if stem == "downsample":
+            self.tower = nn.Sequential(
+                DownsampleStem(observation_shape[0], channels, stem_blocks),
+                *(ResidualBlock(channels) for _ in range(blocks)))
+        else:
+            self.tower = make_tower(observation_shape, channels, blocks)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         return min_max_scale(self.tower(obs))
@@ -151,6 +184,38 @@ class Prediction(nn.Module):
         return self.policy(features), self.value(features)
 
 
+class Projection(nn.Module):
+    """EfficientZero's SimSiam-style heads on a flattened hidden state.
+
+    projector: linear-bn-relu-linear-bn, ``[B, prod(hidden_shape)] -> [B, width]``;
+    predictor: linear-bn-relu-linear, ``[B, width] -> [B, width]`` through a ``width // 4``
+    bottleneck (SimSiam's ratio). Batch norm, as in EfficientZero, so train on batches > 1.
+    """
+
+    def __init__(self, hidden_shape: tuple[int, ...], width: int):
+        super().__init__()
+        features = 1
+        for d in hidden_shape:
+            features *= d
+        bottleneck = max(1, width // 4)
+        self.projector = nn.Sequential(
+            nn.Flatten(), nn.Linear(features, width), nn.BatchNorm1d(width), nn.ReLU(),
+            nn.Linear(width, width), nn.BatchNorm1d(width))
+        self.predictor = nn.Sequential(
+            nn.Linear(width, bottleneck), nn.BatchNorm1d(bottleneck), nn.ReLU(),
+            nn.Linear(bottleneck, width))
+
+
+def consistency_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """EfficientZero's temporal consistency loss per row: the negative cosine similarity
+    ``-cos(predicted, stop_gradient(target))``, [B, W] x [B, W] -> [B] in [-1, 1].
+
+    ``predicted = net.project(dynamics_hidden)``, ``target = net.project(net.representation(
+    next_obs), predictor=False)``; the target's gradient is stopped here (SimSiam).
+    """
+    return -F.cosine_similarity(predicted, target.detach(), dim=-1)
+
+
 class MuZeroNet(SpecMixin, nn.Module):
     """Representation, dynamics and prediction for one game's shapes.
 
@@ -165,40 +230,65 @@ class MuZeroNet(SpecMixin, nn.Module):
         prediction_blocks: residual blocks of the prediction function before its heads.
         action_encoding: see ``ACTION_ENCODINGS`` (board observations only).
         policy_channels, value_channels: 1x1-conv widths of the conv heads (2 and 1).
+        stem: the representation's stem for ``[C, H, W]`` observations, see ``STEMS``:
+            ``"plain"`` (boards) or ``"downsample"`` (image frames; hidden ``[channels,
+            ceil(H / 16), ceil(W / 16)]``). Flat observations take ``"plain"`` (an MLP).
+        stem_blocks: residual blocks per stage of the downsampling stem (MuZero: 2, 3, 3).
+        projection: width of EfficientZero's projector and predictor heads (``project``);
+            0 = none (no parameters added). EfficientZero: 256 for Atari.
     """
 
     def __init__(self, observation_shape, num_actions: int, *, blocks: int = 5,
                  channels: int = 64, hidden: int = 64, support_size: int = 300,
                  reward_support_size: int = 300, prediction_blocks: int = 0,
                  action_encoding: str = "auto", policy_channels: int = 2,
-                 value_channels: int = 1):
+                 value_channels: int = 1, stem: str = "plain", stem_blocks: int = 1,
+                 projection: int = 0):
         super().__init__()
         shape = check_shape(observation_shape)
         check_positive(num_actions=num_actions, channels=channels, hidden=hidden,
                        support_size=support_size, reward_support_size=reward_support_size,
                        policy_channels=policy_channels, value_channels=value_channels)
-        check_nonnegative(blocks=blocks, prediction_blocks=prediction_blocks)
+        check_nonnegative(blocks=blocks, prediction_blocks=prediction_blocks,
+                          stem_blocks=stem_blocks, projection=projection)
+        if stem not in STEMS:
+            raise ValueError(f"stem must be one of {STEMS}, got {stem!r}")
+        if stem == "downsample" and len(shape) != 3:
+            raise ValueError("stem 'downsample' needs image observations [C, H, W], got "
+                             f"{list(shape)}")
         self._spec = dict(observation_shape=list(shape), num_actions=num_actions, blocks=blocks,
                           channels=channels, hidden=hidden, support_size=support_size,
                           reward_support_size=reward_support_size,
                           prediction_blocks=prediction_blocks, action_encoding=action_encoding,
-                          policy_channels=policy_channels, value_channels=value_channels)
+                          policy_channels=policy_channels, value_channels=value_channels,
+                          stem=stem, stem_blocks=stem_blocks, projection=projection)
         self.observation_shape = shape
         self.num_actions = num_actions
         self.support_size = support_size
         self.reward_support_size = reward_support_size
-        self.action_encoding = resolve_action_encoding(action_encoding, shape, num_actions)
-        self.hidden_shape = (channels, *shape[1:])  # [channels, H, W] or [channels]
-        self._board = tuple(shape[1:]) if len(shape) == 3 else None
+        self.stem = stem
+        downsampled = stem == "downsample"
+        self.action_encoding = resolve_action_encoding(action_encoding, shape, num_actions,
+                                                       downsampled=downsampled)
+        if len(shape) == 1:
+            self.hidden_shape = (channels,)
+        elif downsampled:
+            self.hidden_shape = (channels, downsampled_size(shape[1]), downsampled_size(shape[2]))
+        else:
+            self.hidden_shape = (channels, *shape[1:])
+        # The dynamics' action planes lie on the hidden grid (the board, or the downsampled grid).
+        self._board = tuple(self.hidden_shape[1:]) if len(shape) == 3 else None
         if self._board is None:
             action_channels = num_actions
         else:
             action_channels = action_planes(self.action_encoding, num_actions, self._board)
-        self.representation = Representation(shape, channels, blocks)
+        self.representation = Representation(shape, channels, blocks, stem, stem_blocks)
         self.dynamics = Dynamics(self.hidden_shape, action_channels, blocks, hidden,
                                  2 * reward_support_size + 1, value_channels)
         self.prediction = Prediction(self.hidden_shape, num_actions, prediction_blocks, hidden,
                                      2 * support_size + 1, policy_channels, value_channels)
+        # Only built when asked, so checkpoints of nets without it keep their state_dict keys.
+        self.projection_heads = Projection(self.hidden_shape, projection) if projection else None
 
     def initial_inference(self, obs: torch.Tensor) -> InitialInference:
         """obs [B, *observation_shape] float32 -> h(obs) and f of it."""
@@ -219,3 +309,17 @@ class MuZeroNet(SpecMixin, nn.Module):
             next_hidden, support_to_scalar(reward_logits, self.reward_support_size),
             reward_logits, policy_logits, support_to_scalar(value_logits, self.support_size),
             value_logits)
+
+    def project(self, hidden_state: torch.Tensor, *, predictor: bool = True) -> torch.Tensor:
+        """hidden [B, *hidden_shape] -> [B, projection]: EfficientZero's projection of a hidden
+        state, through the predictor head too when ``predictor`` (the online branch, applied to
+        the dynamics' output); ``predictor=False`` is the target branch (the representation of
+        the real next observation). See :func:`consistency_loss`.
+
+        Raises:
+            ValueError: the net was built with ``projection=0``.
+        """
+        if self.projection_heads is None:
+            raise ValueError("this MuZeroNet has no projection head; build it with projection > 0")
+        projected = self.projection_heads.projector(hidden_state)
+        return self.projection_heads.predictor(projected) if predictor else projected

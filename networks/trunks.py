@@ -7,6 +7,9 @@ Two trunk families, picked by the rank of the input:
 - rank 1 ``[F]`` (flat features): a linear-layernorm-relu stem and residual MLP blocks, the same
   block shape with layer norm in place of batch norm; heads are linear.
 
+For image frames (Atari's 84x84 or 96x96) a :class:`DownsampleStem` first divides the resolution
+by 16 (MuZero's Atari representation), so the towers and heads after it work on a 6x6 grid.
+
 Also the plain-dict ``spec`` plumbing that lets a checkpoint rebuild a network from plain types.
 """
 
@@ -134,6 +137,49 @@ class MLPTower(nn.Sequential):
             nn.LayerNorm(width),
             nn.ReLU(),
             *(ResidualMLPBlock(width) for _ in range(blocks)),
+        )
+
+
+def downsampled_size(size: int) -> int:
+    """The side of :class:`DownsampleStem`'s output for an input side ``size``: ``ceil(size / 16)``
+    (four halvings, each ``ceil(n / 2)``: 84 -> 42 -> 21 -> 11 -> 6, 96 -> 6, 10 -> 1)."""
+    for _ in range(4):
+        size = (size + 1) // 2
+    return size
+
+
+class DownsampleStem(nn.Sequential):
+    """[B, in_channels, H, W] -> [B, channels, ceil(H / 16), ceil(W / 16)]: MuZero's Atari stem.
+
+    MuZero (appendix F): a stride-2 conv to half the width, residual blocks, a stride-2 conv to
+    the full width, residual blocks, a stride-2 average pool, residual blocks, a stride-2 average
+    pool (96x96 -> 6x6 with 2, 3, 3 blocks of 128 and 256 channels). Here one ``blocks`` count is
+    used at each of the three stages, so ``blocks=1`` with 32-64 channels is a stem light enough
+    for CPU actors (most of the cost sits in the first two stages, at 42x42 and 21x21 for 84x84
+    frames).
+
+    Args:
+        in_channels: C of the frames (stacked frames, and action planes if the caller adds them).
+        channels: output width; the first stage has ``max(1, channels // 2)``.
+        blocks: residual blocks after each of the three downsampling steps (>= 0).
+    """
+
+    def __init__(self, in_channels: int, channels: int, blocks: int = 1):
+        half = max(1, channels // 2)
+        super().__init__(
+            nn.Conv2d(in_channels, half, 3, stride=2, padding=1, bias=False),
+            nn.BatchNorm2d(half),
+            nn.ReLU(),
+            *(ResidualBlock(half) for _ in range(blocks)),
+            nn.Conv2d(half, channels, 3, stride=2, padding=1, bias=False),
+            nn.BatchNorm2d(channels),
+            nn.ReLU(),
+            *(ResidualBlock(channels) for _ in range(blocks)),
+            # count_include_pad=False so that the border cells are means of real cells, not
+            # pulled towards 0 by the padding.
+            nn.AvgPool2d(3, stride=2, padding=1, count_include_pad=False),
+            *(ResidualBlock(channels) for _ in range(blocks)),
+            nn.AvgPool2d(3, stride=2, padding=1, count_include_pad=False),
         )
 
 
