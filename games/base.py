@@ -9,7 +9,8 @@ Python objects one at a time.
 Conventions (DESIGN.md "Contracts"):
 - ``current_player()`` is ``TERMINAL`` (-4, as in OpenSpiel) once the game is over.
 - ``legal_actions_mask()`` is a numpy bool array of length ``num_actions``, True = legal.
-- ``returns()`` has one value per player; for zero-sum games it sums to zero.
+- ``returns()`` has one value per player; for zero-sum games it sums to zero. For single-player
+  games (Gymnasium) it is the undiscounted return so far, and ``rewards()`` the last step's.
 - ``observation(player)`` is a float32 array of ``observation_shape`` from ``player``'s point of view.
 """
 

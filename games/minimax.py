@@ -65,7 +65,10 @@ def reachable_states(game) -> list:
 
 
 class MinimaxPlayer:
-    """A perfect player for small games: a uniformly random optimal move (arena Player)."""
+    """A perfect player for small games: a uniformly random optimal move.
+
+    An ``engine.Player`` by structure (``name``, batched ``choose``): games import no engine.
+    """
 
     def __init__(self, name: str = "minimax"):
         self.name = name

@@ -37,8 +37,10 @@ class ObjectStatePool:
             state = self._states[slot]
             mover = state.current_player()
             state.apply_action(action)
-            if state.is_terminal():
-                terminal[k] = True
+            # Multi-player games end with their outcome; a single-player game's returns() is
+            # the whole episode's, so its last step gets that step's reward like any other.
+            terminal[k] = state.is_terminal()
+            if terminal[k] and self.game.num_players > 1:
                 reward[k] = state.returns()[mover]
             else:
                 reward[k] = state.rewards()[mover]

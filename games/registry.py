@@ -1,8 +1,10 @@
 """Games by name: ``make("connect4")``, ``make("gomoku", size=7, k=4)``,
-``make("pettingzoo:connect_four_v3")``.
+``make("pettingzoo:connect_four_v3")``, ``make("gym:CartPole-v1")``, ``make("minatar:breakout")``,
+``make("atari:Pong")``.
 
-Native games are imported when first made, so that importing games stays cheap (no numba).
-Names with the prefix ``pettingzoo:`` go to games.adapters.pettingzoo_game.
+Native games are imported when first made, so that importing games stays cheap (no numba, no
+gymnasium). Names with the prefix ``pettingzoo:`` go to games.adapters.pettingzoo_game; names
+with ``gym:``, ``minatar:`` or ``atari:`` to games.adapters.gymnasium_game.
 """
 
 from __future__ import annotations
@@ -13,6 +15,9 @@ import inspect
 from .base import Game
 
 PETTINGZOO_PREFIX = "pettingzoo:"
+# Single-player Gymnasium envs: any discrete-action gym id, MinAtar's games, ALE's v5 games.
+GYMNASIUM_PREFIXES = ("gym:", "minatar:", "atari:")
+_GYMNASIUM_FORMS = "gym:<id>, minatar:<game>, atari:<Game>"
 
 _NATIVE = {  # name -> (module, class)
     "connect4": ("games.connect4", "Connect4"),
@@ -50,10 +55,19 @@ def make(name: str, **options) -> Game:
                              f"(games.adapters.pettingzoo_game), which failed to import: {error}"
                              ) from error
         return PettingZooGame(name[len(PETTINGZOO_PREFIX):], **options)
+    if isinstance(name, str) and name.startswith(GYMNASIUM_PREFIXES):
+        try:
+            from games.adapters.gymnasium_game import GymnasiumGame
+        except ImportError as error:
+            raise ValueError(f"game {name!r} needs the Gymnasium adapter "
+                             f"(games.adapters.gymnasium_game), which failed to import: {error}"
+                             ) from error
+        return GymnasiumGame(name, **options)
     if name not in _NATIVE:
         expected = ", ".join(available() or sorted(_NATIVE))
         if not _pettingzoo_names():
             expected += f", {PETTINGZOO_PREFIX}<env>"
+        expected += f", {_GYMNASIUM_FORMS}"
         raise ValueError(f"unknown game {name!r}; expected one of: {expected}")
     module, class_name = _NATIVE[name]
     cls = getattr(importlib.import_module(module), class_name)

@@ -2,6 +2,10 @@
 
 Any Game can be added to GAMES; other test modules (the adapters') call
 ``check_game_conformance(game, num_playouts, seed)``, which runs every check below.
+
+Single-player games (``num_players == 1``, the Gymnasium adapter's) differ in two checked ways:
+``returns()`` is the undiscounted sum of ``rewards()`` so far rather than zeros before the end,
+and a pool's reward is the step's reward on every step, the last included.
 """
 
 from __future__ import annotations
@@ -90,13 +94,17 @@ def check_random_playouts(game: Game, num_playouts: int, seed: int) -> None:
     for _ in range(num_playouts):
         state = game.new_initial_state()
         actions = []
+        total = 0.0  # single-player games: the sum of rewards() so far
         while not state.is_terminal():
             player = state.current_player()
             assert 0 <= player < num_players
             mask = state.legal_actions_mask()
             assert mask.dtype == np.bool_ and mask.shape == (num_actions,) and mask.any()
             assert state.legal_actions() == np.flatnonzero(mask).tolist()
-            np.testing.assert_array_equal(state.returns(), np.zeros(num_players))
+            if num_players == 1:
+                assert state.returns()[0] == pytest.approx(total)
+            else:
+                np.testing.assert_array_equal(state.returns(), np.zeros(num_players))
             observation = state.observation(player)
             assert observation.shape == game.observation_shape
             assert observation.dtype == np.float32 and np.isfinite(observation).all()
@@ -113,6 +121,7 @@ def check_random_playouts(game: Game, num_playouts: int, seed: int) -> None:
             action = int(rng.choice(np.flatnonzero(mask)))
             state.apply_action(action)
             actions.append(action)
+            total += float(state.rewards()[0])
             assert before.history() == actions[:-1]
             np.testing.assert_array_equal(before.legal_actions_mask(), mask)
             np.testing.assert_array_equal(before.observation(player), observation)
@@ -128,6 +137,8 @@ def check_random_playouts(game: Game, num_playouts: int, seed: int) -> None:
         assert returns.dtype == np.float64 and returns.shape == (num_players,)
         if game.zero_sum:  # board games: win, draw or loss
             assert np.all(np.abs(returns) <= 1.0) and returns.sum() == pytest.approx(0.0)
+        if num_players == 1:
+            assert returns[0] == pytest.approx(total)
         assert state.rewards().shape == (num_players,)
         assert isinstance(str(state), str) and str(state)
         # The rules are deterministic: replaying the history gives the same game.
@@ -165,7 +176,10 @@ def check_pool_matches_states(game: Game, num_playouts: int, seed: int) -> None:
             state = states[i]
             state.apply_action(int(actions[k]))
             assert terminal[k] == state.is_terminal()
-            expected = state.returns() if state.is_terminal() else state.rewards()
+            # Two-player games: the mover's final return on the last move. Single-player
+            # games: the step's reward on every move (returns() is the whole episode's).
+            last_move = state.is_terminal() and game.num_players > 1
+            expected = state.returns() if last_move else state.rewards()
             assert reward[k] == pytest.approx(expected[movers[k]])
             assert_same_state(pool.get_state(int(slots[i])), state, game.num_players)
         live = live[~terminal]
