@@ -56,7 +56,7 @@ def main():
     torch.set_num_threads(1)
     game = games.make(args.game)
     config = load_config(args.game, None, args.set)
-    net = build_network(game, config.network, seed=0).eval()
+    net = build_network(game, config, seed=0).eval()
     evaluator = TimedEvaluator(NetworkEvaluator(net))
     actor = Actor(game, evaluator, config.search, config.selfplay, np.random.default_rng(0))
     actor.play_move()  # warm-up: compilation, first calls

@@ -23,31 +23,30 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
-from engine import search_states  # noqa: E402
+from engine import SearchPlayer  # noqa: E402
 from games.minimax import Minimax, MinimaxPlayer, reachable_states  # noqa: E402
 from networks import NetworkEvaluator  # noqa: E402
-from selfplay.arena import SearchPlayer, play_match  # noqa: E402
+from selfplay.arena import play_match  # noqa: E402
 from selfplay.checkpoint import list_checkpoints, load_checkpoint  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
 from selfplay.model_io import network_from_checkpoint  # noqa: E402
 from selfplay.train import train  # noqa: E402
 
 
-def optimal_share(game, evaluator, sims, positions, oracle, rng) -> float:
+def optimal_share(player, positions, oracle, rng) -> float:
     correct = 0
     for start in range(0, len(positions), 512):
         chunk = positions[start:start + 512]
-        out = search_states(game, chunk, evaluator, num_simulations=sims, rng=rng,
-                            dirichlet_fraction=0.0, temperature=0.0)
-        correct += sum(int(a) in oracle.optimal_actions(s) for a, s in zip(out.action, chunk))
+        actions = player.choose(chunk, rng)
+        correct += sum(int(a) in oracle.optimal_actions(s) for a, s in zip(actions, chunk))
     return correct / len(positions)
 
 
 def rate(game, path, sims, positions, oracle, rng):
     checkpoint = load_checkpoint(path, expected_game="tictactoe")
     evaluator = NetworkEvaluator(network_from_checkpoint(checkpoint))
-    share = optimal_share(game, evaluator, sims, positions, oracle, rng)
     engine = SearchPlayer(game, evaluator, sims, name="engine")
+    share = optimal_share(engine, positions, oracle, rng)
     result = play_match(game, engine, MinimaxPlayer(), 200, rng)  # 100 with each colour
     return {"step": checkpoint.step,
             "minutes": round(checkpoint.extra.get("elapsed_seconds", float("nan")) / 60, 2),

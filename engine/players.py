@@ -1,8 +1,13 @@
-"""Bots: something that picks a move for a state. Used by the arena, play and tests."""
+"""Players: something that chooses moves for a batch of positions. One protocol for the arena,
+``zeroplay play``, evaluation, benchmarks and tests.
+
+A player decides every position handed to it in one call (one batched search for
+:class:`SearchPlayer`), so a match of many games in lockstep costs one call per turn.
+"""
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 
@@ -12,28 +17,42 @@ from .search import SearchOutput, search
 from .types import Evaluator
 
 
+class State(Protocol):
+    """What players need of a position (``games.base.State`` has it, and more)."""
+
+    def legal_actions_mask(self) -> np.ndarray:
+        """[A] bool, True = legal."""
+
+
 @runtime_checkable
-class Bot(Protocol):
-    def step(self, state) -> int:
-        """The action to play in ``state`` (not modified)."""
+class Player(Protocol):
+    """Chooses moves for many positions at once.
 
-    def step_with_policy(self, state) -> tuple[int, np.ndarray]:
-        """The action and the policy [A] it came from."""
+    Structural: anything with a ``name`` and this ``choose`` is a player (``games.minimax``'s
+    ``MinimaxPlayer`` is one without importing the engine).
+    """
+
+    name: str
+
+    def choose(self, states: Sequence[State], rng: np.random.Generator) -> np.ndarray:
+        """The move for each of the K non-terminal ``states`` (not modified): [K] int64.
+
+        Randomness comes from ``rng`` only, so the same seed gives the same moves.
+        """
 
 
-class RandomBot:
+class RandomPlayer:
     """Plays a uniformly random legal move."""
 
-    def __init__(self, rng: np.random.Generator):
-        self.rng = rng
+    def __init__(self, name: str = "random"):
+        self.name = name
 
-    def step_with_policy(self, state) -> tuple[int, np.ndarray]:
-        legal = state.legal_actions_mask()
-        policy = legal / legal.sum()
-        return int(self.rng.choice(len(legal), p=policy)), policy
-
-    def step(self, state) -> int:
-        return self.step_with_policy(state)[0]
+    def choose(self, states: Sequence[State], rng: np.random.Generator) -> np.ndarray:
+        actions = []
+        for state in states:
+            legal = np.flatnonzero(state.legal_actions_mask())
+            actions.append(int(legal[rng.integers(len(legal))]))
+        return np.asarray(actions, np.int64)
 
 
 def search_states(game, states, evaluator: Evaluator | None = None, *, num_simulations: int,
@@ -51,27 +70,33 @@ def search_states(game, states, evaluator: Evaluator | None = None, *, num_simul
     return search(model, num_simulations=num_simulations, rng=rng, **search_kwargs)
 
 
-class MCTSBot:
-    """Known-rules MCTS: pure MCTS with rollouts by default, or any evaluator (a network).
+class SearchPlayer:
+    """Known-rules search with an evaluator: the most visited move, no root noise.
 
-    Plays the most visited move (temperature 0) without root noise unless told otherwise.
+    Args:
+      game: the game the positions belong to (the Game protocol).
+      evaluator: leaf evaluation (a network's evaluator); None is pure MCTS with random
+        rollouts.
+      num_simulations: simulations per search.
+      name: the player's name in match results and ratings.
+      **search_kwargs: keyword knobs for ``engine.search``; the defaults here are
+        ``dirichlet_fraction=0.0`` and ``temperature=0.0`` (play, not self-play).
     """
 
-    def __init__(self, game, num_simulations: int, rng: np.random.Generator,
-                 evaluator: Evaluator | None = None, **search_kwargs):
+    def __init__(self, game, evaluator: Evaluator | None, num_simulations: int,
+                 name: str = "search", **search_kwargs):
         self.game = game
+        self.evaluator = evaluator if evaluator is not None else RolloutEvaluator(game.num_actions)
         self.num_simulations = num_simulations
-        self.rng = rng
-        self.evaluator = evaluator or RolloutEvaluator(game.num_actions)
+        self.name = name
         self.search_kwargs = {"dirichlet_fraction": 0.0, "temperature": 0.0, **search_kwargs}
-        self.last_output: SearchOutput | None = None
 
-    def step_with_policy(self, state) -> tuple[int, np.ndarray]:
-        out = search_states(self.game, [state], self.evaluator,
-                            num_simulations=self.num_simulations, rng=self.rng,
-                            **self.search_kwargs)
-        self.last_output = out
-        return int(out.action[0]), out.policy[0]
+    def search(self, states: Sequence[State], rng: np.random.Generator) -> SearchOutput:
+        """The whole search over ``states`` (B roots), for analysis: visits, values, policy."""
+        return search_states(self.game, states, self.evaluator,
+                             num_simulations=self.num_simulations, rng=rng, **self.search_kwargs)
 
-    def step(self, state) -> int:
-        return self.step_with_policy(state)[0]
+    def choose(self, states: Sequence[State], rng: np.random.Generator) -> np.ndarray:
+        if len(states) == 0:  # nothing to search (a batch of zero roots)
+            return np.zeros(0, np.int64)
+        return self.search(states, rng).action

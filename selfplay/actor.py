@@ -1,7 +1,8 @@
 """Self-play actor: B games in lockstep, one batched search per move for all of them.
 
 The actor is a plain class (Ray wraps it elsewhere): it owns its games, its copy of the network
-weights (through an evaluator) and its random generator, and hands out finished trajectories.
+weights, its random generator and the search model its algorithm builds for them (known rules or
+the learned model: ``selfplay.algorithms``), and hands out finished trajectories.
 """
 
 from __future__ import annotations
@@ -10,29 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine import KnownRulesModel, MixedEvaluator, RolloutEvaluator, search
-
-
-@dataclass(frozen=True)
-class Trajectory:
-    """One finished game, position by position."""
-
-    observations: np.ndarray  # [T, *observation_shape] float32, for the player to move
-    legal_masks: np.ndarray  # [T, A] bool
-    actions: np.ndarray  # [T] int64, the moves played
-    policies: np.ndarray  # [T, A] float32, search policy targets
-    root_values: np.ndarray  # [T] float32, search value for the player to move
-    players: np.ndarray  # [T] int64, the player to move
-    returns: np.ndarray  # [P] float64, final outcome per player (after a resignation too)
-    resigned: bool  # ended by a resignation
-
-    @property
-    def value_targets(self) -> np.ndarray:
-        """[T] float32: the outcome z for the player to move at each position."""
-        return self.returns[self.players].astype(np.float32)
-
-    def __len__(self) -> int:
-        return len(self.actions)
+from engine import search
+from selfplay.trajectory import Trajectory
 
 
 @dataclass
@@ -48,40 +28,41 @@ class ResignStats:
 
 
 class _GameRecord:
-    __slots__ = ("observations", "legal", "actions", "policies", "values", "players",
-                 "resign_allowed", "would_resign")
+    __slots__ = ("observations", "legal", "actions", "policies", "values", "players", "rewards",
+                 "discounts", "resign_allowed", "would_resign")
 
     def __init__(self, resign_allowed: bool):
         self.observations, self.legal, self.actions = [], [], []
         self.policies, self.values, self.players = [], [], []
+        self.rewards, self.discounts = [], []
         self.resign_allowed = resign_allowed
         self.would_resign: int | None = None  # the player who would have resigned first
 
 
 class Actor:
-    """Plays ``selfplay.num_parallel_games`` games at once with known-rules search.
+    """Plays ``selfplay.num_parallel_games`` games at once, searching with its algorithm's model.
 
     Args:
       game: the Game.
-      network_evaluator: leaf evaluator with the current network (``networks.NetworkEvaluator``).
+      net: the network the search uses (weights are loaded into it in place by the source).
       search_config: a SearchConfig (simulations, PUCT or Gumbel, noise, rollout mix).
       selfplay_config: a SelfPlayConfig (B, temperature moves, resignation).
-      rng: this actor's random generator.
+      rng: this actor's random generator (the search's too).
+      algorithm: a ``selfplay.algorithms`` module (default AlphaZero: known rules).
     """
 
-    def __init__(self, game, network_evaluator, search_config, selfplay_config,
-                 rng: np.random.Generator):
+    def __init__(self, game, net, search_config, selfplay_config, rng: np.random.Generator,
+                 *, algorithm=None):
+        if algorithm is None:
+            from selfplay.algorithms import alphazero as algorithm
         self.game = game
         self.search_config = search_config
         self.config = selfplay_config
         self.rng = rng
         self.batch_size = selfplay_config.num_parallel_games
-        evaluator = network_evaluator
-        if search_config.rollout_mix > 0:
-            evaluator = MixedEvaluator(network_evaluator, RolloutEvaluator(game.num_actions),
-                                       search_config.rollout_mix)
-        self.model = KnownRulesModel(game, self.batch_size, search_config.num_simulations + 1,
-                                     evaluator, rng)
+        self.roots = algorithm.search_roots(game, net, self.batch_size,
+                                            search_config.num_simulations + 1, search_config, rng)
+        self.model = self.roots.model
         self.states = [game.new_initial_state() for _ in range(self.batch_size)]
         self.records = [self._new_record() for _ in range(self.batch_size)]
         self.resign_stats = ResignStats()
@@ -96,8 +77,7 @@ class Actor:
     def play_move(self) -> list[Trajectory]:
         """Advances every game by one move; returns the games that finished."""
         game, cfg, scfg = self.game, self.config, self.search_config
-        for row, state in enumerate(self.states):
-            self.model.set_root(row, state)
+        self.roots.set_roots(self.states)
         out = search(self.model, num_simulations=scfg.num_simulations, rng=self.rng,
                      gumbel=scfg.gumbel, max_considered_actions=scfg.max_considered_actions,
                      pb_c_init=scfg.pb_c_init, pb_c_base=scfg.pb_c_base,
@@ -123,9 +103,17 @@ class Actor:
             record.values.append(value)
             record.players.append(player)
             state.apply_action(action)
+            terminal = state.is_terminal()
+            truncated = terminal and bool(getattr(state, "truncated", False))
+            # The reward of the step for the player who acted: a board game's outcome at its end.
+            if terminal and game.num_players > 1:
+                record.rewards.append(float(state.returns()[player]))
+            else:
+                record.rewards.append(float(state.rewards()[player]))
+            record.discounts.append(0.0 if terminal and not truncated else float(game.discount))
             self.positions_played += 1
-            if state.is_terminal():
-                finished.append(self._finish(row))
+            if terminal:
+                finished.append(self._finish(row, truncated=truncated))
         return finished
 
     def _resigns(self, record: _GameRecord, player: int, value: float) -> bool:
@@ -138,17 +126,26 @@ class Actor:
             record.would_resign = player
         return False
 
-    def _finish(self, row: int, resigned_player: int | None = None) -> Trajectory:
+    def _finish(self, row: int, resigned_player: int | None = None,
+                truncated: bool = False) -> Trajectory:
         record = self.records[row]
+        rewards = np.asarray(record.rewards, np.float32)
+        final_value = 0.0
         if resigned_player is not None:
             returns = np.full(self.game.num_players, 1.0)
             returns[resigned_player] = -1.0
+            if len(rewards):  # the outcome, as the last step's reward for its mover
+                rewards[-1] = returns[record.players[-1]]
+                record.discounts[-1] = 0.0  # the game ends there
         else:
             returns = np.asarray(self.states[row].returns(), np.float64)
             if record.would_resign is not None:
                 self.resign_stats.would_resign += 1
                 if returns[record.would_resign] >= 0:
                     self.resign_stats.false_positives += 1
+        if truncated:
+            # The bootstrap after the last step, from the last root value: v = r + discount v'.
+            final_value = (record.values[-1] - float(rewards[-1])) / max(self.game.discount, 1e-6)
         shape = self.game.observation_shape
         trajectory = Trajectory(
             observations=np.asarray(record.observations, np.float32).reshape(-1, *shape),
@@ -158,7 +155,11 @@ class Actor:
             root_values=np.asarray(record.values, np.float32),
             players=np.asarray(record.players, np.int64),
             returns=returns,
-            resigned=resigned_player is not None,
+            rewards=rewards,
+            discounts=np.asarray(record.discounts, np.float32),
+            end="resigned" if resigned_player is not None else
+                ("truncated" if truncated else "terminated"),
+            final_value=float(final_value),
         )
         self.states[row] = self.game.new_initial_state()
         self.records[row] = self._new_record()

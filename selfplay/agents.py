@@ -1,4 +1,4 @@
-"""Turning command-line choices into engine evaluators and bots (rollouts, checkpoints, mixes)."""
+"""Turning command-line choices into engine evaluators (rollouts, checkpoints, mixes)."""
 
 from __future__ import annotations
 
@@ -19,10 +19,27 @@ def make_evaluator(game, *, checkpoint: str | None = None, mix: float | None = N
 
 
 def load_network_evaluator(path: str, game):
-    """The network of a checkpoint as an engine evaluator; refuses another game's checkpoint."""
-    from networks import NetworkEvaluator
+    """The network of an AlphaZero checkpoint as a known-rules leaf evaluator; refuses another
+    game's checkpoint, and a learned model's (which searches its own model, not the rules)."""
     from selfplay.checkpoint import load_checkpoint
-    from selfplay.model_io import network_from_checkpoint
+    from selfplay.model_io import algorithm_of, network_from_checkpoint
 
     checkpoint = load_checkpoint(path, expected_game=game.name)
-    return NetworkEvaluator(network_from_checkpoint(checkpoint))
+    algorithm = algorithm_of(checkpoint)
+    if not hasattr(algorithm, "evaluator"):
+        raise ValueError(f"checkpoint {path!r} holds a {algorithm.NETWORK_KIND} network, which "
+                         f"searches its learned model; rollout mixing (--mix) needs an "
+                         f"alphazero checkpoint")
+    return algorithm.evaluator(network_from_checkpoint(checkpoint))
+
+
+def load_player(path: str, game, num_simulations: int, *, name: str | None = None,
+                **search_kwargs):
+    """An ``engine.Player`` searching with a checkpoint's network, whichever algorithm made it
+    (known rules for AlphaZero, the learned model for MuZero); refuses another game's."""
+    from selfplay.checkpoint import load_checkpoint
+    from selfplay.model_io import algorithm_of, network_from_checkpoint
+
+    checkpoint = load_checkpoint(path, expected_game=game.name)
+    return algorithm_of(checkpoint).player(game, network_from_checkpoint(checkpoint),
+                                           num_simulations, name=name or path, **search_kwargs)

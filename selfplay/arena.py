@@ -1,5 +1,8 @@
 """Arena matches: players (random, pure MCTS, checkpoints) play each other with colours
-alternated, many games in lockstep, and the results are fitted to Elo ratings."""
+alternated, many games in lockstep, and the results are fitted to Elo ratings.
+
+Players are anything with the ``engine.Player`` protocol; ``Player``, ``RandomPlayer`` and
+``SearchPlayer`` are re-exported here from the engine."""
 
 from __future__ import annotations
 
@@ -10,46 +13,11 @@ from pathlib import Path
 
 import numpy as np
 
-from engine import RolloutEvaluator, search_states
+from engine import Player, RandomPlayer, SearchPlayer
 from selfplay.elo import EloResult, fit_elo
 
-
-class Player:
-    """Chooses moves for many positions at once."""
-
-    name: str
-
-    def choose(self, states: list, rng: np.random.Generator) -> np.ndarray:
-        raise NotImplementedError
-
-
-class RandomPlayer(Player):
-    def __init__(self, name: str = "random"):
-        self.name = name
-
-    def choose(self, states, rng):
-        actions = []
-        for state in states:
-            legal = np.flatnonzero(state.legal_actions_mask())
-            actions.append(int(legal[rng.integers(len(legal))]))
-        return np.asarray(actions, np.int64)
-
-
-class SearchPlayer(Player):
-    """Known-rules search with an evaluator (rollouts or a network): the most visited move,
-    no root noise. All positions handed to ``choose`` are searched in one batch."""
-
-    def __init__(self, game, evaluator, num_simulations: int, name: str, **search_kwargs):
-        self.game = game
-        self.evaluator = evaluator
-        self.num_simulations = num_simulations
-        self.name = name
-        self.search_kwargs = {"dirichlet_fraction": 0.0, "temperature": 0.0, **search_kwargs}
-
-    def choose(self, states, rng):
-        out = search_states(self.game, states, self.evaluator,
-                            num_simulations=self.num_simulations, rng=rng, **self.search_kwargs)
-        return out.action
+__all__ = ["Player", "RandomPlayer", "SearchPlayer", "PairResult", "ArenaTimeout",
+           "random_openings", "play_match", "round_robin", "ratings", "parse_player"]
 
 
 @dataclass(frozen=True)
@@ -157,8 +125,8 @@ def parse_player(spec: str, game, *, default_simulations: int) -> Player:
         return MinimaxPlayer()
     if spec == "mcts" or spec.startswith("mcts:"):
         _, _, sims = spec.partition(":")
-        return SearchPlayer(game, RolloutEvaluator(game.num_actions),
-                            _simulations(spec, sims or str(default_simulations)), name=spec)
+        return SearchPlayer(game, None, _simulations(spec, sims or str(default_simulations)),
+                            name=spec)  # no evaluator: random rollouts
     path, sims = spec, str(default_simulations)
     head, sep, tail = spec.rpartition(":")
     if sep and tail.isdigit():

@@ -127,7 +127,7 @@ def _cmd_play(args) -> int:
 def _cmd_eval(args) -> int:
     import games
     from selfplay.agents import load_network_evaluator
-    from selfplay.arena import SearchPlayer
+    from engine import SearchPlayer
     from selfplay.evaluate import mistake_rate, read_benchmark
 
     game = games.make(args.game)

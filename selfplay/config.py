@@ -37,6 +37,7 @@ __all__ = [
     "SearchConfig",
     "SelfPlayConfig",
     "LearnerConfig",
+    "MuZeroConfig",
     "BufferConfig",
     "RunConfig",
     "TrainConfig",
@@ -135,6 +136,22 @@ class LearnerConfig(_Section):
 
 
 @dataclass(frozen=True)
+class MuZeroConfig(_Section):
+    """Learned-model training (run.algorithm = "muzero"); ignored by AlphaZero."""
+
+    section: ClassVar[str] = "muzero"
+
+    unroll_steps: int = _f(5, ge=0)  # K: steps unrolled through the dynamics per sample; MuZero: 5
+    td_steps: int = _f(10, ge=0)  # n of the n-step value targets (bootstrapped from the stored root value); 0 = to the end of the game (board games); MuZero: 10 for Atari, to the end for board games
+    support_size: int = _f(300, ge=1)  # S of the categorical value support over h(x) (2 S + 1 bins); MuZero: 300
+    reward_support_size: int = _f(300, ge=1)  # S of the reward support; MuZero: 300
+    value_loss_weight: float = _f(0.25, ge=0)  # weight of the value cross-entropy; MuZero Reanalyze: 0.25
+    consistency_weight: float = _f(0.0, ge=0)  # weight of EfficientZero's self-supervised consistency loss (predicted vs encoded next latent); 0 = off; EfficientZero: 2
+    projection: int = _f(64, ge=1)  # width of the consistency loss's projector and predictor heads; EfficientZero: 256 (Atari)
+    reanalyze_fraction: float = _f(0.0, ge=0, le=1)  # share of each batch's start positions re-searched with the newest network, fresh policy and root value written back; MuZero Reanalyze: 0.8 of the samples (with fresh data 0.2)
+
+
+@dataclass(frozen=True)
 class BufferConfig(_Section):
     """Replay buffer of recent self-play positions."""
 
@@ -158,6 +175,7 @@ class RunConfig(_Section):
     gating_threshold: float = _f(0.55, ge=0, le=1)  # gating only: score (draws count half) a new checkpoint needs in the arena; AlphaGo Zero: 0.55
     seed: int = _f(0, ge=0)  # seed of the run's numpy Generator and torch (seeded once, by the CLI)
     log_every: int = _f(100, ge=1)  # training steps between log lines
+    algorithm: Literal["alphazero", "muzero"] = "alphazero"  # "alphazero": search with the game's rules; "muzero": search inside a learned model (representation, dynamics, prediction); the checkpoint's network says which
     backend: Literal["local", "process"] = "local"  # where self-play runs: "local" interleaves it with learning in one process (bit-reproducible for a seed); "process" runs it in a second process beside the learner (both cores; not bit-reproducible, as it depends on timing). The old key run.processes=1|2 is read as local|process
     keep_checkpoints: int = _f(5, ge=0)  # the newest checkpoints kept in the run directory (0 = keep all); the run's first checkpoint (the arena's anchor) is always kept
     keep_every: int = _f(10_000, ge=0)  # also keep every checkpoint whose step is a multiple of this, for the history (0 = none); connect4 at ~20k steps/h and 4.5 MB a file: ~0.2 GB a day
@@ -165,7 +183,8 @@ class RunConfig(_Section):
 
 _SECTION_TYPES: dict[str, type] = {
     cls.section: cls
-    for cls in (NetworkConfig, SearchConfig, SelfPlayConfig, LearnerConfig, BufferConfig, RunConfig)
+    for cls in (NetworkConfig, SearchConfig, SelfPlayConfig, LearnerConfig, MuZeroConfig,
+                BufferConfig, RunConfig)
 }
 
 
@@ -177,6 +196,7 @@ class TrainConfig:
     search: SearchConfig = field(default_factory=SearchConfig)  # tree search in self-play
     selfplay: SelfPlayConfig = field(default_factory=SelfPlayConfig)  # how actors play
     learner: LearnerConfig = field(default_factory=LearnerConfig)  # optimisation
+    muzero: MuZeroConfig = field(default_factory=MuZeroConfig)  # learned-model targets and losses
     buffer: BufferConfig = field(default_factory=BufferConfig)  # replay buffer
     run: RunConfig = field(default_factory=RunConfig)  # checkpoints, arena, seed, logging
 

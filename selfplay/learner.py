@@ -1,46 +1,19 @@
-"""The learner: policy cross-entropy + value loss (+ L2 through the optimiser) on replay samples,
-with versioned weights for the actors."""
+"""The learner: one optimiser step at a time on the algorithm's loss (selfplay.algorithms), with
+the learning-rate schedule, bf16 autocast where it pays, and versioned weights for the actors.
+
+The loss itself belongs to the algorithm (AlphaZero's policy + value, MuZero's unrolled
+policy + value + reward); the learner owns everything around it."""
 
 from __future__ import annotations
 
 import contextlib
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 import torch
-import torch.nn.functional as F
 
-from engine import ILLEGAL_LOGIT
 from networks.evaluator import cpu_has_fast_bf16
-
-
-@dataclass(frozen=True)
-class TrainingBatch:
-    """Samples for one step (after augmentation)."""
-
-    observations: np.ndarray  # [N, *observation_shape] float32
-    legal_masks: np.ndarray  # [N, A] bool
-    policies: np.ndarray  # [N, A] float32, search policy targets
-    values: np.ndarray  # [N] float32, outcome z for the player to move
-    weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
-
-
-def augment(batch: TrainingBatch, symmetries, rng: np.random.Generator) -> TrainingBatch:
-    """Each sample through a random element of the game's symmetry group (identity included)."""
-    if not symmetries:
-        return batch
-    choice = rng.integers(len(symmetries) + 1, size=len(batch.values))
-    obs, legal, policy = (batch.observations.copy(), batch.legal_masks.copy(),
-                          batch.policies.copy())
-    for k, symmetry in enumerate(symmetries, start=1):
-        idx = np.flatnonzero(choice == k)
-        if len(idx):
-            obs[idx] = symmetry.transform_observation(batch.observations[idx])
-            legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
-            policy[idx] = symmetry.transform_policy(batch.policies[idx])
-    return TrainingBatch(obs, legal, policy, batch.values, batch.weights)
 
 
 def learning_rate(config, step: int) -> float:
@@ -54,12 +27,17 @@ def learning_rate(config, step: int) -> float:
 
 
 class Learner:
-    """Trains ``net`` in place. ``version`` counts published weight updates."""
+    """Trains ``net`` in place on ``algorithm``'s loss (a ``selfplay.algorithms`` module,
+    AlphaZero by default). ``version`` counts published weight updates."""
 
-    def __init__(self, net: torch.nn.Module, config, *, symmetries=(), rng: np.random.Generator):
+    def __init__(self, net: torch.nn.Module, config, *, rng: np.random.Generator, algorithm=None,
+                 algorithm_config=None):
+        if algorithm is None:
+            from selfplay.algorithms import alphazero as algorithm
+        self.algorithm = algorithm
+        self.algorithm_config = algorithm_config  # the algorithm's own section (MuZeroConfig)
         self.net = net
         self.config = config
-        self.symmetries = tuple(symmetries)
         self.rng = rng
         if config.optimizer == "sgd":
             self.optimizer = torch.optim.SGD(net.parameters(), lr=config.lr,
@@ -79,51 +57,34 @@ class Learner:
         self.samples_seen = 0
         self.train_seconds = 0.0
 
-    def train_step(self, batch: TrainingBatch, augment_symmetries: bool = True) -> dict:
-        """One optimiser step; returns the losses and diagnostics as floats."""
+    def train_step(self, batch) -> dict:
+        """One optimiser step on ``batch`` (the algorithm's batch type, built by its
+        ``make_batch``); returns the loss, its parts and diagnostics as floats."""
         start = time.perf_counter()
-        if augment_symmetries:
-            batch = augment(batch, self.symmetries, self.rng)
         for group in self.optimizer.param_groups:
             group["lr"] = learning_rate(self.config, self.step)
         self.net.train()
-        obs = torch.from_numpy(np.ascontiguousarray(batch.observations, np.float32))
-        if self.channels_last:
-            obs = obs.contiguous(memory_format=torch.channels_last)
-        legal = torch.from_numpy(np.ascontiguousarray(batch.legal_masks, bool))
-        target_policy = torch.from_numpy(np.ascontiguousarray(batch.policies, np.float32))
-        target_value = torch.from_numpy(np.ascontiguousarray(batch.values, np.float32))
-        with self._autocast():
-            logits, value = self.net(obs)
-        logits, value = logits.float(), value.float()
-        log_policy = F.log_softmax(logits.masked_fill(~legal, ILLEGAL_LOGIT), dim=-1)
-        weights = (torch.ones_like(target_value) if batch.weights is None
-                   else torch.from_numpy(np.asarray(batch.weights, np.float32)))
-        policy_loss = (-(target_policy * log_policy).sum(-1) * weights).mean()
-        value_loss = ((value - target_value) ** 2 * weights).mean()
-        loss = policy_loss + value_loss
+        loss, metrics, value_errors = self.algorithm.loss(self.net, batch, self)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
         self.step += 1
         self.version += 1
-        self.samples_seen += len(target_value)
-        with torch.no_grad():
-            probs = log_policy.exp()
-            entropy = -(probs * log_policy.clamp_min(-30)).sum(-1).mean()
-            target_entropy = -(target_policy * torch.log(target_policy.clamp_min(1e-12))).sum(-1).mean()
+        self.samples_seen += len(value_errors)
         # |v - z| per sample: the new priorities under prioritised replay (MuZero)
-        self.last_value_errors = (value.detach() - target_value).abs().numpy()
+        self.last_value_errors = value_errors
         self.train_seconds += time.perf_counter() - start
-        return {
-            "loss": float(loss.detach()),
-            "policy_loss": float(policy_loss.detach()),
-            "value_loss": float(value_loss.detach()),
-            "policy_entropy": float(entropy),
-            "policy_kl": float(policy_loss.detach() - target_entropy),
-            "value_error": float((value.detach() - target_value).abs().mean()),
-            "lr": self.optimizer.param_groups[0]["lr"],
-        }
+        return {"loss": float(loss.detach()), **metrics, "lr": self.optimizer.param_groups[0]["lr"]}
+
+    def prepare_input(self, observations: torch.Tensor) -> torch.Tensor:
+        """Observations in the memory format the training step runs in."""
+        if self.channels_last and observations.dim() == 4:
+            return observations.contiguous(memory_format=torch.channels_last)
+        return observations
+
+    def autocast(self):
+        """The autocast context of the forward pass (bf16 where it pays, else nothing)."""
+        return self._autocast()
 
     def _autocast(self):
         if not self.bf16:

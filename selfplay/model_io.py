@@ -1,35 +1,34 @@
-"""Building networks from configs and checkpoints (the one place that knows both)."""
+"""Building networks from configs and checkpoints, through the algorithm that owns them (the one
+place that knows both networks and checkpoints)."""
 
 from __future__ import annotations
 
-import torch
-
-from networks import AlphaZeroNet
-
-NETWORK_KINDS = {"alphazero": AlphaZeroNet}
+from selfplay import algorithms
 
 
-def build_network(game, network_config, *, seed: int) -> AlphaZeroNet:
-    """A fresh AlphaZero net for ``game`` sized by ``network_config``; the initial weights
-    depend only on ``seed`` (torch's global generator is restored afterwards)."""
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(seed)
-        return AlphaZeroNet(
-            game.observation_shape, game.num_actions, blocks=network_config.blocks,
-            channels=network_config.channels, hidden=network_config.hidden,
-            value_head="tanh" if game.num_players == 2 else "scalar")
+def build_network(game, config, *, seed: int):
+    """A fresh network for ``game`` of the run's algorithm (``config.run.algorithm``), sized by
+    ``config``; the initial weights depend only on ``seed``."""
+    return algorithms.get(config.run.algorithm).build_network(game, config, seed=seed)
 
 
 def network_spec(net) -> dict:
-    return {"kind": "alphazero", "kwargs": net.spec()}
+    """What a checkpoint keeps to rebuild ``net``: its kind (the algorithm's) and sizes."""
+    for name in algorithms.ALGORITHMS:
+        algorithm = algorithms.get(name)
+        if isinstance(net, algorithm.NETWORK_CLASS):
+            return {"kind": algorithm.NETWORK_KIND, "kwargs": net.spec()}
+    raise TypeError(f"no algorithm owns a {type(net).__name__}")
 
 
 def network_from_spec(spec: dict):
-    kind = spec.get("kind")
-    if kind not in NETWORK_KINDS:
-        raise ValueError(f"unknown network kind {kind!r} in checkpoint; expected one of "
-                         f"{sorted(NETWORK_KINDS)}")
-    return NETWORK_KINDS[kind].from_spec(spec["kwargs"])
+    algorithm = algorithms.for_network(spec)
+    return algorithm.NETWORK_CLASS.from_spec(spec["kwargs"])
+
+
+def algorithm_of(checkpoint):
+    """The ``selfplay.algorithms`` module a loaded checkpoint's network belongs to."""
+    return algorithms.for_network(checkpoint.network_spec)
 
 
 def network_from_checkpoint(checkpoint):

@@ -6,8 +6,8 @@ import sys
 
 import numpy as np
 
+from engine import SearchPlayer
 from selfplay.agents import load_network_evaluator
-from selfplay.arena import SearchPlayer
 
 TOP_MOVES = 3
 
@@ -46,8 +46,6 @@ def play_interactive(game, checkpoint: str, *, num_simulations: int, human_first
                      rng: np.random.Generator, ask=input) -> int:
     player = SearchPlayer(game, load_network_evaluator(checkpoint, game), num_simulations,
                           name="engine")
-    from engine import search_states
-
     state = game.new_initial_state()
     human = 0 if human_first else 1
     while not state.is_terminal():
@@ -58,8 +56,7 @@ def play_interactive(game, checkpoint: str, *, num_simulations: int, human_first
                 print("bye")
                 return 0
         else:
-            out = search_states(game, [state], player.evaluator, num_simulations=num_simulations,
-                                rng=rng, **player.search_kwargs)
+            out = player.search([state], rng)  # the search behind choose, kept for its top moves
             action = int(out.action[0])
             print(describe_search(out))
             print(f"engine plays {action}")

@@ -1,11 +1,18 @@
-"""Replay buffer of self-play positions: a FIFO ring of preallocated numpy arrays.
+"""Replay buffer of self-play games: a FIFO ring of preallocated numpy arrays, games kept whole
+as contiguous segments.
 
 The buffer is sized in positions, not games: when full, each new position overwrites the oldest
 one. Every position keeps its observation, legal mask, policy target (visit distribution), value
-target (the outcome from the point of view of the player to move), the player to move, the id of
-its game (games are numbered 0, 1, ... in the order they are added) and its move index in that
-game. Finished games go in with one vectorised copy per array (:meth:`ReplayBuffer.add`, many
-games at once; :meth:`ReplayBuffer.add_game`, one).
+target to the end of its game (the outcome, or the discounted return with its bootstrap, from the
+point of view of the player to move), the player to move, the id of its game (games are numbered
+0, 1, ... in the order they are added), its move index and its game's length, and, for targets
+rebuilt later, the action played, the reward of that step (for the player who acted), the
+search's root value and how the game ended. A game's positions are contiguous in the ring and
+later positions are newer, so the window forward from any held position is always whole:
+:meth:`ReplayBuffer.windows` turns sampled positions into K-step unrolls with n-step value
+targets (AlphaZero is K = 0, n = to the end). Finished games go in with one vectorised copy per
+array (:meth:`ReplayBuffer.add`, many games at once; :meth:`ReplayBuffer.add_game`, one;
+:meth:`ReplayBuffer.add_trajectory`, a ``selfplay.trajectory.Trajectory``).
 
 Sampling is with replacement, uniform, or proportional to ``priority ** priority_exponent``
 (prioritised replay; new positions get the largest priority seen so far, as in Schaul et al.).
@@ -29,10 +36,11 @@ import numpy as np
 from selfplay._io import atomic_write
 from selfplay.errors import ReplayError
 
-__all__ = ["Batch", "ReplayBuffer", "ReplayError"]
+__all__ = ["ENDS", "Batch", "ReplayBuffer", "ReplayError", "Windows"]
 
 _FORMAT = "zeroplay_replay"  # marker in saved files
-_FORMAT_VERSION = 1
+_FORMAT_VERSION = 2  # 2 added actions, rewards, root values, game lengths and ends; 1 still loads
+from selfplay.trajectory import ENDS  # how a game ended, stored as its index
 _COMPACT_EXACT = (np.uint8, np.int8, np.int16, np.bool_)  # dtypes that must hold observations exactly
 
 
@@ -49,6 +57,22 @@ class Batch:
     game_ids: np.ndarray  # [N] int64, the game each position comes from
     move_indices: np.ndarray  # [N] int32, ply of the position in its game (0 = initial state)
     probabilities: np.ndarray  # [N] float64, chance each row had of being drawn (1/len if uniform), for importance weights
+
+
+@dataclass(frozen=True, eq=False)
+class Windows:
+    """K-step unroll windows from N sampled positions (row i starts at ``Batch.indices[i]``).
+
+    Step k of row i is the position k moves after the sampled one; steps past the end of its
+    game are absorbing: ``inside`` False, reward 0, value 0, a uniform policy target and a random
+    action."""
+
+    actions: np.ndarray  # [N, K] int64, the action played at steps 0..K-1
+    values: np.ndarray  # [N, K+1] float32, n-step value targets, for the player to move at step k
+    rewards: np.ndarray  # [N, K+1] float32, reward of the step into step k (for the player who acted there); 0 at k = 0
+    policies: np.ndarray  # [N, K+1, A] float32, policy targets
+    inside: np.ndarray  # [N, K+1] bool, step k lies inside the game (not absorbing)
+    observations: np.ndarray | None = None  # [N, K+1, *observation_shape] float32 when asked for (consistency loss); zeros past the end
 
 
 class ReplayBuffer:
@@ -92,6 +116,11 @@ class ReplayBuffer:
         self._game_ids = np.zeros(c, dtype=np.int64)
         self._move_indices = np.zeros(c, dtype=np.int32)
         self._priorities = np.zeros(c, dtype=np.float64)
+        self._actions = np.full(c, -1, dtype=np.int64)  # -1: not recorded (version 1 files)
+        self._rewards = np.zeros(c, dtype=np.float32)
+        self._root_values = np.zeros(c, dtype=np.float32)
+        self._game_lengths = np.zeros(c, dtype=np.int32)
+        self._ends = np.zeros(c, dtype=np.int8)  # index into ENDS
         self._size = 0  # valid positions: slots [0, size)
         self._write_pos = 0  # the slot the next position goes to
         self._total_added = 0  # positions ever added
@@ -119,17 +148,26 @@ class ReplayBuffer:
 
     def add(self, observations: np.ndarray, legal_masks: np.ndarray, policies: np.ndarray,
             values: np.ndarray, players: np.ndarray, *, game_lengths: Any = None,
-            priorities: np.ndarray | None = None) -> np.ndarray:
+            priorities: np.ndarray | None = None, actions: np.ndarray | None = None,
+            rewards: np.ndarray | None = None, root_values: np.ndarray | None = None,
+            ends: Any = None) -> np.ndarray:
         """Appends the positions of one or more finished games, in order.
 
         Args:
           observations: [T, *observation_shape] the positions of the games, one after another.
           legal_masks: [T, A] bool.
           policies: [T, A] policy targets.
-          values: [T] value targets, from the point of view of the player to move.
+          values: [T] value targets to the end of each game (the outcome z for board games; the
+            discounted return plus its bootstrap for single-player games), from the point of
+            view of the player to move. :meth:`windows` builds n-step targets from them, so
+            they must use the discount that :meth:`windows` is given.
           players: [T] int player to move.
           game_lengths: [G] positions per game, summing to T (default: one game of T positions).
           priorities: [T] >= 0, or None for the largest priority seen so far.
+          actions: [T] the actions played (default: not recorded, -1).
+          rewards: [T] reward of each step for the player who acted (default 0).
+          root_values: [T] the search's value of each position (default: ``values``).
+          ends: [G] how each game ended, names from ``ENDS`` (default "terminated").
 
         Returns:
           [G] int64: the ids given to the games.
@@ -148,6 +186,10 @@ class ReplayBuffer:
         }
         if priorities is not None:
             expected["priorities"] = (np.asarray(priorities, dtype=np.float64), (t,))
+        for name, given in (("actions", actions), ("rewards", rewards),
+                            ("root_values", root_values)):
+            if given is not None:
+                expected[name] = (np.asarray(given), (t,))
         for name, (array, shape) in expected.items():
             if array.shape != shape:
                 raise ReplayError(f"{name} must have shape {_shape(shape)} for {t} positions, "
@@ -172,6 +214,18 @@ class ReplayBuffer:
         if self.observation_dtype.type in _COMPACT_EXACT and not np.array_equal(obs, observations):
             raise ReplayError(f"observations are not exactly representable as {self.observation_dtype}")
 
+        end_names = ["terminated"] * len(lengths) if ends is None else list(ends)
+        if len(end_names) != len(lengths) or any(e not in ENDS for e in end_names):
+            raise ReplayError(f"ends must name how each of the {len(lengths)} games ended "
+                              f"({', '.join(ENDS)}), got {end_names!r}")
+        extra = {name: expected[name][0] for name in ("actions", "rewards", "root_values")
+                 if name in expected}
+        for name in ("rewards", "root_values"):
+            if name in extra and not np.isfinite(extra[name].astype(np.float64)).all():
+                raise ReplayError(f"{name} must be finite")
+        action_column = extra.get("actions", np.full(t, -1)).astype(np.int64)
+        if np.any((action_column < -1) | (action_column >= self.num_actions)):
+            raise ReplayError(f"actions must lie in [0, {self.num_actions})")
         game_ids = self._games_added + np.arange(len(lengths), dtype=np.int64)
         starts = np.cumsum(lengths) - lengths
         columns = [
@@ -183,6 +237,11 @@ class ReplayBuffer:
             (self._game_ids, np.repeat(game_ids, lengths)),
             (self._move_indices, (np.arange(t) - np.repeat(starts, lengths)).astype(np.int32)),
             (self._priorities, priority),
+            (self._actions, action_column),
+            (self._rewards, extra.get("rewards", np.zeros(t)).astype(np.float32)),
+            (self._root_values, extra.get("root_values", value).astype(np.float32)),
+            (self._game_lengths, np.repeat(lengths, lengths).astype(np.int32)),
+            (self._ends, np.repeat([ENDS.index(e) for e in end_names], lengths).astype(np.int8)),
         ]
         keep = min(t, self.capacity)  # more than the capacity at once: only the last ones stay
         start = (self._write_pos + t - keep) % self.capacity
@@ -202,6 +261,15 @@ class ReplayBuffer:
         """Appends one finished game ([T, ...] arrays as in :meth:`add`); returns its id."""
         return int(self.add(observations, legal_masks, policies, values, players,
                             priorities=priorities)[0])
+
+    def add_trajectory(self, trajectory, *, discount: float = 1.0) -> int:
+        """Appends one ``selfplay.trajectory.Trajectory``; its value targets to the end are
+        discounted by ``discount`` (the game's). Returns the game's id."""
+        return int(self.add(
+            trajectory.observations, trajectory.legal_masks, trajectory.policies,
+            trajectory.values_to_end(discount), trajectory.players, actions=trajectory.actions,
+            rewards=trajectory.rewards, root_values=trajectory.root_values,
+            ends=[trajectory.end])[0])
 
     # --- sampling ------------------------------------------------------------------------
 
@@ -233,6 +301,80 @@ class ReplayBuffer:
             move_indices=self._move_indices[indices],
             probabilities=probabilities,
         )
+
+    def windows(self, indices: np.ndarray, *, unroll_steps: int, td_steps: int | None,
+                discount: float, rng: np.random.Generator,
+                with_observations: bool = False) -> Windows:
+        """The K-step unroll windows starting at buffer slots ``indices`` [N].
+
+        Value targets are n-step (``td_steps`` = n; None = to the end of the game):
+        ``G = sum_{j<n} discount^j s_j r_{t+j} + discount^n s_n root_value_{t+n}``, where s_j is
+        +1 when the player to move at t + j is the one at t and -1 otherwise. Without a
+        bootstrap inside the game it is the stored value to the end: a terminated game adds
+        nothing after its last reward, a truncated one its stored bootstrap. This uses the
+        identity ``G_t = G^n_t + discount^n s_n (G_{t+n} - root_value_{t+n})`` on the stored
+        values to the end, so ``discount`` must be the one those were computed with.
+        """
+        if unroll_steps < 0 or (td_steps is not None and td_steps < 1):
+            raise ValueError(f"unroll_steps must be >= 0 and td_steps >= 1 or None, got "
+                             f"{unroll_steps} and {td_steps}")
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        n, k1, a = len(indices), unroll_steps + 1, self.num_actions
+        offsets = np.arange(k1)
+        moves = self._move_indices[indices].astype(np.int64)[:, None] + offsets  # [N, K+1]
+        lengths = self._game_lengths[indices].astype(np.int64)[:, None]
+        inside = moves < lengths
+        slots = (indices[:, None] + offsets) % self.capacity
+        slots = np.where(inside, slots, indices[:, None])  # any valid slot; masked below
+
+        values = self._values[slots].astype(np.float64)
+        if td_steps is not None:
+            boot_inside = moves + td_steps < lengths
+            boot = np.where(boot_inside, (slots + td_steps) % self.capacity, slots)
+            same = self._players[boot] == self._players[slots]
+            sign = np.where(same, 1.0, -1.0)
+            correction = discount ** td_steps * sign * (self._values[boot] - self._root_values[boot])
+            values = values - np.where(boot_inside, correction, 0.0)
+        values = np.where(inside, values, 0.0).astype(np.float32)
+
+        previous = (slots - 1) % self.capacity
+        rewards = np.where(inside & (offsets > 0), self._rewards[previous], 0.0).astype(np.float32)
+        policies = np.where(inside[..., None], self._policies[slots], np.float32(1.0 / a))
+        random_actions = rng.integers(0, a, size=(n, unroll_steps))
+        actions = np.where(inside[:, :unroll_steps], self._actions[slots[:, :unroll_steps]],
+                           random_actions)
+        actions = np.where(actions < 0, random_actions, actions)  # not recorded (old files)
+        observations = None
+        if with_observations:
+            observations = self._observations[slots].astype(np.float32)
+            observations[~inside] = 0.0
+        return Windows(actions=actions.astype(np.int64), values=values, rewards=rewards,
+                       policies=policies.astype(np.float32), inside=inside,
+                       observations=observations)
+
+    def update_targets(self, indices: np.ndarray, game_ids: np.ndarray, *,
+                       policies: np.ndarray | None = None,
+                       root_values: np.ndarray | None = None) -> int:
+        """Writes reanalysed targets back: new policy targets [K, A] and / or root values [K]
+        for the positions at slots ``indices`` [K] that still hold games ``game_ids`` [K] (a
+        slot overwritten since it was read keeps its new game's targets). Returns how many
+        positions were written."""
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        game_ids = np.asarray(game_ids, dtype=np.int64).reshape(-1)
+        if len(indices) != len(game_ids) or np.any((indices < 0) | (indices >= self._size)):
+            raise ValueError(f"indices must be [K] slots in [0, {self._size}) with one game id each")
+        current = self._game_ids[indices] == game_ids
+        if policies is not None:
+            policies = np.asarray(policies, dtype=np.float32)
+            if policies.shape != (len(indices), self.num_actions) or not np.isfinite(policies).all():
+                raise ValueError(f"policies must be finite [{len(indices)}, {self.num_actions}]")
+            self._policies[indices[current]] = policies[current]
+        if root_values is not None:
+            root_values = np.asarray(root_values, dtype=np.float32).reshape(-1)
+            if root_values.shape != indices.shape or not np.isfinite(root_values).all():
+                raise ValueError(f"root_values must be finite [{len(indices)}]")
+            self._root_values[indices[current]] = root_values[current]
+        return int(current.sum())
 
     def _cumulative_weights(self) -> np.ndarray:
         if self._cdf is None:
@@ -278,7 +420,9 @@ class ReplayBuffer:
         return {"observations": self._observations, "legal_masks": self._legal_masks,
                 "policies": self._policies, "values": self._values, "players": self._players,
                 "game_ids": self._game_ids, "move_indices": self._move_indices,
-                "priorities": self._priorities}
+                "priorities": self._priorities, "actions": self._actions,
+                "rewards": self._rewards, "root_values": self._root_values,
+                "game_lengths": self._game_lengths, "ends": self._ends}
 
     def save(self, path: str | Path) -> Path:
         """Writes the buffer to ``path`` (an .npz) atomically; returns the path."""
@@ -313,9 +457,9 @@ class ReplayBuffer:
                 meta = json.loads(str(data["meta"]))
                 if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
                     raise ReplayError(f"{where} is not a zeroplay replay buffer")
-                if meta.get("version") != _FORMAT_VERSION:
+                if meta.get("version") not in (1, _FORMAT_VERSION):
                     raise ReplayError(f"{where} has format version {meta.get('version')!r}; "
-                                      f"this zeroplay reads version {_FORMAT_VERSION}")
+                                      f"this zeroplay reads versions 1 and {_FORMAT_VERSION}")
                 arrays = {name: data[name] for name in data.files if name != "meta"}
         except ReplayError:
             raise
@@ -341,6 +485,8 @@ class ReplayBuffer:
             if not consistent:
                 raise ReplayError(f"{where} has inconsistent counters (size {size}, write position "
                                   f"{write_pos}, capacity {buffer.capacity})")
+            if meta["version"] == 1:
+                arrays.update(_version_1_columns(arrays, size))
             for name, target in buffer._columns().items():
                 if name not in arrays:
                     raise ReplayError(f"{where} lacks the array {name!r}")
@@ -358,6 +504,24 @@ class ReplayBuffer:
         buffer._games_added = int(meta["games_added"])
         buffer._max_priority = float(meta["max_priority"])
         return buffer
+
+
+def _version_1_columns(arrays: dict, size: int) -> dict[str, np.ndarray]:
+    """What a version 1 file lacks: unknown actions (-1), zero rewards, root values taken to be
+    the value targets, every game terminated, and each game's length read off its positions (a
+    game whose first positions were overwritten still has its last one, the longest move)."""
+    game_ids = arrays["game_ids"].astype(np.int64)
+    moves = arrays["move_indices"].astype(np.int64)
+    lengths = np.zeros(size, dtype=np.int32)
+    if size:
+        ids, inverse = np.unique(game_ids, return_inverse=True)
+        longest = np.zeros(len(ids), dtype=np.int64)
+        np.maximum.at(longest, inverse, moves + 1)
+        lengths = longest[inverse].astype(np.int32)
+    return {"actions": np.full(size, -1, dtype=np.int64),
+            "rewards": np.zeros(size, dtype=np.float32),
+            "root_values": arrays["values"].astype(np.float32),
+            "game_lengths": lengths, "ends": np.zeros(size, dtype=np.int8)}
 
 
 def _shape(shape: tuple) -> str:

@@ -18,8 +18,9 @@ import time
 import numpy as np
 import torch
 
-from networks import NetworkEvaluator
-from selfplay.actor import Actor, ResignStats, Trajectory
+from selfplay import algorithms
+from selfplay.actor import Actor, ResignStats
+from selfplay.trajectory import Trajectory
 
 
 class LocalSelfPlay:
@@ -27,7 +28,8 @@ class LocalSelfPlay:
 
     def __init__(self, game, net, config, rng: np.random.Generator):
         self.net = copy.deepcopy(net).eval()
-        self.actor = Actor(game, NetworkEvaluator(self.net), config.search, config.selfplay, rng)
+        self.actor = Actor(game, self.net, config.search, config.selfplay, rng,
+                           algorithm=algorithms.get(config.run.algorithm))
 
     @property
     def resign_stats(self) -> ResignStats:
@@ -97,7 +99,8 @@ class ProcessSelfPlay:
         self.process = context.Process(
             target=_actor_process, daemon=True,
             args=(game_name, game_options, config, network_spec, weights, seed,
-                  threads or torch.get_num_threads(), self.trajectories, self.weight_updates, self.allowed, self.stop))
+                  threads or torch.get_num_threads(), self.trajectories, self.weight_updates,
+                  self.allowed, self.stop))
         self.process.start()
 
     def collect(self) -> list[Trajectory]:

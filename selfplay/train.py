@@ -24,14 +24,13 @@ from pathlib import Path
 import numpy as np
 
 import games
-from selfplay.agents import load_network_evaluator
-from networks import NetworkEvaluator
-from selfplay.arena import (ArenaTimeout, PairResult, SearchPlayer, play_match, random_openings,
-                            ratings)
+from selfplay import algorithms
+from selfplay.agents import load_player
+from selfplay.arena import ArenaTimeout, PairResult, play_match, random_openings, ratings
 from selfplay.checkpoint import (checkpoint_path, latest_checkpoint, load_checkpoint,
                                  prune_checkpoints, save_checkpoint)
 from selfplay.config import TrainConfig, config_to_dict
-from selfplay.learner import Learner, TrainingBatch
+from selfplay.learner import Learner
 from selfplay.model_io import build_network, network_spec
 from selfplay.replay import ReplayBuffer
 from selfplay.sources import make_source
@@ -137,16 +136,6 @@ class _PhaseClock:
             self.seconds[name] += time.monotonic() - start
 
 
-def _to_batch(sample, buffer_size: int, prioritized: bool) -> TrainingBatch:
-    weights = None
-    if prioritized:
-        # Importance weights 1 / (N P(i)), normalised by the largest (beta = 1: full correction).
-        weights = 1.0 / (buffer_size * sample.probabilities)
-        weights = (weights / weights.max()).astype(np.float32)
-    return TrainingBatch(observations=sample.observations, legal_masks=sample.legal_masks,
-                         policies=sample.policies, values=sample.values, weights=weights)
-
-
 class Trainer:
     """One training run in ``run_dir``: the roles (source of games, buffer, learner) and the
     bookkeeping around them (checkpoints, arena, budget, logs).
@@ -170,10 +159,10 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.progress = progress
         seed = config.run.seed
-        self.net = build_network(self.game, config.network, seed=seed)
-        symmetries = self.game.symmetries if config.selfplay.augment_symmetries else ()
-        self.learner = Learner(self.net, config.learner, symmetries=symmetries,
-                               rng=np.random.default_rng([seed, 1]))
+        self.net = build_network(self.game, config, seed=seed)
+        self.algorithm = algorithms.get(config.run.algorithm)
+        self.learner = Learner(self.net, config.learner, rng=np.random.default_rng([seed, 1]),
+                               algorithm=self.algorithm, algorithm_config=config.muzero)
         self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
                                    self.game.num_actions, prioritized=config.buffer.prioritized,
                                    priority_exponent=config.buffer.priority_exponent)
@@ -273,10 +262,8 @@ class Trainer:
         with self.clock(phase):
             new_positions = 0
             for trajectory in self.source.collect():
-                self.buffer.add_game(
-                    observations=trajectory.observations, legal_masks=trajectory.legal_masks,
-                    policies=trajectory.policies, values=trajectory.value_targets,
-                    players=trajectory.players)
+                if len(trajectory):  # a resignation before the first move leaves no position
+                    self.buffer.add_trajectory(trajectory, discount=self.game.discount)
                 self.games_played += 1
                 new_positions += len(trajectory)
         self.positions += new_positions
@@ -300,11 +287,10 @@ class Trainer:
     def _train_step(self) -> None:
         config, learner = self.config, self.learner
         sample = self.buffer.sample(config.learner.batch_size, learner.rng)
-        prioritized = config.buffer.prioritized
-        self.last_metrics = learner.train_step(
-            _to_batch(sample, len(self.buffer), prioritized),
-            augment_symmetries=config.selfplay.augment_symmetries)
-        if prioritized:
+        batch = self.algorithm.make_batch(self.buffer, sample, learner.rng, game=self.game,
+                                          config=config, net=self.net)
+        self.last_metrics = learner.train_step(batch)
+        if config.buffer.prioritized:
             self.buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)
         self.owed_samples -= config.learner.batch_size
         self.learner_samples += config.learner.batch_size
@@ -448,8 +434,8 @@ class Trainer:
         """Seconds of one arena search: half the arena's games (one side's) at its simulations,
         with the current network (best of two, the first may warm up)."""
         run = self.config.run
-        player = SearchPlayer(self.game, NetworkEvaluator(copy.deepcopy(self.gate_net)),
-                              run.arena_simulations, name="probe")
+        player = self.algorithm.player(self.game, copy.deepcopy(self.gate_net),
+                                       run.arena_simulations, name="probe")
         rng = np.random.default_rng([run.seed, 4, self.learner.step])  # not the arena's stream
         states = random_openings(self.game, max(run.arena_games // 2, 1), ARENA_OPENING_PLIES, rng)
         times = []
@@ -499,6 +485,5 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
     return trainer.run(minutes=minutes, steps=steps, resume=resume)
 
 
-def _checkpoint_player(game, path: Path, simulations: int) -> SearchPlayer:
-    return SearchPlayer(game, load_network_evaluator(str(path), game), simulations,
-                        name=path.name)
+def _checkpoint_player(game, path: Path, simulations: int):
+    return load_player(str(path), game, simulations, name=path.name)

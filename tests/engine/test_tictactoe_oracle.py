@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import games
-from engine import RandomBot, search_states
+from engine import RandomPlayer, SearchPlayer, search_states
 from games.minimax import Minimax, reachable_states
 
 BATCH = 256
@@ -39,7 +39,8 @@ def test_pure_mcts_picks_minimax_optimal_moves(game):
 
 def test_pure_mcts_never_loses_to_random(game):
     rng = np.random.default_rng(1)
-    random_bot = RandomBot(np.random.default_rng(2))
+    random_rng = np.random.default_rng(2)
+    mcts, random_player = SearchPlayer(game, None, 1000, name="mcts"), RandomPlayer()
     num_games = 100
     states = [game.new_initial_state() for _ in range(num_games)]
     mcts_player = np.arange(num_games) % 2  # colours alternate
@@ -48,14 +49,13 @@ def test_pure_mcts_never_loses_to_random(game):
         if not live:
             break
         to_search = [i for i in live if states[i].current_player() == mcts_player[i]]
-        for i in live:
-            if states[i].current_player() != mcts_player[i]:
-                states[i].apply_action(random_bot.step(states[i]))
+        at_random = [i for i in live if states[i].current_player() != mcts_player[i]]
+        for i, action in zip(at_random, random_player.choose([states[i] for i in at_random],
+                                                             random_rng)):
+            states[i].apply_action(int(action))
         to_search = [i for i in to_search if not states[i].is_terminal()]
         if to_search:
-            out = search_states(game, [states[i] for i in to_search], num_simulations=1000,
-                                rng=rng, dirichlet_fraction=0.0, temperature=0.0)
-            for i, action in zip(to_search, out.action):
+            for i, action in zip(to_search, mcts.choose([states[i] for i in to_search], rng)):
                 states[i].apply_action(int(action))
     losses = sum(states[i].returns()[mcts_player[i]] < 0 for i in range(num_games))
     assert losses == 0

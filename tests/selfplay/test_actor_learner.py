@@ -10,7 +10,8 @@ import games
 from networks import NetworkEvaluator
 from selfplay.actor import Actor
 from selfplay.config import load_config
-from selfplay.learner import Learner, TrainingBatch, augment, learning_rate
+from selfplay.algorithms.alphazero import TrainingBatch, augment
+from selfplay.learner import Learner, learning_rate
 from selfplay.model_io import build_network
 
 
@@ -18,7 +19,7 @@ def _setup(game_name="tictactoe", overrides=()):
     game = games.make(game_name)
     config = load_config(game_name, None, ["selfplay.num_parallel_games=8",
                                            "search.num_simulations=8", *overrides])
-    net = build_network(game, config.network, seed=0)
+    net = build_network(game, config, seed=0)
     return game, config, net
 
 
@@ -31,7 +32,7 @@ def _play_games(actor, count):
 
 def test_actor_trajectories_are_consistent_games():
     game, config, net = _setup()
-    actor = Actor(game, NetworkEvaluator(net), config.search, config.selfplay,
+    actor = Actor(game, net, config.search, config.selfplay,
                   np.random.default_rng(0))
     for trajectory in _play_games(actor, 10):
         state = game.new_initial_state()
@@ -54,7 +55,7 @@ def test_actor_is_deterministic_by_seed():
     game, config, net = _setup()
 
     def run():
-        actor = Actor(game, NetworkEvaluator(net), config.search, config.selfplay,
+        actor = Actor(game, net, config.search, config.selfplay,
                       np.random.default_rng(5))
         return [t.actions.tolist() for t in _play_games(actor, 8)]
 
@@ -64,7 +65,7 @@ def test_actor_is_deterministic_by_seed():
 def test_resignation_ends_games_and_check_games_measure_false_positives():
     game, config, net = _setup(overrides=["selfplay.resign_threshold=0.99",
                                           "selfplay.resign_check_fraction=0.5"])
-    actor = Actor(game, NetworkEvaluator(net), config.search, config.selfplay,
+    actor = Actor(game, net, config.search, config.selfplay,
                   np.random.default_rng(0))
     finished = _play_games(actor, 30)
     resigned = [t for t in finished if t.resigned]
@@ -92,9 +93,9 @@ def test_learner_reduces_loss_on_a_fixed_batch():
     policy[np.arange(64), legal.argmax(axis=1)] = 1.0
     batch = TrainingBatch(obs, legal, policy, np.full(64, 0.5, np.float32))
     learner = Learner(net, dataclasses.replace(config.learner, lr=1e-2), rng=rng)
-    first = learner.train_step(batch, augment_symmetries=False)["loss"]
+    first = learner.train_step(batch)["loss"]
     for _ in range(30):
-        last = learner.train_step(batch, augment_symmetries=False)["loss"]
+        last = learner.train_step(batch)["loss"]
     assert last < 0.5 * first
     assert learner.version == 31
     with torch.no_grad():
@@ -142,11 +143,10 @@ def test_importance_weights_scale_the_loss():
     policy = np.full((2, 9), 1 / 9, np.float32)
     values = np.array([1.0, -1.0], np.float32)
     learner = Learner(net, dataclasses.replace(config.learner, lr=1e-9), rng=np.random.default_rng(0))
-    plain = learner.train_step(TrainingBatch(obs, legal, policy, values), augment_symmetries=False)
+    plain = learner.train_step(TrainingBatch(obs, legal, policy, values))
     errors = learner.last_value_errors.copy()
     weighted = learner.train_step(TrainingBatch(obs, legal, policy, values,
-                                                np.array([1.0, 0.0], np.float32)),
-                                  augment_symmetries=False)
+                                                np.array([1.0, 0.0], np.float32)))
     # value loss with weights (1, 0) keeps only the first sample's squared error, halved
     assert weighted["value_loss"] == pytest.approx(errors[0] ** 2 / 2, rel=1e-2)
     assert plain["value_loss"] == pytest.approx((errors ** 2).mean(), rel=1e-2)

@@ -10,8 +10,9 @@ from selfplay.arena import (Player, RandomPlayer, SearchPlayer, parse_player, pl
 from selfplay.elo import expected_score
 
 
-class FirstLegal(Player):
-    """Deterministic: always the lowest legal action; records what it was asked."""
+class FirstLegal:
+    """Deterministic: always the lowest legal action; records what it was asked (a Player by
+    structure)."""
 
     def __init__(self, name):
         self.name = name
@@ -25,6 +26,15 @@ class FirstLegal(Player):
 @pytest.fixture(scope="module")
 def tictactoe():
     return games.make("tictactoe")
+
+
+def test_players_are_the_engines():
+    """selfplay.arena re-exports the engine's players (train and the CLI import them here)."""
+    import engine
+
+    assert (Player, RandomPlayer, SearchPlayer) == (engine.Player, engine.RandomPlayer,
+                                                    engine.SearchPlayer)
+    assert isinstance(FirstLegal("fixed"), Player)
 
 
 @pytest.mark.parametrize("num_games", [4, 5])
@@ -135,10 +145,11 @@ def test_parse_player_refuses_a_file_that_is_not_a_checkpoint(tictactoe, tmp_pat
 
 def _tiny_checkpoint(game, path):
     from selfplay.checkpoint import save_checkpoint
-    from selfplay.config import NetworkConfig
+    from selfplay.config import NetworkConfig, TrainConfig
     from selfplay.model_io import build_network, network_spec
 
-    net = build_network(game, NetworkConfig(blocks=1, channels=8, hidden=16), seed=0)
+    config = TrainConfig(network=NetworkConfig(blocks=1, channels=8, hidden=16))
+    net = build_network(game, config, seed=0)
     return save_checkpoint(path, model_state=net.state_dict(), config={}, game=game.name,
                            game_options={}, step=0, network_version=0,
                            network_spec=network_spec(net))

@@ -15,13 +15,13 @@ TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4"]
 def test_local_source_plays_whole_games_and_takes_weights():
     game = games.make("tictactoe")
     config = load_config("tictactoe", None, TINY)
-    net = build_network(game, config.network, seed=0)
+    net = build_network(game, config, seed=0)
     source = LocalSelfPlay(game, net, config, np.random.default_rng(0))
     finished = []
     while len(finished) < 4:
         finished += source.collect()
     assert all(len(t) >= 5 for t in finished)
-    other = build_network(game, config.network, seed=1)
+    other = build_network(game, config, seed=1)
     source.publish(other.state_dict(), 1)
     for name, value in source.net.state_dict().items():
         assert (value == other.state_dict()[name]).all()
@@ -30,7 +30,7 @@ def test_local_source_plays_whole_games_and_takes_weights():
 def test_process_source_waits_for_allowance_then_ships_games():
     game = games.make("tictactoe")
     config = load_config("tictactoe", None, TINY)
-    net = build_network(game, config.network, seed=0)
+    net = build_network(game, config, seed=0)
     source = ProcessSelfPlay("tictactoe", {}, net, network_spec(net), config, seed=0)
     try:
         time.sleep(1.0)

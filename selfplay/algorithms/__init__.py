@@ -1,0 +1,38 @@
+"""One seam per algorithm: everything that differs between AlphaZero and MuZero.
+
+Each algorithm module gives the same few things, and nothing outside this package names an
+algorithm:
+
+- ``build_network(game, config, *, seed)`` and ``NETWORK_KIND``: its network, by spec;
+- ``search_roots(game, net, batch_size, node_capacity, search_config, rng)``: the search model
+  for a batch of games (known rules, or the learned model) with ``set_roots(states)``;
+- ``make_batch(buffer, sample, rng, *, game, config)``: how sampled positions become targets;
+- ``loss(net, batch, learner)``: its loss, with metrics and the per-sample value errors that
+  become replay priorities;
+- ``player(game, net, num_simulations, name, **search_kwargs)``: an ``engine.Player`` that
+  searches with the network (arena, play, eval).
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+ALGORITHMS = ("alphazero", "muzero")
+
+
+def get(name: str) -> ModuleType:
+    """The module of algorithm ``name``; ValueError naming the known ones otherwise."""
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; expected one of {', '.join(ALGORITHMS)}")
+    return importlib.import_module(f"selfplay.algorithms.{name}")
+
+
+def for_network(spec: dict) -> ModuleType:
+    """The algorithm whose network a checkpoint's network spec describes."""
+    kind = spec.get("kind") if isinstance(spec, dict) else None
+    for name in ALGORITHMS:
+        if get(name).NETWORK_KIND == kind:
+            return get(name)
+    raise ValueError(f"unknown network kind {kind!r} in checkpoint; expected one of "
+                     f"{', '.join(get(n).NETWORK_KIND for n in ALGORITHMS)}")

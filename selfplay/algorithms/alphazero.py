@@ -1,0 +1,141 @@
+"""AlphaZero: search with the game's real rules and a policy-value network; targets are the
+search's policy and the game's outcome z (K = 0 unroll steps, n = to the end of the game)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from engine import ILLEGAL_LOGIT, KnownRulesModel, MixedEvaluator, RolloutEvaluator, SearchPlayer
+from networks import AlphaZeroNet, NetworkEvaluator
+
+NETWORK_KIND = "alphazero"
+NETWORK_CLASS = AlphaZeroNet
+
+
+@dataclass(frozen=True)
+class TrainingBatch:
+    """Samples for one step (after augmentation)."""
+
+    observations: np.ndarray  # [N, *observation_shape] float32
+    legal_masks: np.ndarray  # [N, A] bool
+    policies: np.ndarray  # [N, A] float32, search policy targets
+    values: np.ndarray  # [N] float32, outcome z for the player to move
+    weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
+
+
+def build_network(game, config, *, seed: int) -> AlphaZeroNet:
+    """A fresh policy-value net for ``game`` sized by ``config.network``; the initial weights
+    depend only on ``seed`` (torch's global generator is restored afterwards)."""
+    network = config.network
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return AlphaZeroNet(
+            game.observation_shape, game.num_actions, blocks=network.blocks,
+            channels=network.channels, hidden=network.hidden,
+            value_head="tanh" if game.num_players == 2 else "scalar")
+
+
+class KnownRulesRoots:
+    """Known-rules search over B games: the game's state pool and the network's evaluations."""
+
+    def __init__(self, game, net, batch_size: int, node_capacity: int, search_config,
+                 rng: np.random.Generator):
+        evaluator = NetworkEvaluator(net)
+        if search_config.rollout_mix > 0:
+            evaluator = MixedEvaluator(evaluator, RolloutEvaluator(game.num_actions),
+                                       search_config.rollout_mix)
+        self.model = KnownRulesModel(game, batch_size, node_capacity, evaluator, rng)
+
+    def set_roots(self, states) -> None:
+        for row, state in enumerate(states):
+            self.model.set_root(row, state)
+
+
+def search_roots(game, net, batch_size: int, node_capacity: int, search_config,
+                 rng: np.random.Generator) -> KnownRulesRoots:
+    return KnownRulesRoots(game, net, batch_size, node_capacity, search_config, rng)
+
+
+def augment(batch: TrainingBatch, symmetries, rng: np.random.Generator) -> TrainingBatch:
+    """Each sample through a random element of the game's symmetry group (identity included)."""
+    if not symmetries:
+        return batch
+    choice = rng.integers(len(symmetries) + 1, size=len(batch.values))
+    obs, legal, policy = (batch.observations.copy(), batch.legal_masks.copy(),
+                          batch.policies.copy())
+    for k, symmetry in enumerate(symmetries, start=1):
+        idx = np.flatnonzero(choice == k)
+        if len(idx):
+            obs[idx] = symmetry.transform_observation(batch.observations[idx])
+            legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
+            policy[idx] = symmetry.transform_policy(batch.policies[idx])
+    return TrainingBatch(obs, legal, policy, batch.values, batch.weights)
+
+
+def importance_weights(sample, buffer_size: int, prioritized: bool) -> np.ndarray | None:
+    """Prioritised replay's importance weights 1 / (N P(i)), normalised by the largest (beta =
+    1: full correction); None when sampling is uniform."""
+    if not prioritized:
+        return None
+    weights = 1.0 / (buffer_size * sample.probabilities)
+    return (weights / weights.max()).astype(np.float32)
+
+
+def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=None
+               ) -> TrainingBatch:
+    """The sampled positions with their search policies and outcomes (the buffer's values to
+    the end), through a random symmetry when ``selfplay.augment_symmetries`` is on."""
+    batch = TrainingBatch(
+        observations=sample.observations, legal_masks=sample.legal_masks,
+        policies=sample.policies, values=sample.values,
+        weights=importance_weights(sample, len(buffer), config.buffer.prioritized))
+    if config.selfplay.augment_symmetries:
+        batch = augment(batch, game.symmetries, rng)
+    return batch
+
+
+def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:
+    """Policy cross-entropy + squared value error (L2 through the optimiser's weight decay).
+
+    Returns the loss, its parts and diagnostics as floats, and |v - z| per sample."""
+    obs = torch.from_numpy(np.ascontiguousarray(batch.observations, np.float32))
+    obs = learner.prepare_input(obs)
+    legal = torch.from_numpy(np.ascontiguousarray(batch.legal_masks, bool))
+    target_policy = torch.from_numpy(np.ascontiguousarray(batch.policies, np.float32))
+    target_value = torch.from_numpy(np.ascontiguousarray(batch.values, np.float32))
+    with learner.autocast():
+        logits, value = net(obs)
+    logits, value = logits.float(), value.float()
+    log_policy = F.log_softmax(logits.masked_fill(~legal, ILLEGAL_LOGIT), dim=-1)
+    weights = (torch.ones_like(target_value) if batch.weights is None
+               else torch.from_numpy(np.asarray(batch.weights, np.float32)))
+    policy_loss = (-(target_policy * log_policy).sum(-1) * weights).mean()
+    value_loss = ((value - target_value) ** 2 * weights).mean()
+    total = policy_loss + value_loss
+    with torch.no_grad():
+        probs = log_policy.exp()
+        entropy = -(probs * log_policy.clamp_min(-30)).sum(-1).mean()
+        target_entropy = -(target_policy * torch.log(target_policy.clamp_min(1e-12))).sum(-1).mean()
+        value_errors = (value - target_value).abs().numpy()
+    metrics = {
+        "policy_loss": float(policy_loss.detach()),
+        "value_loss": float(value_loss.detach()),
+        "policy_entropy": float(entropy),
+        "policy_kl": float(policy_loss.detach() - target_entropy),
+        "value_error": float(value_errors.mean()),
+    }
+    return total, metrics, value_errors
+
+
+def player(game, net, num_simulations: int, name: str, **search_kwargs) -> SearchPlayer:
+    """Known-rules search with the network's priors and values (no noise, most visited)."""
+    return SearchPlayer(game, NetworkEvaluator(net), num_simulations, name=name, **search_kwargs)
+
+
+def evaluator(net) -> NetworkEvaluator:
+    """The network as a known-rules leaf evaluator (analyze's --mix mixes rollouts into it)."""
+    return NetworkEvaluator(net)

@@ -1,0 +1,230 @@
+"""MuZero: search inside a learned model (representation h, dynamics g, prediction f); targets
+are K-step unrolls of the stored games with n-step value targets, rewards and search policies.
+
+Only the root sees the game's rules (its legal moves); every step inside the tree is the
+model's. Values are for the player to move at each unrolled step and rewards for the player who
+acted (the sign convention of ``networks.LearnedModel``), so the same code serves single-player
+Gymnasium games (discount gamma) and alternating board games (discount -1 across a turn).
+Reanalyze (``muzero.reanalyze_fraction``) re-searches a share of each batch's start positions
+with the newest network and writes the fresh policy and root value back into the buffer.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from engine import ILLEGAL_LOGIT, search
+from networks import LearnedModel, MuZeroNet, consistency_loss
+from networks.support import scalar_to_support
+from selfplay.algorithms.alphazero import importance_weights
+
+NETWORK_KIND = "muzero"
+NETWORK_CLASS = MuZeroNet
+DOWNSAMPLE_FROM = 32  # frames this large or larger go through the downsampling stem
+
+
+@dataclass(frozen=True)
+class UnrollBatch:
+    """N sampled positions with their K-step unrolls (the learner's input)."""
+
+    observations: np.ndarray  # [N, *observation_shape] float32, the start positions
+    legal_masks: np.ndarray  # [N, A] bool, legal moves at the start (policy target masked there)
+    actions: np.ndarray  # [N, K] int64, actions unrolled through the dynamics
+    values: np.ndarray  # [N, K+1] float32, n-step value targets
+    rewards: np.ndarray  # [N, K+1] float32, reward targets of the step into k (k = 0 unused)
+    policies: np.ndarray  # [N, K+1, A] float32, policy targets
+    inside: np.ndarray  # [N, K+1] bool, step k lies inside its game (policy loss only there)
+    weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
+    next_observations: np.ndarray | None = None  # [N, K+1, *observation_shape] for the consistency loss
+
+
+def build_network(game, config, *, seed: int) -> MuZeroNet:
+    """h, g and f for ``game``, sized by ``config.network`` with ``config.muzero``'s supports;
+    the initial weights depend only on ``seed``."""
+    network, muzero = config.network, config.muzero
+    shape = tuple(game.observation_shape)
+    image = len(shape) == 3 and min(shape[1:]) >= DOWNSAMPLE_FROM
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        return MuZeroNet(shape, game.num_actions, blocks=network.blocks,
+                         channels=network.channels, hidden=network.hidden,
+                         support_size=muzero.support_size,
+                         reward_support_size=muzero.reward_support_size,
+                         stem="downsample" if image else "plain",
+                         projection=muzero.projection if muzero.consistency_weight > 0 else 0)
+
+
+def _learned_model(game, net, batch_size: int, node_capacity: int) -> LearnedModel:
+    return LearnedModel(net, batch_size, node_capacity, num_players=game.num_players,
+                        discount=game.discount)
+
+
+def _observations(states) -> tuple[np.ndarray, np.ndarray]:
+    observations = np.stack([s.observation(max(s.current_player(), 0)) for s in states])
+    legal = np.stack([s.legal_actions_mask() for s in states])
+    return observations.astype(np.float32), legal
+
+
+class LearnedRoots:
+    """The learned model over B games: the roots are the games' real observations."""
+
+    def __init__(self, game, net, batch_size: int, node_capacity: int):
+        self.model = _learned_model(game, net, batch_size, node_capacity)
+
+    def set_roots(self, states) -> None:
+        self.model.set_roots(*_observations(states))
+
+
+def search_roots(game, net, batch_size: int, node_capacity: int, search_config,
+                 rng: np.random.Generator) -> LearnedRoots:
+    if game.num_players > 2:
+        raise ValueError(f"MuZero here serves 1 or 2 players; {game.name} has {game.num_players}")
+    return LearnedRoots(game, net, batch_size, node_capacity)
+
+
+class LearnedSearchPlayer:
+    """An ``engine.Player`` that searches inside a MuZero network's model (no root noise, the
+    most visited move)."""
+
+    def __init__(self, game, net, num_simulations: int, name: str, **search_kwargs):
+        self.game = game
+        self.net = net
+        self.num_simulations = num_simulations
+        self.name = name
+        self.search_kwargs = {"dirichlet_fraction": 0.0, "temperature": 0.0, **search_kwargs}
+
+    def search(self, states, rng: np.random.Generator):
+        roots = LearnedRoots(self.game, self.net, len(states), self.num_simulations + 1)
+        roots.set_roots(states)
+        return search(roots.model, num_simulations=self.num_simulations, rng=rng,
+                      **self.search_kwargs)
+
+    def choose(self, states, rng: np.random.Generator) -> np.ndarray:
+        return self.search(states, rng).action
+
+
+def player(game, net, num_simulations: int, name: str, **search_kwargs) -> LearnedSearchPlayer:
+    return LearnedSearchPlayer(game, net, num_simulations, name, **search_kwargs)
+
+
+# --- targets ---------------------------------------------------------------------------------
+
+def _td_steps(game, muzero_config) -> int | None:
+    """n of the value targets: the config's, or to the end of the game (None) for board games
+    when the config says 0."""
+    n = muzero_config.td_steps
+    return None if n == 0 else n
+
+
+def reanalyze(buffer, sample, net, game, config, rng: np.random.Generator) -> int:
+    """Fresh policy and root-value targets from the newest network for a share
+    (``muzero.reanalyze_fraction``) of the sampled start positions, written back into the buffer.
+    Returns how many positions were rewritten."""
+    fraction = config.muzero.reanalyze_fraction
+    count = int(round(fraction * len(sample.indices)))
+    if count == 0:
+        return 0
+    rows = rng.choice(len(sample.indices), size=count, replace=False)
+    sims = config.search.num_simulations
+    model = _learned_model(game, net, count, sims + 1)
+    model.set_roots(sample.observations[rows], sample.legal_masks[rows])
+    out = search(model, num_simulations=sims, rng=rng, gumbel=config.search.gumbel,
+                 max_considered_actions=config.search.max_considered_actions,
+                 dirichlet_fraction=0.0, temperature=1.0)
+    return buffer.update_targets(sample.indices[rows], sample.game_ids[rows],
+                                 policies=out.policy, root_values=out.root_value)
+
+
+def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=None
+               ) -> UnrollBatch:
+    """K-step unroll windows from the sampled positions (reanalysed first when configured)."""
+    muzero = config.muzero
+    if net is not None and muzero.reanalyze_fraction > 0:
+        reanalyze(buffer, sample, net, game, config, rng)
+    windows = buffer.windows(sample.indices, unroll_steps=muzero.unroll_steps,
+                             td_steps=_td_steps(game, muzero), discount=game.discount, rng=rng,
+                             with_observations=muzero.consistency_weight > 0)
+    return UnrollBatch(
+        observations=sample.observations, legal_masks=sample.legal_masks,
+        actions=windows.actions, values=windows.values, rewards=windows.rewards,
+        policies=windows.policies, inside=windows.inside,
+        weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
+        next_observations=windows.observations)
+
+
+# --- loss ------------------------------------------------------------------------------------
+
+def _scale_gradient(x: torch.Tensor, scale: float) -> torch.Tensor:
+    """x in the forward pass; its gradient times ``scale`` in the backward pass."""
+    return x * scale + x.detach() * (1.0 - scale)
+
+
+def _cross_entropy(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    return -(target * F.log_softmax(logits.float(), dim=-1)).sum(-1)
+
+
+def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:
+    """MuZero's loss over the unroll: policy and value cross-entropies at every step, reward
+    cross-entropies at steps 1..K, the unrolled steps weighted 1/K and the dynamics' gradient
+    halved at each step; plus the consistency loss when ``muzero.consistency_weight`` > 0."""
+    config = learner.algorithm_config
+    steps = batch.actions.shape[1]
+    obs = learner.prepare_input(torch.from_numpy(np.ascontiguousarray(batch.observations)))
+    legal = torch.from_numpy(np.ascontiguousarray(batch.legal_masks, bool))
+    actions = torch.from_numpy(batch.actions)
+    values = torch.from_numpy(batch.values)
+    rewards = torch.from_numpy(batch.rewards)
+    policies = torch.from_numpy(batch.policies)
+    inside = torch.from_numpy(batch.inside).float()
+    weights = (torch.ones(len(values)) if batch.weights is None
+               else torch.from_numpy(np.asarray(batch.weights, np.float32)))
+    value_targets = scalar_to_support(values, net.support_size)
+    reward_targets = scalar_to_support(rewards, net.reward_support_size)
+
+    with learner.autocast():
+        first = net.initial_inference(obs)
+    root_logits = first.policy_logits.float().masked_fill(~legal, ILLEGAL_LOGIT)
+    policy_loss = _cross_entropy(root_logits, policies[:, 0])
+    value_loss = _cross_entropy(first.value_logits, value_targets[:, 0])
+    reward_loss = torch.zeros_like(value_loss)
+    consistency = torch.zeros_like(value_loss)
+    hidden = first.hidden
+    for k in range(1, steps + 1):
+        hidden = _scale_gradient(hidden, 0.5)
+        with learner.autocast():
+            step = net.recurrent_inference(hidden, actions[:, k - 1])
+        hidden = step.hidden
+        scale = 1.0 / steps
+        policy_loss = policy_loss + scale * inside[:, k] * _cross_entropy(step.policy_logits,
+                                                                          policies[:, k])
+        value_loss = value_loss + scale * _cross_entropy(step.value_logits, value_targets[:, k])
+        reward_loss = reward_loss + scale * _cross_entropy(step.reward_logits, reward_targets[:, k])
+        if config.consistency_weight > 0 and batch.next_observations is not None:
+            next_obs = torch.from_numpy(np.ascontiguousarray(batch.next_observations[:, k]))
+            with torch.no_grad(), learner.autocast():
+                target = net.project(net.initial_inference(
+                    learner.prepare_input(next_obs)).hidden, predictor=False)
+            with learner.autocast():
+                predicted = net.project(hidden, predictor=True)
+            consistency = consistency + scale * inside[:, k] * consistency_loss(
+                predicted.float(), target.float())
+    per_sample = (policy_loss + config.value_loss_weight * value_loss + reward_loss
+                  + config.consistency_weight * consistency)
+    total = (per_sample * weights).mean()
+    with torch.no_grad():
+        value_errors = (first.value_scalar.float() - values[:, 0]).abs().numpy()
+        probs = F.softmax(root_logits, dim=-1)
+        entropy = -(probs * F.log_softmax(root_logits, dim=-1).clamp_min(-30)).sum(-1).mean()
+    metrics = {
+        "policy_loss": float(policy_loss.mean()),
+        "value_loss": float(value_loss.mean()),
+        "reward_loss": float(reward_loss.mean()),
+        "consistency_loss": float(consistency.mean()),
+        "policy_entropy": float(entropy),
+        "value_error": float(value_errors.mean()),
+    }
+    return total, metrics, value_errors
