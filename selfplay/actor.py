@@ -63,11 +63,18 @@ class Actor:
         self.roots = algorithm.search_roots(game, net, self.batch_size,
                                             search_config.num_simulations + 1, search_config, rng)
         self.model = self.roots.model
-        self.states = [game.new_initial_state() for _ in range(self.batch_size)]
+        self.states = [self._new_state() for _ in range(self.batch_size)]
         self.records = [self._new_record() for _ in range(self.batch_size)]
         self.resign_stats = ResignStats()
         self.games_finished = 0
         self.positions_played = 0
+
+    def _new_state(self):
+        """A new game; an environment episode (Gymnasium) is seeded from the actor's stream,
+        so every episode differs and a run's seed fixes them all."""
+        if hasattr(self.game, "episode_seed"):
+            return self.game.new_initial_state(seed=int(self.rng.integers(2**31 - 1)))
+        return self.game.new_initial_state()
 
     def _new_record(self) -> _GameRecord:
         threshold = self.config.resign_threshold
@@ -161,7 +168,7 @@ class Actor:
                 ("truncated" if truncated else "terminated"),
             final_value=float(final_value),
         )
-        self.states[row] = self.game.new_initial_state()
+        self.states[row] = self._new_state()
         self.records[row] = self._new_record()
         self.games_finished += 1
         return trajectory

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from engine import MixedEvaluator, RolloutEvaluator
+from engine import MixedEvaluator, RolloutEvaluator, SearchPlayer
 
 
 def make_evaluator(game, *, checkpoint: str | None = None, mix: float | None = None):
-    """Random rollouts by default; a checkpoint's network (optionally mixed with rollouts)."""
+    """Random rollouts by default; an AlphaZero checkpoint's network (optionally mixed with
+    rollouts)."""
     rollouts = RolloutEvaluator(game.num_actions)
     if checkpoint is None:
         if mix is not None:
@@ -16,6 +17,16 @@ def make_evaluator(game, *, checkpoint: str | None = None, mix: float | None = N
     if mix is None or mix == 0.0:
         return network
     return MixedEvaluator(network, rollouts, mix)
+
+
+def make_searcher(game, num_simulations: int, *, checkpoint: str | None = None,
+                  mix: float | None = None):
+    """What ``analyze`` searches with: pure MCTS, an AlphaZero checkpoint with the rules (and
+    ``mix``), or a MuZero checkpoint inside its learned model; each has ``search(states, rng)``."""
+    if checkpoint is not None and not mix:
+        return load_player(checkpoint, game, num_simulations, name=checkpoint)
+    return SearchPlayer(game, make_evaluator(game, checkpoint=checkpoint, mix=mix),
+                        num_simulations, name=checkpoint or "mcts")
 
 
 def load_network_evaluator(path: str, game):

@@ -7,7 +7,6 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from engine import search_states
 from games import play_actions
 
 ANALYSIS_BATCH = 64  # positions searched at once
@@ -25,9 +24,12 @@ def parse_moves(line: str) -> list[int]:
     return moves
 
 
-def analyze_lines(game, lines: Iterable[str], evaluator, *, num_simulations: int,
+def analyze_lines(game, lines: Iterable[str], searcher, *,
                   rng: np.random.Generator) -> Iterator[dict]:
     """One result dict per input line, in order: the analysis, or {"error": ...}.
+
+    ``searcher`` has ``search(states, rng) -> engine.SearchOutput`` with no root noise and
+    temperature 0 (``engine.SearchPlayer``, or a learned model's player).
 
     Positions are searched ANALYSIS_BATCH at a time; results stream out in line order as soon
     as every earlier line is done.
@@ -45,21 +47,20 @@ def analyze_lines(game, lines: Iterable[str], evaluator, *, num_simulations: int
         except ValueError as error:
             results[number] = {"error": f"line {number}: {error}"}
         if len(pending) == ANALYSIS_BATCH:
-            results.update(_search(game, pending, evaluator, num_simulations, rng))
+            results.update(_search(game, pending, searcher, rng))
             pending = []
         while next_number in results:
             yield results.pop(next_number)
             next_number += 1
     if pending:
-        results.update(_search(game, pending, evaluator, num_simulations, rng))
+        results.update(_search(game, pending, searcher, rng))
     for number in sorted(results):
         yield results[number]
 
 
-def _search(game, pending, evaluator, num_simulations, rng) -> dict[int, dict]:
+def _search(game, pending, searcher, rng) -> dict[int, dict]:
     states = [state for _, _, state in pending]
-    out = search_states(game, states, evaluator, num_simulations=num_simulations, rng=rng,
-                        dirichlet_fraction=0.0, temperature=0.0)
+    out = searcher.search(states, rng)
     results = {}
     for row, (number, moves, state) in enumerate(pending):
         results[number] = {

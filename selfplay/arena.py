@@ -112,7 +112,7 @@ def ratings(results: list[PairResult], names: list[str]) -> EloResult:
 def parse_player(spec: str, game, *, default_simulations: int) -> Player:
     """``random``, ``minimax`` (tic-tac-toe's perfect player), ``mcts:SIMS`` (pure MCTS with
     rollouts), or ``PATH[:SIMS]`` (a checkpoint)."""
-    from selfplay.agents import load_network_evaluator
+    from selfplay.agents import load_player
 
     if spec == "random":
         return RandomPlayer()
@@ -134,8 +134,7 @@ def parse_player(spec: str, game, *, default_simulations: int) -> Player:
     if not Path(path).exists():
         raise ValueError(f"player {spec!r}: expected 'random', 'minimax', 'mcts:SIMS' or a checkpoint "
                          f"path[:SIMS]; no file {path!r}")
-    evaluator = load_network_evaluator(path, game)
-    return SearchPlayer(game, evaluator, _simulations(spec, sims), name=spec)
+    return load_player(path, game, _simulations(spec, sims), name=spec)
 
 
 def _simulations(spec: str, text: str) -> int:

@@ -45,11 +45,11 @@ def _cmd_games(args) -> int:
 def _cmd_analyze(args) -> int:
     import games
     from selfplay.analyze import analyze_lines
-    from selfplay.agents import make_evaluator
+    from selfplay.agents import make_searcher
 
     game = games.make(args.game)
     rng = np.random.default_rng(args.seed)
-    evaluator = make_evaluator(game, checkpoint=args.checkpoint, mix=args.mix)
+    searcher = make_searcher(game, args.sims, checkpoint=args.checkpoint, mix=args.mix)
     if args.positions:
         try:
             with open(args.positions, encoding="utf-8") as f:
@@ -60,7 +60,7 @@ def _cmd_analyze(args) -> int:
     else:
         lines = sys.stdin.read().splitlines()
     failed = False
-    for result in analyze_lines(game, lines, evaluator, num_simulations=args.sims, rng=rng):
+    for result in analyze_lines(game, lines, searcher, rng=rng):
         failed |= "error" in result
         print(json.dumps(result), flush=True)
     return EXIT_USAGE if failed else 0
@@ -79,8 +79,11 @@ def _cmd_train(args) -> int:
             raise ValueError("--resume continues with the run's own config; pass changes with "
                              "--set, not --config")
         config = apply_overrides(config_from_dict(load_checkpoint(last).config), args.set)
+        if args.algo is not None and args.algo != config.run.algorithm:
+            raise ValueError(f"--resume continues the run's algorithm ({config.run.algorithm}); "
+                             f"got --algo {args.algo}")
     else:
-        config = load_config(args.game, args.config, args.set)
+        config = load_config(args.game, args.config, args.set, algorithm=args.algo or "alphazero")
     summary = train(args.game, config, args.run_dir, minutes=args.minutes, steps=args.steps,
                     resume=args.resume, progress=not args.no_progress)
     print(summary.line())
@@ -126,16 +129,21 @@ def _cmd_play(args) -> int:
 
 def _cmd_eval(args) -> int:
     import games
-    from selfplay.agents import load_network_evaluator
-    from engine import SearchPlayer
-    from selfplay.evaluate import mistake_rate, read_benchmark
+    from selfplay.agents import load_player
 
     game = games.make(args.game)
+    if game.num_players == 1:
+        return _eval_episodes(game, args)
     if game.name != "connect4":
-        raise ValueError(f"eval has labelled benchmarks for connect4 only, got {game.name!r}")
+        raise ValueError(f"eval has labelled benchmarks for connect4 only and episode returns "
+                         f"for single-player games, got {game.name!r}")
+    if not args.benchmark:
+        raise ValueError("eval connect4 needs --benchmark FILE ... (e.g. "
+                         "../shared/data/connect4/pons_*.jsonl)")
+    from selfplay.evaluate import mistake_rate, read_benchmark
+
     benchmarks = [(path, read_benchmark(path)) for path in args.benchmark]
-    player = SearchPlayer(game, load_network_evaluator(args.checkpoint, game), args.sims,
-                          name=args.checkpoint)
+    player = load_player(args.checkpoint, game, args.sims or 600, name=args.checkpoint)
     rng = np.random.default_rng(args.seed)
     rows = []
     for path, positions in benchmarks:
@@ -147,6 +155,28 @@ def _cmd_eval(args) -> int:
                   flush=True)
     if args.json:
         print(json.dumps(rows))
+    return 0
+
+
+def _eval_episodes(game, args) -> int:
+    from selfplay.agents import load_player
+    from selfplay.evaluate import episode_returns
+
+    if args.benchmark:
+        raise ValueError(f"--benchmark is for connect4; {game.name} is evaluated by the return "
+                         f"of --episodes N")
+    if not args.episodes:
+        raise ValueError(f"eval {game.name} needs --episodes N (the return of N episodes)")
+    sims = args.sims or 50
+    player = load_player(args.checkpoint, game, sims, name=args.checkpoint)
+    returns = episode_returns(game, player, args.episodes, seed=args.seed)
+    mean, std = float(np.mean(returns)), float(np.std(returns))
+    if args.json:
+        print(json.dumps({"episodes": len(returns), "mean_return": mean, "std_return": std,
+                          "returns": [float(r) for r in returns]}))
+    else:
+        print(f"{game.name}: mean return {mean:.1f} +- {std:.1f} over {len(returns)} episodes "
+              f"({sims} simulations per move)")
     return 0
 
 
@@ -178,8 +208,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--positions", metavar="FILE", help="positions file (default: standard input)")
     p.set_defaults(run=_cmd_analyze)
 
-    p = verb("train", help="learn a game by self-play (AlphaZero, known rules)")
+    p = verb("train", help="learn a game by self-play (AlphaZero with its rules, or MuZero)")
     p.add_argument("game")
+    p.add_argument("--algo", choices=("alphazero", "muzero"), default=None,
+                   help="alphazero: search with the game's rules (the default); muzero: search "
+                        "inside a learned model (selfplay/configs/muzero/ defaults)")
     p.add_argument("--config", metavar="FILE", help="JSON or TOML config file")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set search.num_simulations=64")
@@ -213,11 +246,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.set_defaults(run=_cmd_play)
 
-    p = verb("eval", help="mistake rates on solver-labelled positions (connect4)")
+    p = verb("eval", help="mistake rates on solver-labelled positions (connect4), or the mean "
+                          "episode return (single-player games)")
     p.add_argument("game")
     p.add_argument("--checkpoint", required=True, metavar="PATH")
-    p.add_argument("--benchmark", required=True, nargs="+", metavar="FILE")
-    p.add_argument("--sims", type=_positive_int, default=600)
+    p.add_argument("--benchmark", nargs="+", metavar="FILE", help="connect4: labelled positions")
+    p.add_argument("--episodes", type=_positive_int, metavar="N",
+                   help="single-player games: episodes to play (seeded by --seed)")
+    p.add_argument("--sims", type=_positive_int, default=None,
+                   help="simulations per move (default 600 for connect4, 50 for episodes)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     p.set_defaults(run=_cmd_eval)

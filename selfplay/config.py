@@ -401,14 +401,45 @@ def _apply_file(sections: _Sections, path: Path) -> _Sections:
         raise ConfigError(f"config file {str(path)!r}: {e}") from None
 
 
-def default_config(game_name: str) -> TrainConfig:
-    """The defaults for ``game_name``: dataclass defaults, then ``configs/default.json``, then
-    ``configs/<game_name>.json`` if there is one (any other game gets default.json alone)."""
+FAMILY_PREFIXES = {"gym:": "classic", "minatar:": "minatar", "atari:": "atari"}
+
+
+def game_family(game_name: str) -> str:
+    """The family of a game's MuZero defaults: "classic" (``gym:``, vector observations),
+    "minatar", "atari", or "board" (native and PettingZoo board games)."""
+    for prefix, family in FAMILY_PREFIXES.items():
+        if game_name.startswith(prefix):
+            return family
+    return "board"
+
+
+def _game_file(directory: Path, game_name: str) -> Path | None:
+    stem = re.sub(r"[:/]", "_", game_name)  # gym:CartPole-v1 -> gym_CartPole-v1.json
+    if not re.fullmatch(r"[A-Za-z0-9_\-.]+", stem) or stem.startswith("."):
+        return None  # never a path outside the configs folder
+    path = directory / f"{stem}.json"
+    return path if path.is_file() else None
+
+
+def default_config(game_name: str, algorithm: str = "alphazero") -> TrainConfig:
+    """The defaults for ``game_name`` and ``algorithm``: dataclass defaults, then
+    ``configs/default.json``, then for AlphaZero ``configs/<game>.json``, for MuZero
+    ``configs/muzero/<family>.json`` (:func:`game_family`) and ``configs/muzero/<game>.json``,
+    each where there is one (``:`` and ``/`` in a game's name become ``_`` in its file's)."""
+    algorithms = get_args(get_type_hints(RunConfig)["algorithm"])
+    if algorithm not in algorithms:
+        raise ConfigError(f"unknown algorithm {algorithm!r}; expected one of "
+                          f"{', '.join(algorithms)}")
     sections = _apply_file(_sections(TrainConfig()), CONFIG_DIR / "default.json")
-    if re.fullmatch(r"[A-Za-z0-9_\-]+", game_name):  # never a path outside CONFIG_DIR
-        game_file = CONFIG_DIR / f"{game_name}.json"
-        if game_file.is_file():
-            sections = _apply_file(sections, game_file)
+    if algorithm == "alphazero":
+        files = [_game_file(CONFIG_DIR, game_name)]
+    else:
+        files = [CONFIG_DIR / algorithm / f"{game_family(game_name)}.json",
+                 _game_file(CONFIG_DIR / algorithm, game_name)]
+    for path in files:
+        if path is not None and path.is_file():
+            sections = _apply_file(sections, path)
+    sections["run"] = dataclasses.replace(sections["run"], algorithm=algorithm)
     return TrainConfig(**sections)
 
 
@@ -464,8 +495,8 @@ def _apply_overrides(sections: _Sections, overrides: Sequence[str]) -> _Sections
 
 
 def load_config(game_name: str, config_file: str | Path | None = None,
-                overrides: Sequence[str] = ()) -> TrainConfig:
-    """The configuration of a run: :func:`default_config` for the game, then ``config_file``
+                overrides: Sequence[str] = (), *, algorithm: str = "alphazero") -> TrainConfig:
+    """The configuration of a run: :func:`default_config` for the game and algorithm, then ``config_file``
     (JSON; TOML if its suffix is ``.toml``, where a None value is written by leaving the key
     out), then ``overrides`` (``section.key=value``; values parsed as JSON where possible).
 
@@ -473,7 +504,7 @@ def load_config(game_name: str, config_file: str | Path | None = None,
       ConfigError: unknown key (with the closest valid keys), malformed override, wrong type,
         value out of range, or a config file that is missing or does not parse.
     """
-    sections = _sections(default_config(game_name))
+    sections = _sections(default_config(game_name, algorithm))
     if config_file is not None:
         sections = _apply_file(sections, Path(config_file))
     return TrainConfig(**_apply_overrides(sections, overrides))

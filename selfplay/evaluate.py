@@ -1,4 +1,5 @@
-"""`zeroplay eval`: Pons-style mistake rates on solver-labelled Connect Four positions.
+"""`zeroplay eval`: Pons-style mistake rates on solver-labelled Connect Four positions, and the
+returns of single-player episodes.
 
 A benchmark file has one JSON object per line: ``moves`` (1-indexed columns, Pons' notation) and
 ``move_scores`` (the solver's score of each column for the side to move, null where full). A
@@ -68,3 +69,20 @@ def mistake_rate(game, positions: list[LabelledPosition], choose) -> tuple[int, 
         actions = choose(states)
         mistakes += sum(p.mistake(int(a)) for p, a in zip(chunk, actions))
     return mistakes, len(positions)
+
+
+def episode_returns(game, player, episodes: int, *, seed: int = 0) -> np.ndarray:
+    """[episodes] float64: the undiscounted return of each of ``episodes`` episodes played by
+    ``player`` (an ``engine.Player``), all in lockstep (one batched search per step). Episode i
+    is seeded from ``(seed, i)``; the player's randomness from ``seed`` too."""
+    rng = np.random.default_rng([seed, 1])
+    seeds = np.random.SeedSequence([seed, 0]).generate_state(episodes)
+    states = [game.new_initial_state(seed=int(s) % (2**31 - 1)) for s in seeds]
+    while True:
+        live = [i for i, state in enumerate(states) if not state.is_terminal()]
+        if not live:
+            break
+        actions = player.choose([states[i] for i in live], rng)
+        for i, action in zip(live, actions):
+            states[i].apply_action(int(action))
+    return np.array([state.returns()[0] for state in states], np.float64)

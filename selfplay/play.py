@@ -6,8 +6,7 @@ import sys
 
 import numpy as np
 
-from engine import SearchPlayer
-from selfplay.agents import load_network_evaluator
+from selfplay.agents import load_player
 
 TOP_MOVES = 3
 
@@ -44,8 +43,7 @@ def describe_search(out, row: int = 0) -> str:
 
 def play_interactive(game, checkpoint: str, *, num_simulations: int, human_first: bool,
                      rng: np.random.Generator, ask=input) -> int:
-    player = SearchPlayer(game, load_network_evaluator(checkpoint, game), num_simulations,
-                          name="engine")
+    player = load_player(checkpoint, game, num_simulations, name="engine")
     state = game.new_initial_state()
     human = 0 if human_first else 1
     while not state.is_terminal():

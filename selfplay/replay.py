@@ -335,10 +335,19 @@ class ReplayBuffer:
             sign = np.where(same, 1.0, -1.0)
             correction = discount ** td_steps * sign * (self._values[boot] - self._root_values[boot])
             values = values - np.where(boot_inside, correction, 0.0)
-        values = np.where(inside, values, 0.0).astype(np.float32)
-
-        previous = (slots - 1) % self.capacity
-        rewards = np.where(inside & (offsets > 0), self._rewards[previous], 0.0).astype(np.float32)
+        # The step into k came from k - 1: its reward counts while k - 1 was inside the game,
+        # which includes the last step, into the first absorbing position.
+        came_from_inside = (offsets > 0) & (moves - 1 < lengths)
+        previous = np.where(came_from_inside, (indices[:, None] + offsets - 1) % self.capacity,
+                            indices[:, None])
+        rewards = np.where(came_from_inside, self._rewards[previous], 0.0).astype(np.float32)
+        # The first absorbing position after a truncated game still has a value: the bootstrap
+        # the stored values carry, v_T = (G_{T-1} - r_{T-1}) / discount (single-player view).
+        after_truncation = (came_from_inside & ~inside
+                            & (self._ends[previous] == ENDS.index("truncated")) & (discount > 0))
+        bootstrap = (self._values[previous] - self._rewards[previous]) / max(discount, 1e-12)
+        values = np.where(inside, values, np.where(after_truncation, bootstrap, 0.0))
+        values = values.astype(np.float32)
         policies = np.where(inside[..., None], self._policies[slots], np.float32(1.0 / a))
         random_actions = rng.integers(0, a, size=(n, unroll_steps))
         actions = np.where(inside[:, :unroll_steps], self._actions[slots[:, :unroll_steps]],

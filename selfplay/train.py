@@ -13,6 +13,7 @@ fit is skipped with a message saying so.
 
 from __future__ import annotations
 
+import collections
 import copy
 import json
 import sys
@@ -36,6 +37,7 @@ from selfplay.replay import ReplayBuffer
 from selfplay.sources import make_source
 
 BUFFER_FILE = "buffer.npz"
+RECENT_EPISODES = 100  # single-player runs report the mean return of the last this many episodes
 ARENA_OPENING_PLIES = 2  # random opening moves per arena game pair, so deterministic nets differ
 CLOSE_RESERVE_SECONDS = {"local": 0.0, "process": 2.0}  # stopping the source (joining its process)
 
@@ -57,10 +59,13 @@ class TrainSummary:
     elo: float | None  # the last checkpoint's rating against the earlier ones (run's first = 0)
     phase_seconds: dict = field(default_factory=dict)  # wall seconds per phase of the loop
     notes: tuple[str, ...] = ()  # what the run chose to skip, and why (e.g. the final arena)
+    mean_return: float | None = None  # single-player games: mean return of the last self-play episodes
 
     def line(self) -> str:
         loss = "n/a" if self.last_loss is None else f"{self.last_loss:.3f}"
         elo = "" if self.elo is None else f", elo {self.elo:+.0f}"
+        if self.mean_return is not None:
+            elo += f", self-play return {self.mean_return:.1f}"
         phases = ", ".join(f"{name} {seconds:.0f} s" for name, seconds in self.phase_seconds.items())
         notes = "".join(f"; {note}" for note in self.notes)
         return (f"trained {self.game}: {self.steps} steps (network v{self.network_version}), "
@@ -159,8 +164,9 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.progress = progress
         seed = config.run.seed
-        self.net = build_network(self.game, config, seed=seed)
         self.algorithm = algorithms.get(config.run.algorithm)
+        self.algorithm.check_game(self.game)
+        self.net = build_network(self.game, config, seed=seed)
         self.learner = Learner(self.net, config.learner, rng=np.random.default_rng([seed, 1]),
                                algorithm=self.algorithm, algorithm_config=config.muzero)
         self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
@@ -181,6 +187,7 @@ class Trainer:
         self.seconds_per_match: float | None = None  # measured by this run's arenas
         self.last_save_seconds = 1.0
         self.seconds_per_arena_move: float | None = None  # one arena search, timed once
+        self.recent_returns: collections.deque = collections.deque(maxlen=RECENT_EPISODES)
 
     # --- the run, top to bottom ----------------------------------------------------------
 
@@ -264,6 +271,8 @@ class Trainer:
             for trajectory in self.source.collect():
                 if len(trajectory):  # a resignation before the first move leaves no position
                     self.buffer.add_trajectory(trajectory, discount=self.game.discount)
+                if self.game.num_players == 1:
+                    self.recent_returns.append(float(trajectory.returns[0]))
                 self.games_played += 1
                 new_positions += len(trajectory)
         self.positions += new_positions
@@ -296,6 +305,10 @@ class Trainer:
         self.learner_samples += config.learner.batch_size
         if learner.step % config.run.log_every == 0:
             seconds = max(time.monotonic() - self.start, 1e-9)
+            if self.recent_returns:
+                self.logger.scalars(learner.step, {
+                    "selfplay/episode_return": self.mean_return,
+                    "selfplay/frames": self.positions})
             self.logger.scalars(learner.step, {
                 **{f"loss/{k}": v for k, v in self.last_metrics.items()},
                 "selfplay/positions_per_s": self.positions / seconds,
@@ -342,8 +355,8 @@ class Trainer:
         """Rates the new checkpoint against the previous and the first, if the budget allows."""
         config = self.config
         self.rated_steps.add(self.learner.step)
-        if config.run.arena_games == 0 or len(self.history) < 2:
-            return
+        if config.run.arena_games == 0 or len(self.history) < 2 or self.game.num_players != 2:
+            return  # matches need two players; single-player runs log their episode returns
         opponents = sorted({self.history[-2][1], self.history[0][1]})
         needed = self._arena_estimate(len(opponents))
         left = self._seconds_left()
@@ -448,6 +461,11 @@ class Trainer:
 
     # --- reporting -----------------------------------------------------------------------
 
+    @property
+    def mean_return(self) -> float | None:
+        """Mean return of the last RECENT_EPISODES self-play episodes (single-player games)."""
+        return float(np.mean(self.recent_returns)) if self.recent_returns else None
+
     def _show_progress(self) -> None:
         seconds = max(time.monotonic() - self.start, 1e-9)
         done = self.learner.step - self.start_step if self.max_steps is not None else seconds
@@ -467,7 +485,8 @@ class Trainer:
             positions_per_second=self.positions / seconds if seconds else 0.0,
             learner_samples_per_second=self.learner.samples_per_second,
             last_loss=self.last_metrics.get("loss"), checkpoint=str(self.history[-1][1]),
-            elo=self.last_elo, phase_seconds=dict(self.clock.seconds), notes=tuple(self.notes))
+            elo=self.last_elo, phase_seconds=dict(self.clock.seconds), notes=tuple(self.notes),
+            mean_return=self.mean_return)
 
 
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,

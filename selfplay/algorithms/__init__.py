@@ -3,7 +3,8 @@
 Each algorithm module gives the same few things, and nothing outside this package names an
 algorithm:
 
-- ``build_network(game, config, *, seed)`` and ``NETWORK_KIND``: its network, by spec;
+- ``check_game(game)``: a one-line ValueError for a game it cannot train on;
+- ``build_network(game, config, *, seed)``, ``NETWORK_KIND`` and ``NETWORK_CLASS``: its network;
 - ``search_roots(game, net, batch_size, node_capacity, search_config, rng)``: the search model
   for a batch of games (known rules, or the learned model) with ``set_roots(states)``;
 - ``make_batch(buffer, sample, rng, *, game, config)``: how sampled positions become targets;

@@ -27,6 +27,15 @@ class TrainingBatch:
     weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
 
 
+def check_game(game) -> None:
+    """Known-rules search needs states that clone exactly (environments say so themselves)."""
+    if game.num_players > 2:
+        raise ValueError(f"alphazero here serves 1 or 2 players; {game.name} has {game.num_players}")
+    check = getattr(game, "check_cloneable", None)
+    if check is not None:
+        check()  # a one-line ValueError that says to use --algo muzero
+
+
 def build_network(game, config, *, seed: int) -> AlphaZeroNet:
     """A fresh policy-value net for ``game`` sized by ``config.network``; the initial weights
     depend only on ``seed`` (torch's global generator is restored afterwards)."""

@@ -42,6 +42,11 @@ class UnrollBatch:
     next_observations: np.ndarray | None = None  # [N, K+1, *observation_shape] for the consistency loss
 
 
+def check_game(game) -> None:
+    if game.num_players > 2:
+        raise ValueError(f"muzero here serves 1 or 2 players; {game.name} has {game.num_players}")
+
+
 def build_network(game, config, *, seed: int) -> MuZeroNet:
     """h, g and f for ``game``, sized by ``config.network`` with ``config.muzero``'s supports;
     the initial weights depend only on ``seed``."""
@@ -81,8 +86,6 @@ class LearnedRoots:
 
 def search_roots(game, net, batch_size: int, node_capacity: int, search_config,
                  rng: np.random.Generator) -> LearnedRoots:
-    if game.num_players > 2:
-        raise ValueError(f"MuZero here serves 1 or 2 players; {game.name} has {game.num_players}")
     return LearnedRoots(game, net, batch_size, node_capacity)
 
 
@@ -220,10 +223,10 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         probs = F.softmax(root_logits, dim=-1)
         entropy = -(probs * F.log_softmax(root_logits, dim=-1).clamp_min(-30)).sum(-1).mean()
     metrics = {
-        "policy_loss": float(policy_loss.mean()),
-        "value_loss": float(value_loss.mean()),
-        "reward_loss": float(reward_loss.mean()),
-        "consistency_loss": float(consistency.mean()),
+        "policy_loss": float(policy_loss.detach().mean()),
+        "value_loss": float(value_loss.detach().mean()),
+        "reward_loss": float(reward_loss.detach().mean()),
+        "consistency_loss": float(consistency.detach().mean()),
         "policy_entropy": float(entropy),
         "value_error": float(value_errors.mean()),
     }

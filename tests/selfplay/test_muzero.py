@@ -1,0 +1,169 @@
+"""MuZero through the training spine: seconds-long training runs on tic-tac-toe and CartPole,
+its checkpoints through every verb, single-player evaluation, the loss's unroll, reanalyze, and
+mismatched checkpoints refused with one line."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+import games
+from selfplay.algorithms import muzero
+from selfplay.checkpoint import load_checkpoint
+from selfplay.cli import main
+from selfplay.config import load_config
+from selfplay.learner import Learner
+from selfplay.model_io import algorithm_of, build_network
+from selfplay.replay import ReplayBuffer
+from selfplay.train import train
+
+SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
+TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4", "network.blocks=1",
+        "network.channels=8", "network.hidden=16", "learner.batch_size=16",
+        "learner.min_buffer_positions=40", "run.checkpoint_every_steps=5", "run.arena_games=2",
+        "run.arena_simulations=4", "muzero.unroll_steps=3"]
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    """Tiny MuZero runs: {game: final checkpoint path}."""
+    root = tmp_path_factory.mktemp("muzero")
+    found = {}
+    for game in ("tictactoe", "connect4", "gym:CartPole-v1"):
+        config = load_config(game, None, [*TINY, "muzero.reanalyze_fraction=0.25"],
+                             algorithm="muzero")
+        summary = train(game, config, root / game.replace(":", "_"), steps=6, progress=False)
+        found[game] = Path(summary.checkpoint)
+    return found
+
+
+def test_training_runs_write_muzero_checkpoints(runs):
+    for game, path in runs.items():
+        checkpoint = load_checkpoint(path, expected_game=game)
+        assert checkpoint.network_spec["kind"] == "muzero"
+        assert checkpoint.config["run"]["algorithm"] == "muzero"
+        assert checkpoint.step == 6
+        assert algorithm_of(checkpoint) is muzero
+
+
+def test_muzero_checkpoints_go_through_every_verb(runs, capsys, tmp_path):
+    ttt = str(runs["tictactoe"])
+    positions = tmp_path / "positions.txt"
+    positions.write_text("\n0 4\n")
+    assert main(["analyze", "tictactoe", "--checkpoint", ttt, "--sims", "8",
+                 "--positions", str(positions)]) == 0
+    results = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert [r["actions"] for r in results] == [[], [0, 4]]
+    assert all(r["visits"][a] == 0 for r in results for a in r["actions"])  # root mask
+    assert all(sum(r["visits"]) > 0 for r in results)
+
+    assert main(["arena", ttt, "random", "--game", "tictactoe", "--games", "4", "--sims", "4",
+                 "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert sum(report["pairs"][0][k] for k in ("wins", "draws", "losses")) == 4
+
+    assert main(["eval", "connect4", "--checkpoint", str(runs["connect4"]), "--sims", "4",
+                 "--benchmark", str(SAMPLE), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)[0]["positions"] == 20
+
+    from selfplay.play import play_interactive
+
+    moves = iter(["0", "1", "2", "3", "4", "5", "6", "7", "8"])
+    game = games.make("tictactoe")
+    assert play_interactive(game, ttt, num_simulations=4, human_first=True,
+                            rng=np.random.default_rng(0), ask=lambda _: next(moves)) == 0
+
+
+def test_eval_of_a_single_player_game_reports_episode_returns(runs, capsys):
+    path = str(runs["gym:CartPole-v1"])
+    assert main(["eval", "gym:CartPole-v1", "--checkpoint", path, "--episodes", "3", "--sims",
+                 "4", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert set(report) == {"episodes", "mean_return", "std_return", "returns"}
+    assert report["episodes"] == 3 and len(report["returns"]) == 3
+    assert report["mean_return"] == pytest.approx(np.mean(report["returns"]))
+    assert all(r >= 1 for r in report["returns"])  # CartPole pays 1 per step survived
+    # same seed, same episodes
+    assert main(["eval", "gym:CartPole-v1", "--checkpoint", path, "--episodes", "3", "--sims",
+                 "4", "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == report
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["analyze", "tictactoe", "--mix", "0.5"], "rollout mixing (--mix) needs an alphazero"),
+    (["eval", "gym:CartPole-v1"], "needs --episodes N"),
+    (["train", "tictactoe", "--algo", "alphazero", "--resume"], "continues the run's algorithm"),
+])
+def test_mismatched_uses_of_a_muzero_checkpoint_are_one_line_errors(runs, capfd, argv, message):
+    path = runs["tictactoe"] if "tictactoe" in argv else runs["gym:CartPole-v1"]
+    if argv[0] == "train":
+        argv = [*argv, "--run-dir", str(path.parent), "--steps", "1"]
+    else:
+        argv = [*argv, "--checkpoint", str(path)]
+    assert main(argv) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+
+
+def test_the_unrolled_loss_trains_every_head_and_halves_the_dynamics_gradient():
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, TINY, algorithm="muzero")
+    net = build_network(game, config, seed=0)
+    rng = np.random.default_rng(0)
+    buffer = ReplayBuffer(500, game.observation_shape, game.num_actions)
+    from selfplay.actor import Actor
+
+    actor = Actor(game, net, config.search, config.selfplay, rng, algorithm=muzero)
+    while len(buffer) < 100:
+        for t in actor.play_move():
+            buffer.add_trajectory(t)
+    sample = buffer.sample(32, rng)
+    batch = muzero.make_batch(buffer, sample, rng, game=game, config=config)
+    assert batch.actions.shape == (32, 3) and batch.policies.shape == (32, 4, 9)
+    learner = Learner(net, config.learner, rng=rng, algorithm=muzero,
+                      algorithm_config=config.muzero)
+    before = {k: v.clone() for k, v in net.state_dict().items()}
+    first = learner.train_step(batch)
+    for _ in range(20):
+        last = learner.train_step(batch)
+    assert last["loss"] < first["loss"]
+    assert {"policy_loss", "value_loss", "reward_loss"} <= set(first)
+    changed = {k.split(".")[0] for k, v in net.state_dict().items()
+               if v.dtype.is_floating_point and not torch.equal(v, before[k])}
+    assert {"representation", "dynamics", "prediction"} <= changed
+
+
+def test_scale_gradient_halves_the_gradient_and_keeps_the_value():
+    x = torch.tensor([2.0, -3.0], requires_grad=True)
+    y = muzero._scale_gradient(x, 0.5)
+    assert torch.equal(y, x.detach())
+    y.sum().backward()
+    assert torch.equal(x.grad, torch.tensor([0.5, 0.5]))
+
+
+def test_reanalyze_rewrites_the_sampled_positions_with_the_newest_network():
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, [*TINY, "muzero.reanalyze_fraction=0.5"],
+                         algorithm="muzero")
+    net = build_network(game, config, seed=0)
+    rng = np.random.default_rng(0)
+    buffer = ReplayBuffer(200, game.observation_shape, game.num_actions)
+    state = game.new_initial_state()
+    observations, legal = [], []
+    for action in (0, 4, 8):
+        observations.append(state.observation(state.current_player()))
+        legal.append(state.legal_actions_mask())
+        state.apply_action(action)
+    stale = np.zeros((3, 9), np.float32)
+    stale[:, 1] = 1.0  # a policy the search would never give
+    buffer.add(np.stack(observations), np.stack(legal), stale, np.zeros(3), np.array([0, 1, 0]),
+               actions=np.array([0, 4, 8]), rewards=np.zeros(3))
+    sample = buffer.sample(4, rng)
+    written = muzero.reanalyze(buffer, sample, net, game, config, rng)
+    assert written == 2  # half of the 4 sampled rows (duplicates are rewritten each time)
+    fresh = buffer.sample(200, np.random.default_rng(1)).policies
+    changed = ~np.isclose(fresh, stale[0]).all(axis=1)
+    assert changed.any()
+    assert np.allclose(fresh.sum(axis=1), 1.0, atol=1e-5)

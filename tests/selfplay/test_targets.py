@@ -1,0 +1,180 @@
+"""Target construction on small hand-built trajectories: n-step returns, bootstrap at truncation
+and not at termination, two-player signs, absorbing steps past the end, AlphaZero's z as the
+case K = 0, n = to the end, and the reanalyze write-back."""
+
+import numpy as np
+import pytest
+
+from selfplay.replay import ReplayBuffer
+from selfplay.trajectory import Trajectory
+
+A = 3
+GAMMA = 0.5
+
+
+def _trajectory(rewards, root_values, players, end="terminated", final_value=0.0, returns=None):
+    t = len(rewards)
+    return Trajectory(
+        observations=np.arange(t, dtype=np.float32)[:, None] + 100.0,
+        legal_masks=np.ones((t, A), bool), actions=np.arange(t, dtype=np.int64) % A,
+        rewards=np.asarray(rewards, np.float32), discounts=np.full(t, GAMMA, np.float32),
+        players=np.asarray(players, np.int64),
+        policies=np.tile(np.eye(A, dtype=np.float32), (t // A + 1, 1))[:t],
+        root_values=np.asarray(root_values, np.float32),
+        returns=np.zeros(2) if returns is None else np.asarray(returns, np.float64),
+        end=end, final_value=final_value)
+
+
+def _windows(trajectory, *, discount, unroll_steps, td_steps, first=None):
+    """Windows from every position of the trajectory (the only game in the buffer)."""
+    buffer = ReplayBuffer(64, (1,), A)
+    if first is not None:  # an earlier game, so the trajectory's slots do not start at 0
+        buffer.add_trajectory(first, discount=discount)
+    start = len(buffer)
+    buffer.add_trajectory(trajectory, discount=discount)
+    slots = np.arange(start, start + len(trajectory))
+    return buffer.windows(slots, unroll_steps=unroll_steps, td_steps=td_steps, discount=discount,
+                          rng=np.random.default_rng(0), with_observations=True)
+
+
+SINGLE = dict(rewards=[1, 2, 3, 4], root_values=[10, 20, 30, 40], players=[0, 0, 0, 0])
+
+
+def test_values_to_the_end_of_a_terminated_episode_are_discounted_returns():
+    # G3 = 4, G2 = 3 + 0.5 * 4 = 5, G1 = 2 + 0.5 * 5 = 4.5, G0 = 1 + 0.5 * 4.5 = 3.25
+    np.testing.assert_allclose(_trajectory(**SINGLE).values_to_end(GAMMA), [3.25, 4.5, 5, 4], atol=1e-6)
+
+
+def test_n_step_targets_bootstrap_from_the_stored_root_value():
+    w = _windows(_trajectory(**SINGLE), discount=GAMMA, unroll_steps=0, td_steps=2)
+    # t0: 1 + 0.5 * 2 + 0.25 * root[2] = 9.5; t1: 2 + 0.5 * 3 + 0.25 * root[3] = 13.5;
+    # t2, t3: the bootstrap would lie past the end of a terminated episode: returns only.
+    np.testing.assert_allclose(w.values[:, 0], [9.5, 13.5, 5, 4], atol=1e-6)
+
+
+def test_a_truncated_episode_bootstraps_and_a_terminated_one_does_not():
+    truncated = _trajectory(**SINGLE, end="truncated", final_value=8.0)
+    # G3 = 4 + 0.5 * 8 = 8, G2 = 3 + 0.5 * 8 = 7, G1 = 2 + 3.5 = 5.5, G0 = 1 + 2.75 = 3.75
+    np.testing.assert_allclose(truncated.values_to_end(GAMMA), [3.75, 5.5, 7, 8], atol=1e-6)
+    w = _windows(truncated, discount=GAMMA, unroll_steps=1, td_steps=2)
+    np.testing.assert_allclose(w.values[:, 0], [9.5, 13.5, 7, 8], atol=1e-6)
+    # the step past the end of a truncated episode is worth its bootstrap, 8
+    np.testing.assert_allclose(w.values[3], [8, 8], atol=1e-6)
+    terminated = _windows(_trajectory(**SINGLE), discount=GAMMA, unroll_steps=1, td_steps=2)
+    np.testing.assert_allclose(terminated.values[3], [4, 0], atol=1e-6)
+
+
+def test_two_player_signs_follow_the_player_to_move():
+    # player 1 wins with the last move; rewards are for the player who acted
+    game = _trajectory(rewards=[0, 0, 0, 1], root_values=[0.1, 0.2, 0.3, 0.4],
+                       players=[0, 1, 0, 1], returns=[-1, 1])
+    np.testing.assert_allclose(game.values_to_end(1.0), [-1, 1, -1, 1], atol=1e-6)
+    np.testing.assert_allclose(game.values_to_end(1.0), game.value_targets, atol=1e-6)
+    w = _windows(game, discount=1.0, unroll_steps=0, td_steps=1)
+    # one step then the opponent's root value, with the opponent's sign
+    np.testing.assert_allclose(w.values[:, 0], [-0.2, -0.3, -0.4, 1], atol=1e-6)
+    w = _windows(game, discount=1.0, unroll_steps=0, td_steps=2)
+    np.testing.assert_allclose(w.values[:, 0], [0.3, 0.4, -1, 1], atol=1e-6)
+
+
+def test_a_resigned_game_keeps_its_outcome_as_z():
+    # player 0 resigned when it was to move after these three moves: player 1 (last mover) wins
+    game = _trajectory(rewards=[0, 0, 1], root_values=[0, 0, 0], players=[0, 1, 0],
+                       end="resigned", returns=[-1, 1])
+    game = Trajectory(**{**game.__dict__, "players": np.array([1, 0, 1]),
+                         "returns": np.array([-1.0, 1.0])})
+    np.testing.assert_allclose(game.values_to_end(1.0), game.value_targets, atol=1e-6)
+
+
+def test_unroll_windows_are_absorbing_past_the_end():
+    earlier = _trajectory(rewards=[0] * 5, root_values=[0] * 5, players=[0] * 5)
+    w = _windows(_trajectory(**SINGLE), discount=GAMMA, unroll_steps=3, td_steps=None,
+                 first=earlier)
+    row = w.inside[2]  # from t = 2: t2, t3 inside; t4 (terminal) and t5 absorbing
+    np.testing.assert_array_equal(row, [True, True, False, False])
+    # rewards: k = 0 none; the step t2 -> t3 (r2 = 3); t3 -> end (r3 = 4); nothing after
+    np.testing.assert_allclose(w.rewards[2], [0, 3, 4, 0], atol=1e-6)
+    np.testing.assert_allclose(w.values[2], [5, 4, 0, 0], atol=1e-6)
+    np.testing.assert_allclose(w.policies[2, 2:], 1.0 / A)  # uniform past the end
+    np.testing.assert_array_equal(w.actions[2, :2], [2, 0])  # the actions played at t2, t3
+    assert ((w.actions >= 0) & (w.actions < A)).all()  # random ones past the end
+    np.testing.assert_allclose(w.observations[2, :2, 0], [102, 103], atol=1e-6)
+    np.testing.assert_allclose(w.observations[2, 2:], 0, atol=1e-6)
+
+
+def test_windows_follow_a_game_across_the_ring_boundary():
+    buffer = ReplayBuffer(6, (1,), A)
+    buffer.add_trajectory(_trajectory(rewards=[0] * 4, root_values=[0] * 4, players=[0] * 4),
+                          discount=GAMMA)
+    buffer.add_trajectory(_trajectory(**SINGLE), discount=GAMMA)  # slots 4, 5, 0, 1
+    w = buffer.windows(np.array([4]), unroll_steps=3, td_steps=2, discount=GAMMA,
+                       rng=np.random.default_rng(0))
+    np.testing.assert_allclose(w.values[0], [9.5, 13.5, 5, 4], atol=1e-6)
+    np.testing.assert_allclose(w.rewards[0], [0, 1, 2, 3], atol=1e-6)
+
+
+def test_alphazero_targets_are_the_case_k0_n_to_the_end():
+    """The buffer's values to the end are z for real self-play games, resignations included."""
+    import games
+    from selfplay.actor import Actor
+    from selfplay.config import load_config
+    from selfplay.model_io import build_network
+
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, [
+        "selfplay.num_parallel_games=8", "search.num_simulations=4", "network.channels=8",
+        "network.hidden=16", "selfplay.resign_threshold=-0.05", "selfplay.resign_check_fraction=0.3",
+        "search.rollout_mix=1.0"])  # rollout values: players resign mid-game when behind
+    actor = Actor(game, build_network(game, config, seed=0), config.search, config.selfplay,
+                  np.random.default_rng(0))
+    finished = []
+    while len(finished) < 40:
+        finished += [t for t in actor.play_move() if len(t)]
+    assert {t.end for t in finished} == {"terminated", "resigned"}
+    buffer = ReplayBuffer(2000, game.observation_shape, game.num_actions)
+    for t in finished:
+        buffer.add_trajectory(t)
+    z = np.concatenate([t.value_targets for t in finished])
+    w = buffer.windows(np.arange(len(z)), unroll_steps=0, td_steps=None, discount=1.0,
+                       rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(w.values[:, 0], z)
+    np.testing.assert_array_equal(buffer.sample(64, np.random.default_rng(1)).values.shape, (64,))
+
+
+def test_reanalyze_writes_fresh_targets_back_only_where_the_game_is_still_there():
+    buffer = ReplayBuffer(6, (1,), A)
+    buffer.add_trajectory(_trajectory(**SINGLE), discount=GAMMA)  # game 0 in slots 0..3
+    new_policy = np.full((2, A), 1.0 / A, np.float32)
+    written = buffer.update_targets(np.array([1, 2]), np.array([0, 0]), policies=new_policy,
+                                    root_values=np.array([7.0, 9.0]))
+    assert written == 2
+    w = buffer.windows(np.array([0]), unroll_steps=2, td_steps=1, discount=GAMMA,
+                       rng=np.random.default_rng(0))
+    np.testing.assert_allclose(w.policies[0, 1], 1.0 / A, atol=1e-6)
+    np.testing.assert_allclose(w.values[0, 0], 1 + GAMMA * 7.0)  # bootstraps from the new value
+    buffer.add_trajectory(_trajectory(**SINGLE), discount=GAMMA)  # game 1 overwrites slots 0, 1
+    assert buffer.update_targets(np.array([1, 2]), np.array([0, 0]),
+                                 root_values=np.array([1.0, 1.0])) == 1  # slot 1 is game 1's now
+    with pytest.raises(ValueError, match="policies must be finite"):
+        buffer.update_targets(np.array([2]), np.array([0]), policies=np.zeros((2, A)))
+
+
+def test_a_version_1_buffer_file_loads_with_its_outcomes_as_targets(tmp_path):
+    """Runs saved before the spine resume: their buffer's z stays the AlphaZero target."""
+    import json
+
+    buffer = ReplayBuffer(8, (1,), A)
+    buffer.add_trajectory(_trajectory(**SINGLE), discount=GAMMA)
+    path = buffer.save(tmp_path / "b.npz")
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    meta["version"] = 1
+    for name in ("actions", "rewards", "root_values", "game_lengths", "ends"):
+        arrays.pop(name)
+    np.savez(tmp_path / "v1.npz", meta=np.array(json.dumps(meta)), **arrays)
+    old = ReplayBuffer.load(tmp_path / "v1.npz")
+    w = old.windows(np.arange(4), unroll_steps=1, td_steps=None, discount=GAMMA,
+                    rng=np.random.default_rng(0))
+    np.testing.assert_allclose(w.values[:, 0], [3.25, 4.5, 5, 4], atol=1e-6)
+    np.testing.assert_array_equal(w.inside[:, 1], [True, True, True, False])
