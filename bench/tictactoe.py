@@ -6,7 +6,11 @@ network learned): the share of the 4520 reachable non-terminal positions where i
 minimax-optimal move, and its losses in 100 games against a perfect player with each colour.
 For reference, an untrained network with 100 simulations finds an optimal move in about 97%.
 
+With ``--algo muzero`` the run is MuZero's and the rating searches inside its learned model (the
+rules only mask the root).
+
 Usage: python bench/tictactoe.py [--minutes 5] [--run-dir DIR] [--sims 16] [--skip-train]
+       [--algo alphazero|muzero]
 """
 
 from __future__ import annotations
@@ -23,13 +27,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
-from engine import SearchPlayer  # noqa: E402
 from games.minimax import Minimax, MinimaxPlayer, reachable_states  # noqa: E402
-from networks import NetworkEvaluator  # noqa: E402
+from selfplay.agents import load_player  # noqa: E402
 from selfplay.arena import play_match  # noqa: E402
 from selfplay.checkpoint import list_checkpoints, load_checkpoint  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
-from selfplay.model_io import network_from_checkpoint  # noqa: E402
 from selfplay.train import train  # noqa: E402
 
 
@@ -44,8 +46,7 @@ def optimal_share(player, positions, oracle, rng) -> float:
 
 def rate(game, path, sims, positions, oracle, rng):
     checkpoint = load_checkpoint(path, expected_game="tictactoe")
-    evaluator = NetworkEvaluator(network_from_checkpoint(checkpoint))
-    engine = SearchPlayer(game, evaluator, sims, name="engine")
+    engine = load_player(str(path), game, sims, name="engine")  # either algorithm's
     share = optimal_share(engine, positions, oracle, rng)
     result = play_match(game, engine, MinimaxPlayer(), 200, rng)  # 100 with each colour
     return {"step": checkpoint.step,
@@ -60,12 +61,13 @@ def main():
     parser.add_argument("--run-dir", default=None)
     parser.add_argument("--sims", type=int, default=16)
     parser.add_argument("--skip-train", action="store_true", help="rate an existing --run-dir")
+    parser.add_argument("--algo", default="alphazero", choices=("alphazero", "muzero"))
     args = parser.parse_args()
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-ttt-"))
     torch.set_num_threads(1)  # what the CLI sets for `zeroplay train`
     if not args.skip_train:
         # Every checkpoint is rated, so the run keeps them all (retention off).
-        config = load_config("tictactoe", None, ["run.keep_checkpoints=0"])
+        config = load_config("tictactoe", None, ["run.keep_checkpoints=0"], algorithm=args.algo)
         summary = train("tictactoe", config, run_dir, minutes=args.minutes, progress=False)
         print(summary.line())
     game = games.make("tictactoe")

@@ -41,28 +41,27 @@ def available() -> list[str]:
     return sorted(_NATIVE) + _pettingzoo_names()
 
 
+# (name prefixes, module, class, whether the class takes the whole name or what follows the ':')
+_ADAPTERS = (
+    ((PETTINGZOO_PREFIX,), "games.adapters.pettingzoo_game", "PettingZooGame", False),
+    (GYMNASIUM_PREFIXES, "games.adapters.gymnasium_game", "GymnasiumGame", True),
+)
+
+
 def make(name: str, **options) -> Game:
     """The game called ``name``, built with ``options``.
 
     Raises:
         ValueError: for an unknown name, an option the game does not take, or a bad value.
     """
-    if isinstance(name, str) and name.startswith(PETTINGZOO_PREFIX):
-        try:
-            from games.adapters.pettingzoo_game import PettingZooGame
-        except ImportError as error:
-            raise ValueError(f"game {name!r} needs the PettingZoo adapter "
-                             f"(games.adapters.pettingzoo_game), which failed to import: {error}"
-                             ) from error
-        return PettingZooGame(name[len(PETTINGZOO_PREFIX):], **options)
-    if isinstance(name, str) and name.startswith(GYMNASIUM_PREFIXES):
-        try:
-            from games.adapters.gymnasium_game import GymnasiumGame
-        except ImportError as error:
-            raise ValueError(f"game {name!r} needs the Gymnasium adapter "
-                             f"(games.adapters.gymnasium_game), which failed to import: {error}"
-                             ) from error
-        return GymnasiumGame(name, **options)
+    for prefixes, module, class_name, keep_prefix in _ADAPTERS:
+        if isinstance(name, str) and name.startswith(prefixes):
+            try:
+                cls = getattr(importlib.import_module(module), class_name)
+            except ImportError as error:
+                raise ValueError(f"game {name!r} needs the adapter {module}, which failed to "
+                                 f"import: {error}") from error
+            return cls(name if keep_prefix else name.split(":", 1)[1], **options)
     if name not in _NATIVE:
         expected = ", ".join(available() or sorted(_NATIVE))
         if not _pettingzoo_names():

@@ -63,6 +63,7 @@ class Actor:
         self.roots = algorithm.search_roots(game, net, self.batch_size,
                                             search_config.num_simulations + 1, search_config, rng)
         self.model = self.roots.model
+        self.frames = getattr(game, "frame_stack", 1) > 1
         self.states = [self._new_state() for _ in range(self.batch_size)]
         self.records = [self._new_record() for _ in range(self.batch_size)]
         self.resign_stats = ResignStats()
@@ -103,7 +104,8 @@ class Actor:
                 action = int(out.action[row])
             else:
                 action = int(np.argmax(out.visit_counts[row] + 0.5 * out.policy[row]))
-            record.observations.append(state.observation(player))
+            # Stacked-frame games keep only the newest frame: the buffer rebuilds the stack.
+            record.observations.append(state.frame() if self.frames else state.observation(player))
             record.legal.append(state.legal_actions_mask())
             record.actions.append(action)
             record.policies.append(out.policy[row].astype(np.float32))
@@ -153,9 +155,10 @@ class Actor:
         if truncated:
             # The bootstrap after the last step, from the last root value: v = r + discount v'.
             final_value = (record.values[-1] - float(rewards[-1])) / max(self.game.discount, 1e-6)
-        shape = self.game.observation_shape
+        shape = self.game.observation_shape[1:] if self.frames else self.game.observation_shape
         trajectory = Trajectory(
-            observations=np.asarray(record.observations, np.float32).reshape(-1, *shape),
+            observations=np.asarray(record.observations,
+                                    np.uint8 if self.frames else np.float32).reshape(-1, *shape),
             legal_masks=np.asarray(record.legal, bool).reshape(-1, self.game.num_actions),
             actions=np.asarray(record.actions, np.int64),
             policies=np.asarray(record.policies, np.float32).reshape(-1, self.game.num_actions),

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 import sys
 
 import numpy as np
@@ -217,7 +218,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key, e.g. --set search.num_simulations=64")
     p.add_argument("--run-dir", default=None, metavar="DIR",
-                   help="checkpoints, buffer and logs (default runs/GAME)")
+                   help="checkpoints, buffer and logs (default runs/GAME, : and / as _)")
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--minutes", type=float, default=None, help="wall-time budget (default 5)")
     budget.add_argument("--steps", type=_positive_int, default=None, help="training steps")
@@ -275,7 +276,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "run_dir", "unset") is None:
-        args.run_dir = f"runs/{args.game}"
+        args.run_dir = "runs/" + re.sub(r"[:/]", "_", args.game)  # runs/gym_CartPole-v1
     configure_threads(args.threads)
     try:
         return args.run(args)

@@ -132,6 +132,7 @@ class LearnerConfig(_Section):
     weight_decay: float = _f(1e-4, ge=0)  # L2 regularisation coefficient c; AlphaZero: 1e-4
     samples_per_position: float = _f(1.0, gt=0)  # training samples drawn per new position generated (throttles the learner against the actors); AlphaZero chess: of order 1 (700k steps x 4096 over 44M games), not stated as such
     min_buffer_positions: int = _f(10_000, ge=0)  # positions in the buffer before the first training step; no paper value
+    max_grad_norm: float | None = _f(None, gt=0)  # clip the gradient's global L2 norm to this before each step; None = no clipping; EfficientZero: 5
     mixed_precision: Literal["auto", "bf16", "off"] = "auto"  # bf16 autocast (+ channels-last) for the training step; "auto": on for conv nets on a CPU with native bf16 (5x64 connect4 net, batch 256: 1810 vs 705 samples/s fp32, bench/learner.py), off for MLP nets; weights stay fp32
 
 

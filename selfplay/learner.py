@@ -67,6 +67,8 @@ class Learner:
         loss, metrics, value_errors = self.algorithm.loss(self.net, batch, self)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
+        if self.config.max_grad_norm is not None:
+            torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.config.max_grad_norm)
         self.optimizer.step()
         self.step += 1
         self.version += 1

@@ -87,11 +87,15 @@ class ReplayBuffer:
       observation_dtype: storage dtype of observations (float32; float16, uint8 or bool to save
         memory when the planes allow it: integer and bool dtypes must hold them exactly).
         Batches always return float32.
+      frame_stack: F > 1 for observations made of the last F frames of a game (Atari): the
+        buffer then stores each position's newest frame once (``observation_shape[1:]``, uint8)
+        and rebuilds ``[F, H, W]`` observations, scaled to [0, 1], when sampled; frames before
+        a game's first (or already overwritten) repeat its earliest one held.
     """
 
     def __init__(self, capacity_positions: int, observation_shape: tuple[int, ...], num_actions: int, *,
                  prioritized: bool = False, priority_exponent: float = 1.0,
-                 observation_dtype: Any = np.float32) -> None:
+                 observation_dtype: Any = np.float32, frame_stack: int = 1) -> None:
         if not isinstance(capacity_positions, (int, np.integer)) or capacity_positions < 1:
             raise ValueError(f"capacity_positions must be an integer >= 1, got {capacity_positions!r}")
         if not isinstance(num_actions, (int, np.integer)) or num_actions < 1:
@@ -104,11 +108,20 @@ class ReplayBuffer:
         self.prioritized = bool(prioritized)
         self.priority_exponent = float(priority_exponent)
         self.observation_dtype = np.dtype(observation_dtype)
+        self.frame_stack = int(frame_stack)
+        if self.frame_stack < 1 or (self.frame_stack > 1 and (
+                len(self.observation_shape) != 3 or self.observation_shape[0] != self.frame_stack
+                or self.observation_dtype != np.uint8)):
+            raise ValueError(f"frame_stack {frame_stack} needs [frame_stack, H, W] observations "
+                             f"stored as uint8, got {self.observation_shape} as "
+                             f"{self.observation_dtype}")
         if self.observation_dtype.kind not in "fiub":
             raise ValueError(f"observation_dtype must be a float, integer or bool dtype, got {self.observation_dtype}")
 
         c, a = self.capacity, self.num_actions
-        self._observations = np.zeros((c, *self.observation_shape), dtype=self.observation_dtype)
+        self.stored_shape = (self.observation_shape[1:] if self.frame_stack > 1
+                             else self.observation_shape)  # one frame, or one observation
+        self._observations = np.zeros((c, *self.stored_shape), dtype=self.observation_dtype)
         self._legal_masks = np.zeros((c, a), dtype=bool)
         self._policies = np.zeros((c, a), dtype=np.float32)
         self._values = np.zeros(c, dtype=np.float32)
@@ -138,6 +151,11 @@ class ReplayBuffer:
     def total_added(self) -> int:
         """Positions ever added, including those since overwritten."""
         return self._total_added
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the preallocated arrays (the buffer's whole memory, full or not)."""
+        return sum(column.nbytes for column in self._columns().values())
 
     @property
     def games_added(self) -> int:
@@ -174,11 +192,11 @@ class ReplayBuffer:
         """
         observations = np.asarray(observations)
         if observations.ndim == 0 or len(observations) == 0:
-            raise ReplayError(f"observations must be [T, {', '.join(map(str, self.observation_shape))}] "
+            raise ReplayError(f"observations must be [T, {', '.join(map(str, self.stored_shape))}] "
                               f"with T >= 1 positions, got {_shape(observations.shape)}")
         t = len(observations)
         expected = {
-            "observations": (observations, (t, *self.observation_shape)),
+            "observations": (observations, (t, *self.stored_shape)),
             "legal_masks": (np.asarray(legal_masks), (t, self.num_actions)),
             "policies": (np.asarray(policies), (t, self.num_actions)),
             "values": (np.asarray(values), (t,)),
@@ -292,7 +310,7 @@ class ReplayBuffer:
         indices = indices.astype(np.int64)
         return Batch(
             indices=indices,
-            observations=self._observations[indices].astype(np.float32, copy=False),
+            observations=self._observations_at(indices),
             legal_masks=self._legal_masks[indices],
             policies=self._policies[indices],
             values=self._values[indices],
@@ -355,11 +373,31 @@ class ReplayBuffer:
         actions = np.where(actions < 0, random_actions, actions)  # not recorded (old files)
         observations = None
         if with_observations:
-            observations = self._observations[slots].astype(np.float32)
+            observations = self._observations_at(slots.reshape(-1)).reshape(
+                n, k1, *self.observation_shape)
             observations[~inside] = 0.0
         return Windows(actions=actions.astype(np.int64), values=values, rewards=rewards,
                        policies=policies.astype(np.float32), inside=inside,
                        observations=observations)
+
+    def _observations_at(self, slots: np.ndarray) -> np.ndarray:
+        """[K, *observation_shape] float32 observations of slots [K]: as stored, or (frame
+        stacks) the newest F frames of each position's game, scaled to [0, 1]."""
+        if self.frame_stack == 1:
+            return self._observations[slots].astype(np.float32, copy=False)
+        f = self.frame_stack
+        out = np.empty((len(slots), *self.observation_shape), dtype=np.float32)
+        current = slots
+        game = self._game_ids[slots]
+        for j in range(f):  # newest first; an earlier frame that is not the game's repeats
+            if j:
+                earlier = (current - 1) % self.capacity
+                same = ((self._move_indices[current] > 0) & (earlier < self._size)
+                        & (self._game_ids[earlier] == game))
+                current = np.where(same, earlier, current)
+            out[:, f - 1 - j] = self._observations[current]
+        out *= np.float32(1.0 / 255.0)
+        return out
 
     def update_targets(self, indices: np.ndarray, game_ids: np.ndarray, *,
                        policies: np.ndarray | None = None,
@@ -419,7 +457,8 @@ class ReplayBuffer:
         return {
             "format": _FORMAT, "version": _FORMAT_VERSION, "capacity": self.capacity,
             "observation_shape": list(self.observation_shape), "num_actions": self.num_actions,
-            "observation_dtype": self.observation_dtype.str, "prioritized": self.prioritized,
+            "observation_dtype": self.observation_dtype.str, "frame_stack": self.frame_stack,
+            "prioritized": self.prioritized,
             "priority_exponent": self.priority_exponent, "size": self._size,
             "write_pos": self._write_pos, "total_added": self._total_added,
             "games_added": self._games_added, "max_priority": self._max_priority,
@@ -486,7 +525,8 @@ class ReplayBuffer:
                 raise ReplayError(f"{where} holds {actions} actions per position, expected {num_actions}")
             buffer = cls(meta["capacity"], shape, actions, prioritized=meta["prioritized"],
                          priority_exponent=meta["priority_exponent"],
-                         observation_dtype=np.dtype(meta["observation_dtype"]))
+                         observation_dtype=np.dtype(meta["observation_dtype"]),
+                         frame_stack=int(meta.get("frame_stack", 1)))
             size, write_pos = int(meta["size"]), int(meta["write_pos"])
             consistent = (0 <= size <= buffer.capacity and 0 <= write_pos < buffer.capacity
                           and (size == buffer.capacity or write_pos == size)

@@ -60,6 +60,8 @@ class TrainSummary:
     phase_seconds: dict = field(default_factory=dict)  # wall seconds per phase of the loop
     notes: tuple[str, ...] = ()  # what the run chose to skip, and why (e.g. the final arena)
     mean_return: float | None = None  # single-player games: mean return of the last self-play episodes
+    buffer_positions: int = 0  # positions held by the replay buffer at the end
+    buffer_bytes: int = 0  # memory of the replay buffer's arrays (allocated whole at the start)
 
     def line(self) -> str:
         loss = "n/a" if self.last_loss is None else f"{self.last_loss:.3f}"
@@ -72,7 +74,8 @@ class TrainSummary:
                 f"{self.games} games, {self.positions} positions in {self.seconds / 60:.1f} min "
                 f"({self.positions_per_second:.0f} positions/s, learner "
                 f"{self.learner_samples_per_second:.0f} samples/s), loss {loss}{elo}; "
-                f"time: {phases}{notes}; checkpoint {self.checkpoint}")
+                f"time: {phases}; buffer {self.buffer_positions} positions "
+                f"({self.buffer_bytes / 2**20:.0f} MiB){notes}; checkpoint {self.checkpoint}")
 
 
 class _Logger:
@@ -171,7 +174,10 @@ class Trainer:
                                algorithm=self.algorithm, algorithm_config=config.muzero)
         self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
                                    self.game.num_actions, prioritized=config.buffer.prioritized,
-                                   priority_exponent=config.buffer.priority_exponent)
+                                   priority_exponent=config.buffer.priority_exponent,
+                                   observation_dtype=getattr(self.game, "observation_storage",
+                                                             np.float32),
+                                   frame_stack=getattr(self.game, "frame_stack", 1))
         self.history: list[tuple[int, Path]] = []  # (step, path) of the run's checkpoints
         self.results: list[PairResult] = []  # every arena match of the run
         self.elapsed_before = 0.0  # wall time of the earlier runs this one resumes
@@ -309,6 +315,8 @@ class Trainer:
                 self.logger.scalars(learner.step, {
                     "selfplay/episode_return": self.mean_return,
                     "selfplay/frames": self.positions})
+            self.logger.scalars(learner.step, {"buffer/positions": len(self.buffer),
+                                               "buffer/bytes": self.buffer.nbytes})
             self.logger.scalars(learner.step, {
                 **{f"loss/{k}": v for k, v in self.last_metrics.items()},
                 "selfplay/positions_per_s": self.positions / seconds,
@@ -424,7 +432,9 @@ class Trainer:
         """Seconds to keep for what follows the loop: closing the source, the final save and
         its arena (when one would be played and can be estimated)."""
         reserve = CLOSE_RESERVE_SECONDS[self.config.run.backend] + 2 * self.last_save_seconds
-        if self.config.run.arena_games and self.history:
+        # Nothing trained since the last rated checkpoint: the run would end without an arena.
+        new_weights = self.learner.step not in self.rated_steps
+        if self.config.run.arena_games and self.history and new_weights and self.game.num_players == 2:
             opponents = len({self.history[-1][1], self.history[0][1]})
             reserve += self._arena_estimate(opponents) or 0.0
         return reserve
@@ -486,7 +496,8 @@ class Trainer:
             learner_samples_per_second=self.learner.samples_per_second,
             last_loss=self.last_metrics.get("loss"), checkpoint=str(self.history[-1][1]),
             elo=self.last_elo, phase_seconds=dict(self.clock.seconds), notes=tuple(self.notes),
-            mean_return=self.mean_return)
+            mean_return=self.mean_return, buffer_positions=len(self.buffer),
+            buffer_bytes=self.buffer.nbytes)
 
 
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,

@@ -23,7 +23,7 @@ ENDS = ("terminated", "truncated", "resigned")
 class Trajectory:
     """One finished episode, step by step (T steps: positions where a move was chosen)."""
 
-    observations: np.ndarray  # [T, *observation_shape] float32, for the player to move
+    observations: np.ndarray  # [T, *observation_shape] float32, for the player to move; for stacked-frame games (game.frame_stack > 1) [T, H, W] uint8, the newest frame only
     legal_masks: np.ndarray  # [T, A] bool, True = legal
     actions: np.ndarray  # [T] int64, the moves played
     rewards: np.ndarray  # [T] float32, reward of step t for the player who acted (a resignation's outcome goes on the last step)

@@ -706,6 +706,9 @@ class GymnasiumGame:
         self.observation_shape: tuple[int, ...] = self._backend.observation_shape
         self.max_game_length = int(max_episode_steps or self._backend.max_episode_steps)
         self.frame_stack: int = self._backend.frame_stack
+        # How a replay buffer can keep observations exactly and small: MinAtar's planes are 0/1
+        # and Atari's frames are bytes (stored once each, see frame()); others need float32.
+        self.observation_storage = np.uint8 if self.kind in ("minatar", "atari") else np.float32
 
     @staticmethod
     def _make_backend(name: str, options: dict) -> _Backend:

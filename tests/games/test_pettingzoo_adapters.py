@@ -102,7 +102,8 @@ def test_bad_arguments_raise_value_error():
 
 
 def test_registry_makes_pettingzoo_games_by_name():
-    registry = pytest.importorskip("games.registry")
+    from games import registry
+
     assert all(f"pettingzoo:{name}" in registry.available() for name in SUPPORTED)
     game = registry.make("pettingzoo:go_v6", board_size=5)
     assert game == pz_game("go_v6") == pz_game("go_v6", "replay")
@@ -319,13 +320,7 @@ def test_object_pool_over_a_pettingzoo_game_is_consistent():
 
 
 def _conformance_module():
-    try:
-        module = importlib.import_module("tests.games.test_conformance")
-    except ImportError:
-        pytest.skip("tests/games/test_conformance.py is not there yet")
-    if not hasattr(module, "check_game_conformance"):
-        pytest.skip("test_conformance has no check_game_conformance yet")
-    return module
+    return importlib.import_module("tests.games.test_conformance")
 
 
 # PettingZoo's go steps in ~0.25 ms, and the suite's rollout check (3 x 3000 random games, exact
@@ -352,12 +347,9 @@ def test_pettingzoo_game_passes_the_conformance_suite(name, monkeypatch):
 
 
 def _native_game(name: str):
-    try:
-        registry = importlib.import_module("games.registry")
-    except ImportError:
-        pytest.skip("games.registry is not there yet")
-    if name not in registry.available():
-        pytest.skip(f"native game {name!r} is not registered yet")
+    from games import registry
+
+    assert name in registry.available()
     return registry.make(name)
 
 

@@ -73,8 +73,11 @@ def test_resignation_ends_games_and_check_games_measure_false_positives():
     for t in resigned:
         assert sorted(t.returns.tolist()) == [-1.0, 1.0]
     stats = actor.resign_stats
-    assert stats.would_resign > 0
-    assert 0.0 <= stats.false_positive_rate <= 1.0
+    played_out = [t for t in finished if not t.resigned]
+    # every check game played out counts once at most, each false positive is one of them
+    assert 0 < stats.would_resign <= len(played_out)
+    assert 0 <= stats.false_positives <= stats.would_resign
+    assert stats.false_positive_rate == stats.false_positives / stats.would_resign
 
 
 def test_learner_reduces_loss_on_a_fixed_batch():

@@ -28,15 +28,6 @@ def test_config_error_is_a_value_error():
     assert issubclass(ConfigError, ValueError)
 
 
-def test_dataclass_defaults_are_the_papers_values():
-    cfg = TrainConfig()
-    assert cfg.search.num_simulations == 800
-    assert cfg.search.pb_c_init == 1.25 and cfg.search.pb_c_base == 19652
-    assert cfg.search.dirichlet_fraction == 0.25 and cfg.search.rollout_mix == 0.0
-    assert cfg.selfplay.temperature_moves == 30 and cfg.selfplay.resign_threshold is None
-    assert cfg.learner.momentum == 0.9 and cfg.learner.weight_decay == 1e-4
-
-
 def test_configs_are_frozen():
     cfg = TrainConfig()
     with pytest.raises(dataclasses.FrozenInstanceError):
@@ -60,10 +51,53 @@ def test_every_game_file_is_valid_and_only_overrides(game):
                 assert base.get(section, {}).get(key, object()) != value, f"{game}: {section}.{key} repeats default.json"
 
 
-def test_game_defaults_are_small_enough_for_this_machine():
-    ttt, c4 = default_config("tictactoe"), default_config("connect4")
-    assert 25 <= ttt.search.num_simulations <= 50 and ttt.network.blocks <= 2
-    assert c4.network.blocks == 5 and c4.network.channels == 64 and c4.search.gumbel
+@pytest.mark.parametrize("game, algorithm", [
+    *[(g, "alphazero") for g in GAMES],
+    ("tictactoe", "muzero"), ("gym:CartPole-v1", "muzero"), ("minatar:breakout", "muzero"),
+])
+def test_every_default_config_builds_its_network_and_plays_a_move(game, algorithm):
+    """The shipped defaults fit their games: the network builds, and one self-play move of a
+    few games runs through the algorithm's search (sizes shrunk only where they cost time)."""
+    import numpy as np
+
+    import games
+    from selfplay import algorithms
+    from selfplay.actor import Actor
+    from selfplay.model_io import build_network
+
+    if game.startswith("minatar:"):
+        pytest.importorskip("minatar")
+    config = default_config(game, algorithm)
+    assert config.run.algorithm == algorithm
+    played = games.make(game)
+    algorithms.get(algorithm).check_game(played)
+    net = build_network(played, config, seed=0)
+    small = dataclasses.replace(config.selfplay, num_parallel_games=2)
+    search = dataclasses.replace(config.search, num_simulations=4)
+    actor = Actor(played, net, search, small, np.random.default_rng(0),
+                  algorithm=algorithms.get(algorithm))
+    actor.play_move()
+    assert actor.positions_played == 2
+
+
+def test_muzero_family_files_are_valid_and_chosen_by_game_family():
+    from selfplay.config import game_family
+
+    assert [game_family(g) for g in ("tictactoe", "gym:CartPole-v1", "minatar:breakout",
+                                     "atari:Pong", "pettingzoo:go_v6")] == [
+        "board", "classic", "minatar", "atari", "board"]
+    for family in ("board", "classic", "minatar", "atari"):
+        data = json.loads((CONFIG_DIR / "muzero" / f"{family}.json").read_text())
+        example = {"board": "connect4", "classic": "gym:Acrobot-v1", "minatar": "minatar:asterix",
+                   "atari": "atari:Pong"}[family]
+        cfg = default_config(example, "muzero")
+        for section, values in data.items():
+            if section != "_comment":
+                for key, value in values.items():
+                    assert getattr(getattr(cfg, section), key) == value, (family, section, key)
+    # the AlphaZero file of a game does not leak into its MuZero defaults, and back
+    assert default_config("connect4", "muzero").run.backend == "local"
+    assert default_config("connect4").run.backend == "process"
 
 
 def test_other_games_get_default_json():

@@ -226,3 +226,36 @@ def test_bad_files(tmp_path):
     np.savez(tmp_path / "bad_array.npz", **arrays)
     with pytest.raises(ReplayError, match="policies is float32"):
         ReplayBuffer.load(tmp_path / "bad_array.npz")
+
+
+def test_stacked_frames_are_stored_once_and_rebuilt_with_the_first_repeated(tmp_path):
+    """Atari-style observations (the last F frames): the buffer keeps one uint8 frame per
+    position and rebuilds each stack from its game's frames, the first repeated before it."""
+    frames = 4
+    buffer = ReplayBuffer(7, (frames, 2, 2), A, observation_dtype=np.uint8, frame_stack=frames)
+    assert buffer._observations.shape == (7, 2, 2)  # one frame per position, not four
+
+    def game(first, length):
+        pixels = (first + np.arange(length, dtype=np.uint8))[:, None, None]
+        obs = np.broadcast_to(pixels, (length, 2, 2)).copy()
+        legal = np.ones((length, A), bool)
+        return obs, legal, legal / A, np.zeros(length), np.zeros(length, np.int64)
+
+    buffer.add_game(*game(10, 3))
+    buffer.add_game(*game(50, 6))  # 9 positions in 7 slots: game 0's first two are gone
+    batch = buffer.sample(200, np.random.default_rng(0))
+    for obs, gid, move in zip(batch.observations, batch.game_ids, batch.move_indices):
+        first = 10 if gid == 0 else 50
+        oldest_held = 12 if gid == 0 else 50  # game 0 keeps only its last frame
+        expected = [max(first + move - j, oldest_held) for j in (3, 2, 1, 0)]
+        np.testing.assert_allclose(obs[:, 0, 0] * 255, expected, atol=1e-4)
+    assert batch.observations.dtype == np.float32 and batch.observations.max() <= 1.0
+    w = buffer.windows(np.array([3]), unroll_steps=2, td_steps=None, discount=1.0,
+                       rng=np.random.default_rng(0), with_observations=True)
+    np.testing.assert_allclose(w.observations[0, 1, :, 0, 0] * 255, [50, 50, 50, 51], atol=1e-4)
+    loaded = ReplayBuffer.load(buffer.save(tmp_path / "frames.npz"))
+    assert loaded.frame_stack == frames
+    np.testing.assert_array_equal(loaded.sample(50, np.random.default_rng(1)).observations,
+                                  buffer.sample(50, np.random.default_rng(1)).observations)
+    with pytest.raises(ValueError, match="frame_stack 4 needs"):
+        ReplayBuffer(7, (frames, 2, 2), A, frame_stack=frames)  # float32 frames

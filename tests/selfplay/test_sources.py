@@ -33,7 +33,7 @@ def test_process_source_waits_for_allowance_then_ships_games():
     net = build_network(game, config, seed=0)
     source = ProcessSelfPlay("tictactoe", {}, net, network_spec(net), config, seed=0)
     try:
-        time.sleep(1.0)
+        time.sleep(1.0)  # time enough to play games, were any allowed
         assert source.collect() == []  # nothing allowed yet
         source.allow(20)
         finished = []
@@ -41,6 +41,11 @@ def test_process_source_waits_for_allowance_then_ships_games():
         while sum(len(t) for t in finished) < 20 and time.monotonic() < deadline:
             finished += source.collect()
         assert sum(len(t) for t in finished) >= 20
+        # the throttle holds: self-play stops within one move of its B games past the allowance
+        time.sleep(0.5)
+        finished += source.collect()
+        overshoot = config.selfplay.num_parallel_games * game.max_game_length
+        assert sum(len(t) for t in finished) < 20 + overshoot
         for t in finished:
             state = game.new_initial_state()
             for action in t.actions:
