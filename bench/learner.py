@@ -19,7 +19,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from selfplay.config import LearnerConfig  # noqa: E402
-from selfplay.learner import Learner, TrainingBatch  # noqa: E402
+from selfplay.algorithms.alphazero import TrainingBatch  # noqa: E402
+from selfplay.learner import Learner  # noqa: E402
 from networks import AlphaZeroNet  # noqa: E402
 
 
@@ -35,11 +36,11 @@ def rate(mode: str, args) -> float:
                           np.ones((n, 7), bool),
                           rng.dirichlet(np.ones(7), size=n).astype(np.float32),
                           rng.uniform(-1, 1, n).astype(np.float32))
-    learner.train_step(batch, augment_symmetries=False)
+    learner.train_step(batch)
     times = []
     for _ in range(args.repeats):
         start = time.perf_counter()
-        learner.train_step(batch, augment_symmetries=False)
+        learner.train_step(batch)
         times.append(time.perf_counter() - start)
     return n / statistics.median(times)
 

@@ -18,7 +18,6 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
-from networks import NetworkEvaluator  # noqa: E402
 from selfplay.actor import Actor  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
 from selfplay.model_io import build_network  # noqa: E402
@@ -57,8 +56,9 @@ def main():
     game = games.make(args.game)
     config = load_config(args.game, None, args.set)
     net = build_network(game, config, seed=0).eval()
-    evaluator = TimedEvaluator(NetworkEvaluator(net))
-    actor = Actor(game, evaluator, config.search, config.selfplay, np.random.default_rng(0))
+    actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
+    evaluator = TimedEvaluator(actor.model.evaluator)  # the known-rules model's leaf evaluator
+    actor.model.evaluator = evaluator
     actor.play_move()  # warm-up: compilation, first calls
     evaluator.seconds = evaluator.forward_seconds = 0.0
     evaluator.calls = evaluator.positions = 0

@@ -62,12 +62,14 @@ def main():
     parser.add_argument("--sims", type=int, default=16)
     parser.add_argument("--skip-train", action="store_true", help="rate an existing --run-dir")
     parser.add_argument("--algo", default="alphazero", choices=("alphazero", "muzero"))
+    parser.add_argument("--set", action="append", default=[], help="config overrides")
     args = parser.parse_args()
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-ttt-"))
     torch.set_num_threads(1)  # what the CLI sets for `zeroplay train`
     if not args.skip_train:
         # Every checkpoint is rated, so the run keeps them all (retention off).
-        config = load_config("tictactoe", None, ["run.keep_checkpoints=0"], algorithm=args.algo)
+        config = load_config("tictactoe", None, ["run.keep_checkpoints=0", *args.set],
+                             algorithm=args.algo)
         summary = train("tictactoe", config, run_dir, minutes=args.minutes, progress=False)
         print(summary.line())
     game = games.make("tictactoe")

@@ -85,6 +85,8 @@ def _cmd_train(args) -> int:
                              f"got --algo {args.algo}")
     else:
         config = load_config(args.game, args.config, args.set, algorithm=args.algo or "alphazero")
+    if args.device is not None:
+        config = apply_overrides(config, [f"run.device={args.device}"])
     summary = train(args.game, config, args.run_dir, minutes=args.minutes, steps=args.steps,
                     resume=args.resume, progress=not args.no_progress)
     print(summary.line())
@@ -219,6 +221,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="override a config key, e.g. --set search.num_simulations=64")
     p.add_argument("--run-dir", default=None, metavar="DIR",
                    help="checkpoints, buffer and logs (default runs/GAME, : and / as _)")
+    p.add_argument("--device", default=None, metavar="DEVICE",
+                   help="cpu (default), cuda or cuda:N: networks, search latents and training "
+                        "batches (the same as --set run.device=DEVICE)")
     budget = p.add_mutually_exclusive_group()
     budget.add_argument("--minutes", type=float, default=None, help="wall-time budget (default 5)")
     budget.add_argument("--steps", type=_positive_int, default=None, help="training steps")

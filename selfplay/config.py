@@ -176,10 +176,16 @@ class RunConfig(_Section):
     gating_threshold: float = _f(0.55, ge=0, le=1)  # gating only: score (draws count half) a new checkpoint needs in the arena; AlphaGo Zero: 0.55
     seed: int = _f(0, ge=0)  # seed of the run's numpy Generator and torch (seeded once, by the CLI)
     log_every: int = _f(100, ge=1)  # training steps between log lines
+    device: str = "cpu"  # where the networks, the latents kept during search and the learner's batches live: "cpu", "cuda" or "cuda:N"
     algorithm: Literal["alphazero", "muzero"] = "alphazero"  # "alphazero": search with the game's rules; "muzero": search inside a learned model (representation, dynamics, prediction); the checkpoint's network says which
     backend: Literal["local", "process"] = "local"  # where self-play runs: "local" interleaves it with learning in one process (bit-reproducible for a seed); "process" runs it in a second process beside the learner (both cores; not bit-reproducible, as it depends on timing). The old key run.processes=1|2 is read as local|process
     keep_checkpoints: int = _f(5, ge=0)  # the newest checkpoints kept in the run directory (0 = keep all); the run's first checkpoint (the arena's anchor) is always kept
     keep_every: int = _f(10_000, ge=0)  # also keep every checkpoint whose step is a multiple of this, for the history (0 = none); connect4 at ~20k steps/h and 4.5 MB a file: ~0.2 GB a day
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not re.fullmatch(r"cpu|cuda(:\d+)?", self.device):
+            raise ConfigError(f"run.device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
 
 
 _SECTION_TYPES: dict[str, type] = {

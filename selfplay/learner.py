@@ -78,6 +78,16 @@ class Learner:
         self.train_seconds += time.perf_counter() - start
         return {"loss": float(loss.detach()), **metrics, "lr": self.optimizer.param_groups[0]["lr"]}
 
+    @property
+    def device(self) -> torch.device:
+        """Where the network's weights, and so the training batches, live."""
+        first = next(iter(self.net.parameters()), None)
+        return first.device if first is not None else torch.device("cpu")
+
+    def tensor(self, array: np.ndarray, dtype=None) -> torch.Tensor:
+        """A batch array as a tensor on the learner's device (no copy on the CPU)."""
+        return torch.from_numpy(np.ascontiguousarray(array, dtype)).to(self.device)
+
     def prepare_input(self, observations: torch.Tensor) -> torch.Tensor:
         """Observations in the memory format the training step runs in."""
         if self.channels_last and observations.dim() == 4:

@@ -60,6 +60,7 @@ def _actor_process(game_name, game_options, config, network_spec, weights, seed,
     game = games.make(game_name, **game_options)
     net = network_from_spec(network_spec)
     net.load_state_dict(weights)
+    net.to(config.run.device)
     source = LocalSelfPlay(game, net, config, np.random.default_rng(seed))
     positions = 0
     while not stop.is_set():
@@ -95,7 +96,7 @@ class ProcessSelfPlay:
         self.allowed = context.Value("q", 0)
         self.stop = context.Event()
         self.resign_stats = ResignStats()
-        weights = {k: v.detach().clone() for k, v in net.state_dict().items()}
+        weights = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
         self.process = context.Process(
             target=_actor_process, daemon=True,
             args=(game_name, game_options, config, network_spec, weights, seed,
@@ -119,7 +120,8 @@ class ProcessSelfPlay:
         return finished
 
     def publish(self, weights: dict, version: int) -> None:
-        self.weight_updates.put(({k: v.detach().clone() for k, v in weights.items()}, version))
+        self.weight_updates.put(({k: v.detach().cpu().clone() for k, v in weights.items()},
+                                 version))
 
     def allow(self, positions: int) -> None:
         self.allowed.value = int(positions)

@@ -169,7 +169,7 @@ class Trainer:
         seed = config.run.seed
         self.algorithm = algorithms.get(config.run.algorithm)
         self.algorithm.check_game(self.game)
-        self.net = build_network(self.game, config, seed=seed)
+        self.net = build_network(self.game, config, seed=seed).to(_device(config.run.device))
         self.learner = Learner(self.net, config.learner, rng=np.random.default_rng([seed, 1]),
                                algorithm=self.algorithm, algorithm_config=config.muzero)
         self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
@@ -314,7 +314,8 @@ class Trainer:
             if self.recent_returns:
                 self.logger.scalars(learner.step, {
                     "selfplay/episode_return": self.mean_return,
-                    "selfplay/frames": self.positions})
+                    "selfplay/frames": self.positions,
+                    "run/minutes": (self.elapsed_before + seconds) / 60})
             self.logger.scalars(learner.step, {"buffer/positions": len(self.buffer),
                                                "buffer/bytes": self.buffer.nbytes})
             self.logger.scalars(learner.step, {
@@ -498,6 +499,15 @@ class Trainer:
             elo=self.last_elo, phase_seconds=dict(self.clock.seconds), notes=tuple(self.notes),
             mean_return=self.mean_return, buffer_positions=len(self.buffer),
             buffer_bytes=self.buffer.nbytes)
+
+
+def _device(name: str):
+    """The torch device of ``run.device``; a one-line error where it is not there."""
+    import torch
+
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"run.device {name!r}: torch sees no CUDA device here (use cpu)")
+    return torch.device(name)
 
 
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,

@@ -53,7 +53,7 @@ class KnownRulesRoots:
 
     def __init__(self, game, net, batch_size: int, node_capacity: int, search_config,
                  rng: np.random.Generator):
-        evaluator = NetworkEvaluator(net)
+        evaluator = NetworkEvaluator(net, device=_device_of(net))
         if search_config.rollout_mix > 0:
             evaluator = MixedEvaluator(evaluator, RolloutEvaluator(game.num_actions),
                                        search_config.rollout_mix)
@@ -111,17 +111,17 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
     """Policy cross-entropy + squared value error (L2 through the optimiser's weight decay).
 
     Returns the loss, its parts and diagnostics as floats, and |v - z| per sample."""
-    obs = torch.from_numpy(np.ascontiguousarray(batch.observations, np.float32))
+    obs = learner.tensor(batch.observations, np.float32)
     obs = learner.prepare_input(obs)
-    legal = torch.from_numpy(np.ascontiguousarray(batch.legal_masks, bool))
-    target_policy = torch.from_numpy(np.ascontiguousarray(batch.policies, np.float32))
-    target_value = torch.from_numpy(np.ascontiguousarray(batch.values, np.float32))
+    legal = learner.tensor(batch.legal_masks, bool)
+    target_policy = learner.tensor(batch.policies, np.float32)
+    target_value = learner.tensor(batch.values, np.float32)
     with learner.autocast():
         logits, value = net(obs)
     logits, value = logits.float(), value.float()
     log_policy = F.log_softmax(logits.masked_fill(~legal, ILLEGAL_LOGIT), dim=-1)
     weights = (torch.ones_like(target_value) if batch.weights is None
-               else torch.from_numpy(np.asarray(batch.weights, np.float32)))
+               else learner.tensor(batch.weights, np.float32))
     policy_loss = (-(target_policy * log_policy).sum(-1) * weights).mean()
     value_loss = ((value - target_value) ** 2 * weights).mean()
     total = policy_loss + value_loss
@@ -129,7 +129,7 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
         probs = log_policy.exp()
         entropy = -(probs * log_policy.clamp_min(-30)).sum(-1).mean()
         target_entropy = -(target_policy * torch.log(target_policy.clamp_min(1e-12))).sum(-1).mean()
-        value_errors = (value - target_value).abs().numpy()
+        value_errors = (value - target_value).abs().cpu().numpy()
     metrics = {
         "policy_loss": float(policy_loss.detach()),
         "value_loss": float(value_loss.detach()),
@@ -142,9 +142,15 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
 
 def player(game, net, num_simulations: int, name: str, **search_kwargs) -> SearchPlayer:
     """Known-rules search with the network's priors and values (no noise, most visited)."""
-    return SearchPlayer(game, NetworkEvaluator(net), num_simulations, name=name, **search_kwargs)
+    return SearchPlayer(game, evaluator(net), num_simulations, name=name, **search_kwargs)
 
 
 def evaluator(net) -> NetworkEvaluator:
-    """The network as a known-rules leaf evaluator (analyze's --mix mixes rollouts into it)."""
-    return NetworkEvaluator(net)
+    """The network as a known-rules leaf evaluator (analyze's --mix mixes rollouts into it), on
+    the device its weights are on."""
+    return NetworkEvaluator(net, device=_device_of(net))
+
+
+def _device_of(net) -> torch.device:
+    first = next(iter(net.parameters()), None)
+    return first.device if first is not None else torch.device("cpu")

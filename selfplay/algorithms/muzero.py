@@ -176,15 +176,15 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     halved at each step; plus the consistency loss when ``muzero.consistency_weight`` > 0."""
     config = learner.algorithm_config
     steps = batch.actions.shape[1]
-    obs = learner.prepare_input(torch.from_numpy(np.ascontiguousarray(batch.observations)))
-    legal = torch.from_numpy(np.ascontiguousarray(batch.legal_masks, bool))
-    actions = torch.from_numpy(batch.actions)
-    values = torch.from_numpy(batch.values)
-    rewards = torch.from_numpy(batch.rewards)
-    policies = torch.from_numpy(batch.policies)
-    inside = torch.from_numpy(batch.inside).float()
-    weights = (torch.ones(len(values)) if batch.weights is None
-               else torch.from_numpy(np.asarray(batch.weights, np.float32)))
+    obs = learner.prepare_input(learner.tensor(batch.observations))
+    legal = learner.tensor(batch.legal_masks, bool)
+    actions = learner.tensor(batch.actions)
+    values = learner.tensor(batch.values)
+    rewards = learner.tensor(batch.rewards)
+    policies = learner.tensor(batch.policies)
+    inside = learner.tensor(batch.inside).float()
+    weights = (torch.ones(len(values), device=values.device) if batch.weights is None
+               else learner.tensor(batch.weights, np.float32))
     value_targets = scalar_to_support(values, net.support_size)
     reward_targets = scalar_to_support(rewards, net.reward_support_size)
 
@@ -207,7 +207,7 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         value_loss = value_loss + scale * _cross_entropy(step.value_logits, value_targets[:, k])
         reward_loss = reward_loss + scale * _cross_entropy(step.reward_logits, reward_targets[:, k])
         if config.consistency_weight > 0 and batch.next_observations is not None:
-            next_obs = torch.from_numpy(np.ascontiguousarray(batch.next_observations[:, k]))
+            next_obs = learner.tensor(batch.next_observations[:, k])
             with torch.no_grad(), learner.autocast():
                 target = net.project(net.initial_inference(
                     learner.prepare_input(next_obs)).hidden, predictor=False)
@@ -219,7 +219,7 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
                   + config.consistency_weight * consistency)
     total = (per_sample * weights).mean()
     with torch.no_grad():
-        value_errors = (first.value_scalar.float() - values[:, 0]).abs().numpy()
+        value_errors = (first.value_scalar.float() - values[:, 0]).abs().cpu().numpy()
         probs = F.softmax(root_logits, dim=-1)
         entropy = -(probs * F.log_softmax(root_logits, dim=-1).clamp_min(-30)).sum(-1).mean()
     metrics = {

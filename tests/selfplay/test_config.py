@@ -216,3 +216,23 @@ def test_direct_construction_is_checked():
         SearchConfig(num_simulations=0)
     with pytest.raises(ConfigError, match="search.pb_c_init must be a number"):
         SearchConfig(pb_c_init="big")  # type: ignore[arg-type]
+
+
+def test_run_device_is_checked():
+    assert load_config("tictactoe", None, ["run.device=cuda:1"]).run.device == "cuda:1"
+    with pytest.raises(ConfigError, match="run.device must be 'cpu', 'cuda' or 'cuda:N', got 'tpu'"):
+        load_config("tictactoe", None, ["run.device=tpu"])
+
+
+def test_train_on_a_missing_cuda_device_is_a_one_line_error(tmp_path, capfd):
+    import torch
+
+    from selfplay.cli import main
+
+    if torch.cuda.is_available():
+        pytest.skip("this machine has a CUDA device")
+    assert main(["train", "tictactoe", "--device", "cuda", "--steps", "1",
+                 "--run-dir", str(tmp_path / "run")]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "torch sees no CUDA device here" in err[0]
+    assert not (tmp_path / "run").exists()

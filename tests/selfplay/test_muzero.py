@@ -167,3 +167,25 @@ def test_reanalyze_rewrites_the_sampled_positions_with_the_newest_network():
     changed = ~np.isclose(fresh, stale[0]).all(axis=1)
     assert changed.any()
     assert np.allclose(fresh.sum(axis=1), 1.0, atol=1e-5)
+
+
+def test_alphazero_searches_cartpole_with_its_real_simulator(tmp_path):
+    """Known-rules search on a Gymnasium game: the cloned simulator is the step function."""
+    config = load_config("gym:CartPole-v1", None, [*TINY, "run.arena_games=0"])
+    summary = train("gym:CartPole-v1", config, tmp_path, steps=3, progress=False)
+    checkpoint = load_checkpoint(summary.checkpoint)
+    assert checkpoint.network_spec["kind"] == "alphazero"
+    assert summary.mean_return is not None and summary.mean_return >= 8  # CartPole: 1 per step
+
+
+def test_a_game_whose_state_cannot_be_cloned_asks_for_muzero(monkeypatch, capfd, tmp_path):
+    from games.adapters import gymnasium_game
+
+    def refuse(self, steps=24):
+        raise ValueError(f"{self.name}: a clone does not replay the same future; use --algo muzero")
+
+    monkeypatch.setattr(gymnasium_game.GymnasiumGame, "check_cloneable", refuse)
+    assert main(["train", "gym:CartPole-v1", "--steps", "1", "--run-dir", str(tmp_path)]) == 2
+    err = capfd.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].endswith("use --algo muzero")
+    assert not list(tmp_path.iterdir())  # nothing written

@@ -1,0 +1,91 @@
+"""Single-player learning benchmark: `zeroplay train GAME --algo muzero --minutes M`, then the
+final checkpoint's mean return over --episodes evaluation episodes, and the curve of self-play
+return against environment frames (from the run's metrics.jsonl), printed and optionally
+plotted.
+
+Usage: python bench/single_player.py gym:CartPole-v1 [--minutes 15] [--algo muzero]
+       [--episodes 20] [--sims 16] [--run-dir DIR] [--skip-train] [--plot curve.png]
+       [--set section.key=value ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import games  # noqa: E402
+from selfplay.agents import load_player  # noqa: E402
+from selfplay.checkpoint import latest_checkpoint  # noqa: E402
+from selfplay.config import load_config  # noqa: E402
+from selfplay.evaluate import episode_returns  # noqa: E402
+from selfplay.train import train  # noqa: E402
+
+
+def curve(run_dir: Path) -> list[dict]:
+    rows = []
+    with open(run_dir / "metrics.jsonl", encoding="utf-8") as f:
+        for line in f:
+            record = json.loads(line)
+            if "selfplay/episode_return" in record:
+                rows.append({"step": record["step"], "frames": record["selfplay/frames"],
+                             "minutes": round(record.get("run/minutes", float("nan")), 2),
+                             "return": record["selfplay/episode_return"]})
+    return rows
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("game")
+    parser.add_argument("--minutes", type=float, default=15.0)
+    parser.add_argument("--algo", default="muzero", choices=("alphazero", "muzero"))
+    parser.add_argument("--episodes", type=int, default=20)
+    parser.add_argument("--sims", type=int, default=16)
+    parser.add_argument("--run-dir", default=None)
+    parser.add_argument("--skip-train", action="store_true", help="evaluate an existing --run-dir")
+    parser.add_argument("--plot", default=None, help="PNG of self-play return against frames")
+    parser.add_argument("--set", action="append", default=[])
+    args = parser.parse_args()
+    torch.set_num_threads(1)  # what the CLI sets
+    run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-1p-"))
+    if not args.skip_train:
+        config = load_config(args.game, None, args.set, algorithm=args.algo)
+        print(train(args.game, config, run_dir, minutes=args.minutes, progress=False).line())
+    game = games.make(args.game)
+    checkpoint = latest_checkpoint(run_dir)
+    player = load_player(str(checkpoint), game, args.sims, name="final")
+    returns = episode_returns(game, player, args.episodes, seed=0)
+    rows = curve(run_dir)
+    for row in rows[:: max(len(rows) // 15, 1)]:
+        print(f"step {row['step']:>7}  {row['minutes']:>6} min  {row['frames']:>9} frames  "
+              f"self-play return {row['return']:.1f}")
+    print(f"{args.game} ({args.algo}), {checkpoint.name}: mean return {returns.mean():.1f} +- "
+          f"{returns.std():.1f} over {args.episodes} episodes ({args.sims} simulations per move)")
+    if args.plot and rows:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        figure, axis = plt.subplots(figsize=(6, 3.5))
+        axis.plot([r["frames"] for r in rows], [r["return"] for r in rows])
+        axis.set_xlabel("environment frames (agent steps)")
+        axis.set_ylabel("self-play return (last 100 episodes)")
+        axis.set_title(f"{args.game}, {args.algo}")
+        figure.tight_layout()
+        figure.savefig(args.plot, dpi=100)
+        print(f"plot: {args.plot}")
+    print(json.dumps({"game": args.game, "algo": args.algo, "checkpoint": checkpoint.name,
+                      "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+                      "returns": returns.tolist(), "curve": rows}))
+
+
+if __name__ == "__main__":
+    main()
