@@ -7,10 +7,10 @@ do not pay for torch at start-up.
 import importlib
 
 _EXPORTS = {
-    "train": "selfplay.train", "TrainSummary": "selfplay.train",
+    "train": "selfplay.train", "Trainer": "selfplay.train", "TrainSummary": "selfplay.train",
     "TrainConfig": "selfplay.config", "load_config": "selfplay.config",
     "default_config": "selfplay.config", "ConfigError": "selfplay.errors",
-    "Actor": "selfplay.actor", "Trajectory": "selfplay.actor",
+    "Actor": "selfplay.actor", "Trajectory": "selfplay.trajectory",
     "Learner": "selfplay.learner", "ReplayBuffer": "selfplay.replay",
     "save_checkpoint": "selfplay.checkpoint", "load_checkpoint": "selfplay.checkpoint",
     "CheckpointError": "selfplay.errors",
