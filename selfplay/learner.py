@@ -96,12 +96,9 @@ class Learner:
 
     def autocast(self):
         """The autocast context of the forward pass (bf16 where it pays, else nothing)."""
-        return self._autocast()
-
-    def _autocast(self):
         if not self.bf16:
             return contextlib.nullcontext()
-        return torch.autocast("cpu", dtype=torch.bfloat16)
+        return torch.autocast(self.device.type, dtype=torch.bfloat16)
 
     @property
     def samples_per_second(self) -> float:

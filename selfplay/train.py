@@ -435,7 +435,8 @@ class Trainer:
         reserve = CLOSE_RESERVE_SECONDS[self.config.run.backend] + 2 * self.last_save_seconds
         # Nothing trained since the last rated checkpoint: the run would end without an arena.
         new_weights = self.learner.step not in self.rated_steps
-        if self.config.run.arena_games and self.history and new_weights and self.game.num_players == 2:
+        two_players = self.game.num_players == 2
+        if self.config.run.arena_games and self.history and new_weights and two_players:
             opponents = len({self.history[-1][1], self.history[0][1]})
             reserve += self._arena_estimate(opponents) or 0.0
         return reserve
