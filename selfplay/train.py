@@ -209,8 +209,10 @@ class Trainer:
         self.deadline = None if minutes is None else self.start + minutes * 60
         self.max_steps = steps
         self.start_step = self.learner.step
-        self.clock = _PhaseClock(("self-play" if self.config.run.backend == "local"
-                                  else "waiting for self-play", "learning", "arena", "checkpoints"))
+        # Beside a self-play process the learner only waits for its games.
+        self.selfplay_phase = ("self-play" if self.config.run.backend == "local"
+                               else "waiting for self-play")
+        self.clock = _PhaseClock((self.selfplay_phase, "learning", "arena", "checkpoints"))
         self.logger = _Logger(self.run_dir, self.progress,
                               None if minutes is None else minutes * 60, steps)
         self.gate_net = copy.deepcopy(self.net).eval()
@@ -271,8 +273,7 @@ class Trainer:
                 + 16 * self.config.selfplay.num_parallel_games)
         # Self-play may run this many positions ahead of what the learner has consumed.
         self.source.allow(lead + self.learner_samples / self.config.learner.samples_per_position)
-        phase = next(iter(self.clock.seconds))
-        with self.clock(phase):
+        with self.clock(self.selfplay_phase):
             new_positions = 0
             for trajectory in self.source.collect():
                 if len(trajectory):  # a resignation before the first move leaves no position

@@ -116,9 +116,9 @@ def player(game, net, num_simulations: int, name: str, **search_kwargs) -> Learn
 
 # --- targets ---------------------------------------------------------------------------------
 
-def _td_steps(game, muzero_config) -> int | None:
-    """n of the value targets: the config's, or to the end of the game (None) for board games
-    when the config says 0."""
+def _td_steps(muzero_config) -> int | None:
+    """n of the value targets: the config's, or to the end of the game (None) when it says 0
+    (board games)."""
     n = muzero_config.td_steps
     return None if n == 0 else n
 
@@ -149,7 +149,7 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
     if net is not None and muzero.reanalyze_fraction > 0:
         reanalyze(buffer, sample, net, game, config, rng)
     windows = buffer.windows(sample.indices, unroll_steps=muzero.unroll_steps,
-                             td_steps=_td_steps(game, muzero), discount=game.discount, rng=rng,
+                             td_steps=_td_steps(muzero), discount=game.discount, rng=rng,
                              with_observations=muzero.consistency_weight > 0)
     return UnrollBatch(
         observations=sample.observations, legal_masks=sample.legal_masks,
