@@ -52,6 +52,41 @@ def cpu_has_fast_bf16() -> bool:
         return False
 
 
+class Precision:
+    """The inference precision policy shared by ``NetworkEvaluator`` and ``LearnedModel``:
+    channels-last conv weights and bf16 autocast by batch size, as measured above.
+
+    Args:
+        conv: whether the net's inputs are planes (conv nets); MLPs stay fp32 and row-major.
+        device: where the forward passes run.
+        autocast_bf16: True, False, or ``"auto"``: bf16 for conv nets on a CPU with native bf16
+            from ``BF16_MIN_BATCH`` rows; fp32 otherwise (measured on CPU only).
+        channels_last: store conv weights and inputs channels-last (conv nets only).
+    """
+
+    def __init__(self, conv: bool, device: torch.device, autocast_bf16: bool | str = "auto",
+                 channels_last: bool = True):
+        if autocast_bf16 not in (True, False, "auto"):
+            raise ValueError(f"autocast_bf16 must be True, False or 'auto', got {autocast_bf16!r}")
+        self.device = device
+        if autocast_bf16 == "auto":
+            self.bf16_min_batch = (BF16_MIN_BATCH if conv and device.type == "cpu"
+                                   and cpu_has_fast_bf16() else None)
+        else:
+            self.bf16_min_batch = 1 if autocast_bf16 else None
+        self.channels_last = bool(channels_last and conv)
+
+    def prepare(self, net: nn.Module) -> nn.Module:
+        """The net in the memory format this policy runs (in place, as ``nn.Module.to``)."""
+        return net.to(memory_format=torch.channels_last) if self.channels_last else net
+
+    def autocast(self, batch: int):
+        """The autocast context for a forward pass of ``batch`` rows."""
+        if self.bf16_min_batch is None or batch < self.bf16_min_batch:
+            return contextlib.nullcontext()
+        return torch.autocast(self.device.type, dtype=torch.bfloat16)
+
+
 class NetworkEvaluator:
     """Priors and values from a network ``obs [B, *shape] -> (logits [B, A], value [B])``.
 
@@ -76,23 +111,15 @@ class NetworkEvaluator:
     def __init__(self, net: nn.Module, *, device: str | torch.device = "cpu",
                  autocast_bf16: bool | str = "auto", channels_last: bool = True,
                  compile: bool = False):
-        if autocast_bf16 not in (True, False, "auto"):
-            raise ValueError(f"autocast_bf16 must be True, False or 'auto', got {autocast_bf16!r}")
         self.device = torch.device(device)
         self.net = net.to(self.device)
         self.num_actions = int(net.num_actions)
         self.observation_shape = tuple(int(d) for d in net.observation_shape)
         self.autocast_bf16 = autocast_bf16
-        if autocast_bf16 == "auto":
-            # measured on CPU only; elsewhere, and for MLPs (where it lost), "auto" stays fp32
-            conv = len(self.observation_shape) == 3
-            self._bf16_min_batch = (BF16_MIN_BATCH if conv and self.device.type == "cpu"
-                                    and cpu_has_fast_bf16() else None)
-        else:
-            self._bf16_min_batch = 1 if autocast_bf16 else None
-        self.channels_last = channels_last and len(self.observation_shape) == 3
-        if self.channels_last:
-            self.net.to(memory_format=torch.channels_last)
+        self.precision = Precision(len(self.observation_shape) == 3, self.device, autocast_bf16,
+                                   channels_last)
+        self.channels_last = self.precision.channels_last
+        self.precision.prepare(self.net)
         self._forward = torch.compile(self.net) if compile else self.net
 
     def evaluate(self, pool, slots: np.ndarray, rng: np.random.Generator
@@ -121,18 +148,13 @@ class NetworkEvaluator:
         if was_training:
             self.net.eval()
         try:
-            with torch.inference_mode(), self._autocast(len(obs)):
+            with torch.inference_mode(), self.precision.autocast(len(obs)):
                 logits, value = self._forward(x)
         finally:
             if was_training:
                 self.net.train()
         return (logits.to(torch.float32).cpu().numpy(),
                 value.to(torch.float64).cpu().numpy())
-
-    def _autocast(self, batch: int):
-        if self._bf16_min_batch is None or batch < self._bf16_min_batch:
-            return contextlib.nullcontext()
-        return torch.autocast(self.device.type, dtype=torch.bfloat16)
 
     def _empty(self) -> tuple[np.ndarray, np.ndarray]:
         return np.zeros((0, self.num_actions), np.float32), np.zeros(0, np.float64)

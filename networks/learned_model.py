@@ -20,13 +20,13 @@ player to move at each unrolled step, reward targets for the player who acted).
 from __future__ import annotations
 
 import contextlib
-from typing import Any
 
 import numpy as np
 import torch
 from torch import nn
 
 from engine.types import RootOutput, StepOutput
+from networks.evaluator import Precision
 
 __all__ = ["LearnedModel"]
 
@@ -71,9 +71,12 @@ class LearnedModel:
             predicts a winning reward and a non-zero value after it; training removes that.
         device: where the latents and the forward passes live; None = the net's device (cpu for
             a freshly built net). Any torch device (cuda too): only numpy results come back.
-        autocast_bf16: run the forward passes under ``torch.autocast(device.type,
-            dtype=torch.bfloat16)`` (off by default: measure first, see networks.evaluator). The
-            latents are stored in float32 whatever the autocast state.
+        autocast_bf16: True, False or ``"auto"`` (the default): ``networks.evaluator.Precision``,
+            the same policy as ``NetworkEvaluator`` (bf16 for conv latents from 16 rows on a CPU
+            with native bf16, fp32 otherwise; connect4 MuZero 3x64, B = 128: 3.1x the fp32
+            self-play positions/s with channels-last). The latents are stored in float32
+            whatever the autocast state, so rounding does not compound along a path.
+        channels_last: conv weights channels-last (conv latents only).
 
     Attributes:
         latents: ``[B, N, *hidden_shape]`` float32 on ``device``: node (b, n)'s latent state,
@@ -84,7 +87,8 @@ class LearnedModel:
     def __init__(self, net: nn.Module, batch_size: int, node_capacity: int, *,
                  num_players: int = 1, discount: float = 1.0,
                  values_bounded: bool | None = None,
-                 device: str | torch.device | None = None, autocast_bf16: bool = False):
+                 device: str | torch.device | None = None, autocast_bf16: bool | str = "auto",
+                 channels_last: bool = True):
         for name, value in (("batch_size", batch_size), ("node_capacity", node_capacity)):
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
@@ -93,8 +97,6 @@ class LearnedModel:
                              f"two-player), got {num_players!r}")
         if not 0.0 <= float(discount) <= 1.0:
             raise ValueError(f"discount must lie in [0, 1], got {discount!r}")
-        if autocast_bf16 not in (True, False):
-            raise ValueError(f"autocast_bf16 must be True or False, got {autocast_bf16!r}")
         if device is None:
             first = next(iter(net.parameters()), None)
             device = first.device if first is not None else "cpu"
@@ -112,6 +114,9 @@ class LearnedModel:
         self.values_bounded = (self.num_players == 2 if values_bounded is None
                                else bool(values_bounded))
         self.autocast_bf16 = autocast_bf16
+        self.precision = Precision(len(self.hidden_shape) == 3, self.device, autocast_bf16,
+                                   channels_last)
+        self.precision.prepare(self.net)
         with torch.no_grad():
             self.latents = torch.zeros((self.batch_size, self.node_capacity, *self.hidden_shape),
                                        dtype=torch.float32, device=self.device)
@@ -181,7 +186,7 @@ class LearnedModel:
         live = np.flatnonzero(legal.any(axis=1))
         if len(live):
             index = self._index(rows[live])
-            with self._inference():
+            with self._inference(len(live)):
                 out = self.net.initial_inference(self._observations[index])
                 self.latents[index, 0] = out.hidden.to(self.latents.dtype)
                 logits[live] = _numpy(out.policy_logits, np.float32)
@@ -205,7 +210,7 @@ class LearnedModel:
                              f"{self.node_capacity}; search with trees of at most that many "
                              "nodes (leave search's node_capacity unset)")
         row_index = self._index(rows)
-        with self._inference():
+        with self._inference(k):
             parents = self.latents[row_index, self._index(nodes)]
             out = self.net.recurrent_inference(parents, self._index(actions))
             self.latents[row_index, self._index(children)] = out.hidden.to(self.latents.dtype)
@@ -237,14 +242,12 @@ class LearnedModel:
         return np.clip(values, -1.0, 1.0) if self.values_bounded else values
 
     @contextlib.contextmanager
-    def _inference(self):
+    def _inference(self, batch: int):
         was_training = self.net.training
         if was_training:
             self.net.eval()
-        autocast: Any = (torch.autocast(self.device.type, dtype=torch.bfloat16)
-                         if self.autocast_bf16 else contextlib.nullcontext())
         try:
-            with torch.inference_mode(), autocast:
+            with torch.inference_mode(), self.precision.autocast(batch):
                 yield
         finally:
             if was_training:

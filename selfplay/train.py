@@ -218,6 +218,8 @@ class Trainer:
         self.gate_net = copy.deepcopy(self.net).eval()
         seed, step = self.config.run.seed, self.learner.step
         self.arena_rng = np.random.default_rng([seed, 3, step])
+        self.selfplay_lead = (max(self.config.learner.min_buffer_positions - len(self.buffer), 0)
+                              + 16 * self.config.selfplay.num_parallel_games)
         self.source = make_source(self.config.run.backend, self.game_name, self.game_options,
                                   self.game, self.net, self.config, seed=[seed, 2, step])
         try:
@@ -269,10 +271,12 @@ class Trainer:
 
     def _collect(self) -> None:
         """Finished games from the source into the buffer (one move of all games, locally)."""
-        lead = (max(self.config.learner.min_buffer_positions - len(self.buffer), 0)
-                + 16 * self.config.selfplay.num_parallel_games)
-        # Self-play may run this many positions ahead of what the learner has consumed.
-        self.source.allow(lead + self.learner_samples / self.config.learner.samples_per_position)
+        # Self-play may run this many positions ahead of what the learner has consumed. Both
+        # counts start with the source, so the lead is fixed then: recomputed from a growing
+        # buffer it would shrink as fast as self-play fills it, and stall it short of
+        # min_buffer_positions, where the learner waits for it.
+        self.source.allow(self.selfplay_lead
+                          + self.learner_samples / self.config.learner.samples_per_position)
         with self.clock(self.selfplay_phase):
             new_positions = 0
             for trajectory in self.source.collect():

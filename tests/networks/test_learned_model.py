@@ -1,6 +1,7 @@
 """networks.LearnedModel (a MuZero net as the engine's step function) and the network additions
 it needs: the downsampling stem, action planes behind it, the projection head, spec round trips."""
 
+import contextlib
 import io
 
 import numpy as np
@@ -9,6 +10,7 @@ import torch
 
 from engine import SearchModel, search
 from networks import LearnedModel, MuZeroNet, consistency_loss
+from networks.evaluator import BF16_MIN_BATCH, cpu_has_fast_bf16
 from networks.muzero import encode_actions
 from networks.trunks import DownsampleStem, downsampled_size
 from tests.networks.helpers import make_net
@@ -157,15 +159,24 @@ def test_search_leaves_global_torch_state_and_the_training_mode_alone():
     np.testing.assert_array_equal(out.visit_counts, again.visit_counts)
 
 
-def test_bf16_autocast_is_opt_in_and_close_to_fp32():
-    fp32 = model_for(BOARD)
+def test_bf16_autocast_is_close_to_fp32_and_auto_keeps_small_batches_and_mlps_fp32():
+    fp32 = model_for(BOARD, autocast_bf16=False)
     bf16 = model_for(BOARD, autocast_bf16=True)
     a, b = fp32.root(np.arange(3)), bf16.root(np.arange(3))
     assert bf16.latents.dtype == torch.float32
     np.testing.assert_allclose(a.prior_logits, b.prior_logits, atol=0.1)
     args = (np.arange(3), np.zeros(3, np.int64), np.array([0, 4, 8]), np.ones(3, np.int64))
     np.testing.assert_allclose(fp32.step(*args).value, bf16.step(*args).value, atol=0.1)
-    assert not LearnedModel(make_net(MuZeroNet, BOARD), 1, 2).autocast_bf16
+    auto = LearnedModel(make_net(MuZeroNet, BOARD), 1, 2)
+    assert auto.autocast_bf16 == "auto"
+    assert isinstance(auto.precision.autocast(BF16_MIN_BATCH - 1), contextlib.nullcontext)
+    assert auto.precision.channels_last
+    if cpu_has_fast_bf16():
+        assert isinstance(auto.precision.autocast(BF16_MIN_BATCH), torch.autocast)
+    mlp = LearnedModel(make_net(MuZeroNet, FLAT), 1, 2)
+    assert mlp.precision.bf16_min_batch is None and not mlp.precision.channels_last
+    with pytest.raises(ValueError, match="autocast_bf16"):
+        LearnedModel(make_net(MuZeroNet, BOARD), 1, 2, autocast_bf16="yes")
 
 
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")

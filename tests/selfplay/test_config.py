@@ -88,7 +88,7 @@ def test_muzero_family_files_are_valid_and_chosen_by_game_family():
         "board", "classic", "minatar", "atari", "board"]
     for family in ("board", "classic", "minatar", "atari"):
         data = json.loads((CONFIG_DIR / "muzero" / f"{family}.json").read_text())
-        example = {"board": "connect4", "classic": "gym:Acrobot-v1", "minatar": "minatar:asterix",
+        example = {"board": "othello", "classic": "gym:Acrobot-v1", "minatar": "minatar:asterix",
                    "atari": "atari:Pong"}[family]
         cfg = default_config(example, "muzero")
         for section, values in data.items():
@@ -96,8 +96,12 @@ def test_muzero_family_files_are_valid_and_chosen_by_game_family():
                 for key, value in values.items():
                     assert getattr(getattr(cfg, section), key) == value, (family, section, key)
     # the AlphaZero file of a game does not leak into its MuZero defaults, and back
-    assert default_config("connect4", "muzero").run.backend == "local"
-    assert default_config("connect4").run.backend == "process"
+    assert default_config("othello", "muzero").network.blocks == 2
+    assert default_config("othello").network.blocks == 6
+    # a game's own MuZero file goes over its family's
+    assert default_config("connect4", "muzero").network.blocks == 3
+    assert default_config("connect4", "muzero").run.backend == "process"
+    assert default_config("tictactoe", "muzero").network.blocks == 1
 
 
 def test_other_games_get_default_json():
