@@ -1,6 +1,9 @@
-"""Inference throughput of the AlphaZero nets through NetworkEvaluator.predict, one thread.
+"""Inference throughput of the AlphaZero nets, one thread: torch through NetworkEvaluator.predict
+(fp32, bf16 autocast, channels-last, torch.compile) and the other inference backends
+(OpenVINO f32 and bf16 through networks.OpenVINOEvaluator; ONNX Runtime fp32), where installed.
 
-Usage: ``python bench/networks.py [--repeats 5] [--no-compile]``.
+Usage: ``python bench/networks.py [--repeats 5] [--no-compile] [--nets connect4_b5c64]
+[--batches 1 16 128]``.
 
 For each net (connect4 [2, 6, 7] / 7 actions at 5x64, 4x64, 2x32; tictactoe [2, 3, 3] / 9 at
 2x32; a flat [4] / 2 MLP at 2x64) and batch size (1, 16, 64, 256 by default) it times the
@@ -8,7 +11,9 @@ evaluator in every mode, the modes interleaved within each repeat so that load f
 processes hits them alike, and prints the median positions/s and the ratio to fp32 of the same
 run. Then it checks how far bf16 moves the
 outputs (argmax agreement of the policy, value differences) on random positions, with batch-norm
-statistics warmed up on those positions so that eval mode sees realistic activations. The last
+statistics warmed up on those positions so that eval mode sees realistic activations. For each
+net it also counts the FLOPs of one position's forward pass (torch's FlopCounterMode) and reports
+the FLOP/s every mode reached, and the time of one OpenVINO export (convert + compile). The last
 line is one JSON object with every figure.
 """
 
@@ -49,6 +54,56 @@ MODES = {
 }
 
 
+def _openvino(precision):
+    def make(net):
+        from networks.openvino_evaluator import OpenVINOEvaluator
+
+        return OpenVINOEvaluator(net, precision=precision, threads=1)
+    return make
+
+
+class OnnxRuntimeEvaluator:
+    """The net exported with torch.onnx.export (dynamic batch), run by ONNX Runtime on one thread."""
+
+    def __init__(self, net):
+        import io
+
+        import onnxruntime as ort
+
+        buffer = io.BytesIO()
+        example = torch.zeros((1, *net.observation_shape))
+        torch.onnx.export(net.eval(), (example,), buffer, input_names=["obs"],
+                          output_names=["logits", "value"], dynamic_axes={"obs": {0: "batch"}},
+                          dynamo=False)
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(buffer.getvalue(), options,
+                                            providers=["CPUExecutionProvider"])
+
+    def predict(self, obs):
+        logits, value = self.session.run(None, {"obs": np.ascontiguousarray(obs, np.float32)})
+        return logits, value.astype(np.float64)
+
+
+BACKENDS = {
+    # name: a factory of an evaluator with predict(obs) -> (logits, value)
+    "openvino_f32": _openvino("f32"),
+    "openvino_bf16": _openvino("bf16"),
+    "onnxruntime_fp32": OnnxRuntimeEvaluator,
+}
+
+
+def forward_flops(net, shape) -> int:
+    """FLOPs of one position's forward pass (multiply-adds count 2)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    counter = FlopCounterMode(display=False)
+    with counter, torch.no_grad():
+        net(torch.zeros((1, *shape)))
+    return int(counter.get_total_flops())
+
+
 def random_positions(rng: np.random.Generator, n: int, shape: tuple[int, ...]) -> np.ndarray:
     """[n, 2, H, W] planes of disjoint stones (mine, theirs) at a random fill per position, or
     [n, F] standard normal features."""
@@ -77,8 +132,11 @@ def make_evaluators(net, modes):
     evaluators, skipped = {}, {}
     for mode in modes:
         try:
-            evaluators[mode] = NetworkEvaluator(copy.deepcopy(net), **MODES[mode])
-        except Exception as error:  # a compiler problem must not end the benchmark
+            if mode in BACKENDS:
+                evaluators[mode] = BACKENDS[mode](copy.deepcopy(net))
+            else:
+                evaluators[mode] = NetworkEvaluator(copy.deepcopy(net), **MODES[mode])
+        except Exception as error:  # a compiler problem or a missing package must not end it
             skipped[mode] = f"{type(error).__name__}: {error}"[:200]
     return evaluators, skipped
 
@@ -93,7 +151,18 @@ def time_calls(evaluator, obs, calls: int) -> float:
 def bench_net(name, shape, actions, kwargs, modes, batches, repeats, target_s, rng):
     positions = random_positions(rng, 4096, shape)
     net = warmed_net(shape, actions, kwargs, positions)
+    flops = forward_flops(net, shape)
     evaluators, skipped = make_evaluators(net, modes)
+    export_seconds = None
+    if "openvino_bf16" in evaluators:
+        evaluator = evaluators["openvino_bf16"]
+        with torch.no_grad():
+            for p in evaluator.net.parameters():
+                p.mul_(1.0)  # a new weight version: the next call converts and compiles again
+        start = time.perf_counter()
+        evaluator.predict(positions[:1])
+        export_seconds = time.perf_counter() - start
+        print(f"{name:16s} OpenVINO export (convert + compile) {export_seconds:.2f} s", flush=True)
     rows = {}
     for batch in batches:
         obs = positions[:batch]
@@ -112,7 +181,8 @@ def bench_net(name, shape, actions, kwargs, modes, batches, repeats, target_s, r
                 samples[mode].append(calls * batch / time_calls(evaluator, obs, calls))
         medians = {mode: statistics.median(s) for mode, s in samples.items()}
         rows[batch] = {mode: dict(positions_per_s=round(m, 1),
-                                  ratio_to_fp32=round(m / medians["fp32"], 3))
+                                  ratio_to_fp32=round(m / medians["fp32"], 3),
+                                  gflop_per_s=round(m * flops / 1e9, 1))
                        for mode, m in medians.items()}
         print(f"{name:16s} batch {batch:3d}  " + "  ".join(
             f"{mode} {m:9.0f}/s ({m / medians['fp32']:.2f}x)" for mode, m in medians.items()),
@@ -122,6 +192,7 @@ def bench_net(name, shape, actions, kwargs, modes, batches, repeats, target_s, r
         f"{mode}: argmax {a['argmax_agreement']:.4f} max|dv| {a['max_abs_value_diff']:.4f}"
         for mode, a in agreement.items()), flush=True)
     return dict(net=kwargs, observation_shape=list(shape), num_actions=actions,
+                flops_per_position=flops, openvino_export_seconds=export_seconds,
                 throughput=rows, agreement=agreement, skipped=skipped)
 
 
@@ -149,12 +220,16 @@ def main() -> None:
                         help="time per measurement of one mode")
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256])
     parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile modes")
+    parser.add_argument("--nets", nargs="+", default=None, help="names of the nets to time")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    modes = [m for m in MODES if not (args.no_compile and m.startswith("compile"))]
+    modes = [m for m in [*MODES, *BACKENDS]
+             if not (args.no_compile and m.startswith("compile"))]
     rng = np.random.default_rng(0)
     results = {}
     for name, shape, actions, kwargs in NETS:
+        if args.nets and name not in args.nets:
+            continue
         results[name] = bench_net(name, shape, actions, kwargs, modes, args.batches,
                                   args.repeats, args.target_seconds, rng)
     print(json.dumps(dict(torch=torch.__version__, threads=torch.get_num_threads(),

@@ -16,6 +16,16 @@ import numpy as np
 MODE_PUCT = 0
 MODE_GUMBEL = 1
 
+COLLISION = -2
+"""``select``'s out_action (with virtual loss) where the descent reached a leaf in flight."""
+
+
+def no_virtual_loss() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """What ``select`` takes for ``pending``, ``node_virtual`` and ``edge_virtual`` when
+    ``use_virtual`` is False (never indexed)."""
+    return (np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.int32),
+            np.zeros((1, 1, 1), np.int32))
+
 
 @numba.njit(cache=True, inline="always")
 def _normalize(q, lo, hi, use_min_max):
@@ -35,9 +45,11 @@ def _edge_q(node_value, children_index, children_reward, children_discount, b, n
 @numba.njit(cache=True)
 def _puct_action(node_visits, node_value, children_index, children_prior, children_reward,
                  children_discount, legal, q_min_max, use_min_max, b, node, prior_row,
-                 pb_c_init, pb_c_base):
+                 pb_c_init, pb_c_base, use_virtual, node_virtual, edge_virtual):
     num_actions = children_index.shape[2]
     parent_visits = node_visits[b, node]
+    if use_virtual:
+        parent_visits += node_virtual[b, node]
     pb_c = pb_c_init
     if pb_c_base > 0.0:
         pb_c += math.log((parent_visits + pb_c_base + 1.0) / pb_c_base)
@@ -54,6 +66,13 @@ def _puct_action(node_visits, node_value, children_index, children_prior, childr
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
         q = _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fpu)
+        if use_virtual and edge_virtual[b, node, a] > 0:
+            # Leaves in flight below this edge count as visits that lost (the lowest Q seen, or
+            # -1 where values are bounded), so that the next descent of this step looks elsewhere.
+            vl = edge_virtual[b, node, a]
+            worst = lo if use_min_max and lo <= hi else -1.0
+            q = (q * visits + worst * vl) / (visits + vl)
+            visits += vl
         score = _normalize(q, lo, hi, use_min_max) + explore * prior_row[a] / (1.0 + visits)
         if score > best:
             best = score
@@ -180,12 +199,15 @@ def gumbel_root_scores(node_visits, node_value, raw_value, children_index, child
 def select(node_visits, node_value, raw_value, node_terminal, children_index, children_prior,
            children_reward, children_discount, legal, q_min_max, root_prior, gumbel,
            considered_visit, active, mode, use_min_max, pb_c_init, pb_c_base, c_visit, c_scale,
-           out_node, out_action):
+           out_node, out_action, use_virtual, pending, node_virtual, edge_virtual):
     """One simulation's descent in each active row.
 
     Writes, per row, the node where the descent stopped and the action to expand from it
     (``out_action = -1`` when it stopped at a terminal node, which is backed up as is).
     ``considered_visit[b]`` is the sequential-halving visit target at the root (Gumbel mode).
+    With ``use_virtual`` (leaf batching, PUCT), the leaves in flight count as lost visits
+    (``node_virtual``, ``edge_virtual``) and a descent that reaches a child still ``pending``
+    evaluation stops there with ``out_action = COLLISION``.
     """
     batch, capacity, num_actions = children_index.shape
     scratch = np.empty(num_actions)
@@ -197,6 +219,10 @@ def select(node_visits, node_value, raw_value, node_terminal, children_index, ch
             continue
         node = 0
         while True:
+            if use_virtual and pending[b, node]:
+                out_node[b] = node
+                out_action[b] = COLLISION
+                break
             if node_terminal[b, node]:
                 out_node[b] = node
                 out_action[b] = -1
@@ -226,7 +252,8 @@ def select(node_visits, node_value, raw_value, node_terminal, children_index, ch
             else:
                 a = _puct_action(node_visits, node_value, children_index, children_prior,
                                  children_reward, children_discount, legal, q_min_max,
-                                 use_min_max, b, node, prior_row, pb_c_init, pb_c_base)
+                                 use_min_max, b, node, prior_row, pb_c_init, pb_c_base,
+                                 use_virtual, node_virtual, edge_virtual)
             if a < 0:  # no legal action at a non-terminal node: treat it as terminal
                 node_terminal[b, node] = True
                 out_node[b] = node
@@ -246,28 +273,49 @@ def expand(node_visits, node_value, raw_value, node_terminal, parents, action_fr
            rows, nodes, actions, reward, discount, prior, value, child_legal, terminal):
     """Creates the children of K edges; returns their node indices [K]."""
     k_total = len(rows)
-    num_actions = children_index.shape[2]
     children = np.empty(k_total, np.int64)
     for k in range(k_total):
+        children[k] = _allocate_child(node_visits, node_value, parents, action_from_parent,
+                                      children_index, num_nodes, rows[k], nodes[k], actions[k])
+    fill_children(raw_value, node_terminal, children_prior, children_reward, children_discount,
+                  legal, rows, nodes, actions, children, reward, discount, prior, value,
+                  child_legal, terminal)
+    return children
+
+
+@numba.njit(cache=True, inline="always")
+def _allocate_child(node_visits, node_value, parents, action_from_parent, children_index,
+                    num_nodes, b, parent, a):
+    """The next free node of row b as the child of (parent, a), with no visits yet."""
+    child = num_nodes[b]
+    num_nodes[b] += 1
+    children_index[b, parent, a] = child
+    parents[b, child] = parent
+    action_from_parent[b, child] = a
+    node_value[b, child] = 0.0
+    node_visits[b, child] = 0
+    return child
+
+
+@numba.njit(cache=True)
+def fill_children(raw_value, node_terminal, children_prior, children_reward, children_discount,
+                  legal, rows, nodes, actions, children, reward, discount, prior, value,
+                  child_legal, terminal):
+    """Writes what the model said about K new children: the edge's reward and discount, the
+    child's value, priors, legal actions and whether it is terminal."""
+    num_actions = children_prior.shape[2]
+    for k in range(len(rows)):
         b = rows[k]
         parent = nodes[k]
         a = actions[k]
-        child = num_nodes[b]
-        num_nodes[b] += 1
-        children[k] = child
-        children_index[b, parent, a] = child
+        child = children[k]
         children_reward[b, parent, a] = reward[k]
         children_discount[b, parent, a] = discount[k]
-        parents[b, child] = parent
-        action_from_parent[b, child] = a
         node_terminal[b, child] = terminal[k]
         raw_value[b, child] = 0.0 if terminal[k] else value[k]
-        node_value[b, child] = 0.0
-        node_visits[b, child] = 0
         for i in range(num_actions):
             legal[b, child, i] = child_legal[k, i] and not terminal[k]
             children_prior[b, child, i] = prior[k, i]
-    return children
 
 
 @numba.njit(cache=True)
@@ -329,3 +377,44 @@ def gumbel_root_result(node_visits, node_value, raw_value, children_index, child
                 if s > best:
                     best = s
                     out_action[b] = a
+
+
+# --- leaf batching: several leaves per tree per step, with virtual loss ----------------------
+
+@numba.njit(cache=True)
+def reserve_leaves(node_visits, node_value, parents, action_from_parent, children_index,
+                   children_reward, children_discount, num_nodes, pending, node_virtual,
+                   edge_virtual, out_node, out_action, out_leaf):
+    """Turns one ``select`` descent per row (with virtual loss) into a leaf in flight.
+
+    An unexpanded edge gets its child node now, marked pending (its evaluation comes with the
+    step's batch); a terminal node is its own leaf. Either way the path up to the root takes one
+    virtual visit. ``out_leaf[b]`` is the leaf, or -1 (inactive row or collision). Returns the
+    number of edges reserved."""
+    batch = len(out_node)
+    reserved = 0
+    for b in range(batch):
+        out_leaf[b] = -1
+        node = out_node[b]
+        a = out_action[b]
+        if node < 0 or a == COLLISION:
+            continue
+        if a >= 0:
+            leaf = _allocate_child(node_visits, node_value, parents, action_from_parent,
+                                   children_index, num_nodes, b, node, a)
+            children_reward[b, node, a] = 0.0
+            children_discount[b, node, a] = 0.0
+            pending[b, leaf] = True
+            reserved += 1
+        else:
+            leaf = node
+        out_leaf[b] = leaf
+        child = leaf
+        while True:
+            node_virtual[b, child] += 1
+            parent = parents[b, child]
+            if parent < 0:
+                break
+            edge_virtual[b, parent, action_from_parent[b, child]] += 1
+            child = parent
+    return reserved

@@ -84,6 +84,7 @@ def search(
     dirichlet_fraction: float = 0.25,
     temperature: float = 1.0,
     min_max_q: bool | None = None,
+    leaves_per_step: int = 1,
 ) -> SearchOutput:
     """Searches the model's B roots with ``num_simulations`` simulations each.
 
@@ -109,12 +110,25 @@ def search(
         (ties go to the higher prior, then the lower action id).
       min_max_q: normalise Q by the min and max seen in each tree (MuZero); None = only when the
         model's values are unbounded (``model.values_bounded`` False).
+      leaves_per_step: L, leaves collected per tree before one batched model call (PUCT only).
+        1 is one simulation per step, exactly. With L > 1 each step descends up to L times per
+        tree, counting the leaves in flight as lost visits (virtual loss) so that the descents
+        spread; a descent that reaches a leaf already in flight (a collision) ends that tree's
+        step early, so no leaf is evaluated twice and every tree still gets exactly
+        ``num_simulations`` simulations. Few trees (analysis, play, an arena of few games)
+        then make batched calls of up to L rows instead of one.
 
     Returns:
       A SearchOutput; row i depends only on row i of the model and of the random draws.
     """
     if num_simulations < 1:
         raise ValueError(f"num_simulations must be >= 1, got {num_simulations}")
+    if isinstance(leaves_per_step, bool) or not isinstance(leaves_per_step, (int, np.integer)) \
+            or leaves_per_step < 1:
+        raise ValueError(f"leaves_per_step must be a positive int, got {leaves_per_step!r}")
+    if leaves_per_step > 1 and gumbel:
+        raise ValueError("leaves_per_step > 1 needs PUCT: Gumbel's sequential halving visits "
+                         "the root's actions in a set order")
     batch, num_actions = model.batch_size, model.num_actions
     if tree is None:
         capacity = node_capacity or getattr(model, "node_capacity", num_simulations + 1)
@@ -151,10 +165,16 @@ def search(
                               (1 - dirichlet_fraction) * root_prior + dirichlet_fraction * noise,
                               root_prior)
 
+    c_base = 0.0 if pb_c_base is None else float(pb_c_base)
+    if leaves_per_step > 1:
+        _simulate_in_batches(model, tree, num_simulations, int(leaves_per_step), root_prior,
+                             active, min_max_q, pb_c_init, c_base)
+        return _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
+                            temperature, rng)
     mode = kernels.MODE_GUMBEL if gumbel else kernels.MODE_PUCT
     out_node = np.empty(batch, np.int64)
     out_action = np.empty(batch, np.int64)
-    c_base = 0.0 if pb_c_base is None else float(pb_c_base)
+    no_virtual = kernels.no_virtual_loss()
     t = tree
     for sim in range(num_simulations):
         if schedules is not None:
@@ -163,7 +183,7 @@ def search(
                        t.children_index, t.children_prior, t.children_reward,
                        t.children_discount, t.legal, t.q_min_max, root_prior, gumbel_draws,
                        considered_visit, active, mode, min_max_q, pb_c_init, c_base, c_visit,
-                       c_scale, out_node, out_action)
+                       c_scale, out_node, out_action, False, *no_virtual)
         leaves = out_node.copy()
         rows = np.flatnonzero(out_action >= 0)
         if len(rows):
@@ -171,24 +191,90 @@ def search(
             actions = out_action[rows]
             children = t.num_nodes[rows].astype(np.int64)
             step = model.step(rows, nodes, actions, children)
-            k = len(rows)
-            child_legal = (np.ones((k, num_actions), bool) if step.legal_mask is None
-                           else np.asarray(step.legal_mask, bool))
-            terminal = (np.zeros(k, bool) if step.terminal is None
-                        else np.asarray(step.terminal, bool))
-            prior = masked_softmax(np.asarray(step.prior_logits), child_legal)
+            reward, discount, prior, value, child_legal, terminal = _step_arrays(step, num_actions)
             leaves[rows] = kernels.expand(
                 t.node_visits, t.node_value, t.raw_value, t.node_terminal, t.parents,
                 t.action_from_parent, t.children_index, t.children_prior, t.children_reward,
-                t.children_discount, t.legal, t.num_nodes, rows, nodes, actions,
-                np.asarray(step.reward, np.float64), np.asarray(step.discount, np.float64),
-                prior, np.asarray(step.value, np.float64), child_legal, terminal)
+                t.children_discount, t.legal, t.num_nodes, rows, nodes, actions, reward,
+                discount, prior, value, child_legal, terminal)
         kernels.backup(t.node_visits, t.node_value, t.raw_value, t.parents,
                        t.action_from_parent, t.children_reward, t.children_discount,
                        t.q_min_max, leaves)
 
     return _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
                         temperature, rng)
+
+
+def _step_arrays(step, num_actions: int):
+    """A model step's outputs as the kernels take them (priors softmaxed over the legal
+    actions; no mask: all legal, no terminal flags: none terminal)."""
+    k = len(step.reward)
+    child_legal = (np.ones((k, num_actions), bool) if step.legal_mask is None
+                   else np.asarray(step.legal_mask, bool))
+    terminal = (np.zeros(k, bool) if step.terminal is None
+                else np.asarray(step.terminal, bool))
+    prior = masked_softmax(np.asarray(step.prior_logits), child_legal)
+    return (np.asarray(step.reward, np.float64), np.asarray(step.discount, np.float64), prior,
+            np.asarray(step.value, np.float64), child_legal, terminal)
+
+
+def _simulate_in_batches(model, tree: Tree, num_simulations: int, leaves_per_step: int,
+                         root_prior, active, min_max_q: bool, pb_c_init: float,
+                         pb_c_base: float) -> None:
+    """PUCT simulations, up to ``leaves_per_step`` leaves per tree per model call (see
+    ``search``): descend with virtual loss, reserve the leaves, evaluate the new ones in one
+    batch, then remove the virtual loss and back every leaf up in the order it was found."""
+    t = tree
+    batch, capacity, num_actions = t.children_index.shape
+    pending = np.zeros((batch, capacity), bool)
+    node_virtual = np.zeros((batch, capacity), np.int32)
+    edge_virtual = np.zeros((batch, capacity, num_actions), np.int32)
+    done = np.zeros(batch, np.int64)
+    no_gumbel = np.zeros((batch, num_actions))
+    no_schedule = np.zeros(batch, np.int64)
+    out_node = np.empty(batch, np.int64)
+    out_action = np.empty(batch, np.int64)
+    while True:
+        open_rows = active & (done < num_simulations)
+        if not open_rows.any():
+            return
+        leaves = []
+        for _ in range(leaves_per_step):
+            kernels.select(t.node_visits, t.node_value, t.raw_value, t.node_terminal,
+                           t.children_index, t.children_prior, t.children_reward,
+                           t.children_discount, t.legal, t.q_min_max, root_prior, no_gumbel,
+                           no_schedule, open_rows, kernels.MODE_PUCT, min_max_q, pb_c_init,
+                           pb_c_base, 0.0, 0.0, out_node, out_action, True, pending,
+                           node_virtual, edge_virtual)
+            leaf = np.empty(batch, np.int64)
+            kernels.reserve_leaves(t.node_visits, t.node_value, t.parents, t.action_from_parent,
+                                   t.children_index, t.children_reward, t.children_discount,
+                                   t.num_nodes, pending, node_virtual, edge_virtual, out_node,
+                                   out_action, leaf)
+            found = leaf >= 0
+            done += found
+            leaves.append(leaf)
+            # a collision ends the row's step; so does its last simulation
+            open_rows &= found & (done < num_simulations)
+            if not open_rows.any():
+                break
+        rows, children = (x.astype(np.int64) for x in np.nonzero(pending))
+        if len(rows):  # the step's new leaves, in one model call
+            nodes = t.parents[rows, children].astype(np.int64)
+            actions = t.action_from_parent[rows, children].astype(np.int64)
+            step = model.step(rows, nodes, actions, children)
+            reward, discount, prior, value, child_legal, terminal = _step_arrays(step, num_actions)
+            kernels.fill_children(t.raw_value, t.node_terminal, t.children_prior,
+                                  t.children_reward, t.children_discount, t.legal, rows, nodes,
+                                  actions, children, reward, discount, prior, value,
+                                  child_legal, terminal)
+            pending[rows, children] = False
+        node_virtual[:] = 0
+        edge_virtual[:] = 0
+        for leaf in leaves:
+            kernels.backup(t.node_visits, t.node_value, t.raw_value, t.parents,
+                           t.action_from_parent, t.children_reward, t.children_discount,
+                           t.q_min_max, leaf)
 
 
 def _evaluate_roots(model: SearchModel, tree: Tree) -> None:

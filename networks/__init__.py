@@ -3,7 +3,7 @@ engine's leaf evaluator, and a MuZero network as the engine's step function (sea
 learned model). Shapes come in as arguments; nothing here imports selfplay."""
 
 from .alphazero import AlphaZeroNet, build_alphazero_net
-from .evaluator import NetworkEvaluator
+from .evaluator import CachedEvaluator, NetworkEvaluator
 from .learned_model import LearnedModel
 from .muzero import (InitialInference, MuZeroNet, RecurrentInference, consistency_loss,
                      min_max_scale)
@@ -19,6 +19,7 @@ __all__ = [
     "min_max_scale",
     "consistency_loss",
     "NetworkEvaluator",
+    "CachedEvaluator",
     "LearnedModel",
     "scalar_to_support",
     "support_to_scalar",

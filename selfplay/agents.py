@@ -5,31 +5,33 @@ from __future__ import annotations
 from engine import MixedEvaluator, RolloutEvaluator, SearchPlayer
 
 
-def make_evaluator(game, *, checkpoint: str | None = None, mix: float | None = None):
-    """Random rollouts by default; an AlphaZero checkpoint's network (optionally mixed with
-    rollouts)."""
+def make_evaluator(game, *, checkpoint: str | None = None, mix: float | None = None,
+                   device: str = "cpu"):
+    """Random rollouts by default; an AlphaZero checkpoint's network on ``device`` (optionally
+    mixed with rollouts)."""
     rollouts = RolloutEvaluator(game.num_actions)
     if checkpoint is None:
         if mix is not None:
             raise ValueError("--mix needs --checkpoint (rollouts alone are already lambda = 1)")
         return rollouts
-    network = load_network_evaluator(checkpoint, game)
+    network = load_network_evaluator(checkpoint, game, device=device)
     if mix is None or mix == 0.0:
         return network
     return MixedEvaluator(network, rollouts, mix)
 
 
 def make_searcher(game, num_simulations: int, *, checkpoint: str | None = None,
-                  mix: float | None = None):
+                  mix: float | None = None, device: str = "cpu", **search_kwargs):
     """What ``analyze`` searches with: pure MCTS, an AlphaZero checkpoint with the rules (and
     ``mix``), or a MuZero checkpoint inside its learned model; each has ``search(states, rng)``."""
     if checkpoint is not None and not mix:
-        return load_player(checkpoint, game, num_simulations, name=checkpoint)
-    return SearchPlayer(game, make_evaluator(game, checkpoint=checkpoint, mix=mix),
-                        num_simulations, name=checkpoint or "mcts")
+        return load_player(checkpoint, game, num_simulations, name=checkpoint, device=device,
+                           **search_kwargs)
+    return SearchPlayer(game, make_evaluator(game, checkpoint=checkpoint, mix=mix, device=device),
+                        num_simulations, name=checkpoint or "mcts", **search_kwargs)
 
 
-def load_network_evaluator(path: str, game):
+def load_network_evaluator(path: str, game, *, device: str = "cpu"):
     """The network of an AlphaZero checkpoint as a known-rules leaf evaluator; refuses another
     game's checkpoint, and a learned model's (which searches its own model, not the rules)."""
     from selfplay.checkpoint import load_checkpoint
@@ -41,16 +43,17 @@ def load_network_evaluator(path: str, game):
         raise ValueError(f"checkpoint {path!r} holds a {algorithm.NETWORK_KIND} network, which "
                          f"searches its learned model; rollout mixing (--mix) needs an "
                          f"alphazero checkpoint")
-    return algorithm.evaluator(network_from_checkpoint(checkpoint))
+    return algorithm.evaluator(network_from_checkpoint(checkpoint, device))
 
 
 def load_player(path: str, game, num_simulations: int, *, name: str | None = None,
-                **search_kwargs):
-    """An ``engine.Player`` searching with a checkpoint's network, whichever algorithm made it
-    (known rules for AlphaZero, the learned model for MuZero); refuses another game's."""
+                device: str = "cpu", **search_kwargs):
+    """An ``engine.Player`` searching with a checkpoint's network on ``device``, whichever
+    algorithm made it (known rules for AlphaZero, the learned model for MuZero); refuses
+    another game's."""
     from selfplay.checkpoint import load_checkpoint
     from selfplay.model_io import algorithm_of, network_from_checkpoint
 
     checkpoint = load_checkpoint(path, expected_game=game.name)
-    return algorithm_of(checkpoint).player(game, network_from_checkpoint(checkpoint),
+    return algorithm_of(checkpoint).player(game, network_from_checkpoint(checkpoint, device),
                                            num_simulations, name=name or path, **search_kwargs)

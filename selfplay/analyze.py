@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import re
+import select
 from typing import Iterable, Iterator
 
 import numpy as np
@@ -24,20 +26,43 @@ def parse_moves(line: str) -> list[int]:
     return moves
 
 
+def read_line_batches(fd: int, chunk: int = 1 << 16) -> Iterator[list[str]]:
+    """The lines arriving on file descriptor ``fd``, in batches: each batch holds every
+    complete line that has arrived by the time the first of them was read. A client that
+    writes one line and waits for its answer gets a batch of one line at once (an engine
+    protocol's way); lines that arrive together (a file, a pipe written in one go) come as
+    one batch, to be searched together. A last line without a newline ends the input."""
+    pending = b""
+    finished = False
+    while not finished:
+        data = os.read(fd, chunk)  # blocks until something arrives
+        finished = not data
+        pending += data
+        while not finished and select.select([fd], [], [], 0)[0]:  # whatever else is there
+            data = os.read(fd, chunk)
+            finished = not data
+            pending += data
+        *lines, pending = pending.split(b"\n")
+        if finished and pending:
+            lines.append(pending)
+        if lines:
+            yield [line.decode("utf-8", errors="replace").rstrip("\r") for line in lines]
+
+
 def analyze_lines(game, lines: Iterable[str], searcher, *,
-                  rng: np.random.Generator) -> Iterator[dict]:
+                  rng: np.random.Generator, first_number: int = 1) -> Iterator[dict]:
     """One result dict per input line, in order: the analysis, or {"error": ...}.
 
     ``searcher`` has ``search(states, rng) -> engine.SearchOutput`` with no root noise and
     temperature 0 (``engine.SearchPlayer``, or a learned model's player).
 
     Positions are searched ANALYSIS_BATCH at a time; results stream out in line order as soon
-    as every earlier line is done.
+    as every earlier line is done. Lines are numbered from ``first_number`` in error messages.
     """
     pending: list[tuple[int, list[int], object]] = []
     results: dict[int, dict] = {}
-    next_number = 1
-    for number, line in enumerate(lines, start=1):
+    next_number = first_number
+    for number, line in enumerate(lines, start=first_number):
         try:
             moves = parse_moves(line)
             state = play_actions(game, moves)

@@ -109,9 +109,11 @@ def ratings(results: list[PairResult], names: list[str]) -> EloResult:
                    anchor=names[0])
 
 
-def parse_player(spec: str, game, *, default_simulations: int) -> Player:
+def parse_player(spec: str, game, *, default_simulations: int, device: str = "cpu",
+                 **search_kwargs) -> Player:
     """``random``, ``minimax`` (tic-tac-toe's perfect player), ``mcts:SIMS`` (pure MCTS with
-    rollouts), or ``PATH[:SIMS]`` (a checkpoint)."""
+    rollouts), or ``PATH[:SIMS]`` (a checkpoint, its network on ``device``); the searching ones
+    take ``search_kwargs`` (e.g. ``leaves_per_step``)."""
     from selfplay.agents import load_player
 
     if spec == "random":
@@ -126,7 +128,7 @@ def parse_player(spec: str, game, *, default_simulations: int) -> Player:
     if spec == "mcts" or spec.startswith("mcts:"):
         _, _, sims = spec.partition(":")
         return SearchPlayer(game, None, _simulations(spec, sims or str(default_simulations)),
-                            name=spec)  # no evaluator: random rollouts
+                            name=spec, **search_kwargs)  # no evaluator: random rollouts
     path, sims = spec, str(default_simulations)
     head, sep, tail = spec.rpartition(":")
     if sep and tail.isdigit():
@@ -134,7 +136,8 @@ def parse_player(spec: str, game, *, default_simulations: int) -> Player:
     if not Path(path).exists():
         raise ValueError(f"player {spec!r}: expected 'random', 'minimax', 'mcts:SIMS' or a checkpoint "
                          f"path[:SIMS]; no file {path!r}")
-    return load_player(path, game, _simulations(spec, sims), name=spec)
+    return load_player(path, game, _simulations(spec, sims), name=spec, device=device,
+                       **search_kwargs)
 
 
 def _simulations(spec: str, text: str) -> int:

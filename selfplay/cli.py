@@ -45,26 +45,35 @@ def _cmd_games(args) -> int:
 
 def _cmd_analyze(args) -> int:
     import games
-    from selfplay.analyze import analyze_lines
+    from selfplay.analyze import analyze_lines, read_line_batches
     from selfplay.agents import make_searcher
 
     game = games.make(args.game)
     rng = np.random.default_rng(args.seed)
-    searcher = make_searcher(game, args.sims, checkpoint=args.checkpoint, mix=args.mix)
+    searcher = make_searcher(game, args.sims, checkpoint=args.checkpoint, mix=args.mix,
+                             device=args.device, leaves_per_step=args.leaves_per_step)
     if args.positions:
         try:
             with open(args.positions, encoding="utf-8") as f:
-                lines = f.read().splitlines()
+                batches = iter([f.read().splitlines()])
         except OSError as error:
             raise ValueError(f"cannot read positions file {args.positions!r}: "
                              f"{error.strerror}") from None
     else:
-        lines = sys.stdin.read().splitlines()
+        # Each line is answered as soon as it is searched, so that a program can talk to
+        # analyze line by line; lines that arrive together are searched together.
+        batches = read_line_batches(sys.stdin.fileno())
     failed = False
-    for result in analyze_lines(game, lines, searcher, rng=rng):
-        failed |= "error" in result
-        print(json.dumps(result), flush=True)
+    number = 1
+    for lines in batches:
+        for result in analyze_lines(game, lines, searcher, rng=rng, first_number=number):
+            failed |= "error" in result
+            print(json.dumps(result), flush=True)
+        number += len(lines)
     return EXIT_USAGE if failed else 0
+
+
+_LOCAL_RAY = "local"  # what a bare --ray stands for: start a local cluster
 
 
 def _cmd_train(args) -> int:
@@ -85,12 +94,33 @@ def _cmd_train(args) -> int:
                              f"got --algo {args.algo}")
     else:
         config = load_config(args.game, args.config, args.set, algorithm=args.algo or "alphazero")
+    config = apply_overrides(config, _ray_overrides(args))
     if args.device is not None:
         config = apply_overrides(config, [f"run.device={args.device}"])
     summary = train(args.game, config, args.run_dir, minutes=args.minutes, steps=args.steps,
                     resume=args.resume, progress=not args.no_progress)
     print(summary.line())
     return 0
+
+
+def _ray_overrides(args) -> list[str]:
+    """``--ray [auto|ADDRESS] --actors N --actor-cpus C --learner-gpus G`` as the config keys
+    they stand for (``run.backend=ray`` and the ``ray`` section)."""
+    given = {flag: value for flag, value in (("--actors", args.actors),
+                                             ("--actor-cpus", args.actor_cpus),
+                                             ("--learner-gpus", args.learner_gpus))
+             if value is not None}
+    if args.ray is None:
+        if given:
+            raise ValueError(f"{', '.join(given)} set(s) the Ray backend's actors; add --ray "
+                             "(a local cluster) or --ray auto|HOST:PORT (a running one)")
+        return []
+    address = "null" if args.ray == _LOCAL_RAY else json.dumps(args.ray)
+    overrides = ["run.backend=ray", f"ray.address={address}"]
+    overrides += [f"ray.{flag[2:].replace('-', '_')}={value}" for flag, value in given.items()]
+    if (args.learner_gpus or 0) > 0 and args.device is None:
+        overrides.append("run.device=cuda")
+    return overrides
 
 
 def _cmd_arena(args) -> int:
@@ -102,7 +132,8 @@ def _cmd_arena(args) -> int:
     if len(set(args.players)) != len(args.players):
         raise ValueError("arena players must be distinct specs")
     game = games.make(args.game)
-    players = [parse_player(spec, game, default_simulations=args.sims) for spec in args.players]
+    players = [parse_player(spec, game, default_simulations=args.sims, device=args.device,
+                            leaves_per_step=args.leaves_per_step) for spec in args.players]
     rng = np.random.default_rng(args.seed)
     results, elo = round_robin(game, players, args.games, rng, opening_plies=args.opening_plies)
     if args.json:
@@ -127,7 +158,8 @@ def _cmd_play(args) -> int:
     game = games.make(args.game)
     rng = np.random.default_rng(args.seed)
     return play_interactive(game, args.checkpoint, num_simulations=args.sims,
-                            human_first=args.first, rng=rng)
+                            human_first=args.first, rng=rng, device=args.device,
+                            leaves_per_step=args.leaves_per_step)
 
 
 def _cmd_eval(args) -> int:
@@ -146,7 +178,8 @@ def _cmd_eval(args) -> int:
     from selfplay.evaluate import mistake_rate, read_benchmark
 
     benchmarks = [(path, read_benchmark(path)) for path in args.benchmark]
-    player = load_player(args.checkpoint, game, args.sims or 600, name=args.checkpoint)
+    player = load_player(args.checkpoint, game, args.sims or 600, name=args.checkpoint,
+                         device=args.device, leaves_per_step=args.leaves_per_step)
     rng = np.random.default_rng(args.seed)
     rows = []
     for path, positions in benchmarks:
@@ -171,7 +204,8 @@ def _eval_episodes(game, args) -> int:
     if not args.episodes:
         raise ValueError(f"eval {game.name} needs --episodes N (the return of N episodes)")
     sims = args.sims or 50
-    player = load_player(args.checkpoint, game, sims, name=args.checkpoint)
+    player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
+                         leaves_per_step=args.leaves_per_step)
     returns = episode_returns(game, player, args.episodes, seed=args.seed)
     mean, std = float(np.mean(returns)), float(np.std(returns))
     if args.json:
@@ -181,6 +215,20 @@ def _eval_episodes(game, args) -> int:
         print(f"{game.name}: mean return {mean:.1f} +- {std:.1f} over {len(returns)} episodes "
               f"({sims} simulations per move)")
     return 0
+
+
+DEFAULT_LEAVES_PER_STEP = 1  # leaves per tree per network call in the inference verbs
+
+
+def _inference_arguments(p) -> None:
+    """--device and --leaves-per-step, for the verbs that search with a checkpoint."""
+    p.add_argument("--device", default="cpu", metavar="DEVICE",
+                   help="cpu (default), cuda or cuda:N: where checkpoints' networks (and a "
+                        "learned model's search latents) run")
+    p.add_argument("--leaves-per-step", type=_positive_int, default=DEFAULT_LEAVES_PER_STEP,
+                   metavar="L", help="leaves collected per tree (with virtual loss) before one "
+                   f"batched evaluation (default {DEFAULT_LEAVES_PER_STEP}; 1 = one per "
+                   "simulation); PUCT searches only")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -209,6 +257,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="rollout mixing with --checkpoint: V = (1 - LAMBDA) v + LAMBDA z")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--positions", metavar="FILE", help="positions file (default: standard input)")
+    _inference_arguments(p)
     p.set_defaults(run=_cmd_analyze)
 
     p = verb("train", help="learn a game by self-play (AlphaZero with its rules, or MuZero)")
@@ -229,6 +278,15 @@ def build_parser() -> argparse.ArgumentParser:
     budget.add_argument("--steps", type=_positive_int, default=None, help="training steps")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--ray", nargs="?", const=_LOCAL_RAY, default=None, metavar="auto|ADDRESS",
+                   help="self-play on Ray actors (pip install 'zeroplay[ray]'): alone, a local "
+                        "cluster sized to this machine; auto or HOST:PORT joins a running one")
+    p.add_argument("--actors", type=_positive_int, default=None, metavar="N",
+                   help="Ray self-play actors (default 1; with --ray)")
+    p.add_argument("--actor-cpus", type=float, default=None, metavar="C",
+                   help="CPUs (and torch threads) per actor (default 1; with --ray)")
+    p.add_argument("--learner-gpus", type=float, default=None, metavar="G",
+                   help="GPUs of the learner, on the head (default 0; more puts it on cuda)")
     p.set_defaults(run=_cmd_train)
 
     p = verb("arena", help="play players against each other and fit Elo ratings")
@@ -242,6 +300,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="random opening moves shared by each colour-swapped pair of games")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="one JSON object for programs")
+    _inference_arguments(p)
     p.set_defaults(run=_cmd_arena)
 
     p = verb("play", help="play against a checkpoint in the terminal")
@@ -250,6 +309,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sims", type=_positive_int, default=200)
     p.add_argument("--first", action="store_true", help="you move first")
     p.add_argument("--seed", type=int, default=0)
+    _inference_arguments(p)
     p.set_defaults(run=_cmd_play)
 
     p = verb("eval", help="mistake rates on solver-labelled positions (connect4), or the mean "
@@ -263,6 +323,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulations per move (default 600 for connect4, 50 for episodes)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
+    _inference_arguments(p)
     p.set_defaults(run=_cmd_eval)
     return parser
 
@@ -284,6 +345,10 @@ def main(argv: list[str] | None = None) -> int:
         args.run_dir = "runs/" + re.sub(r"[:/]", "_", args.game)  # runs/gym_CartPole-v1
     configure_threads(args.threads)
     try:
+        if getattr(args, "device", None) not in (None, "cpu"):
+            from selfplay.model_io import torch_device
+
+            torch_device(args.device)  # a missing device is refused before any work
         return args.run(args)
     except ValueError as error:  # user mistakes: one line, no traceback, exit 2
         print(f"zeroplay {args.verb}: error: {error}", file=sys.stderr)

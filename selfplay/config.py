@@ -101,6 +101,8 @@ class SearchConfig(_Section):
     dirichlet_alpha: float = _f(0.3, gt=0)  # root Dirichlet noise concentration; AlphaZero: 0.3 chess, 0.15 shogi, 0.03 Go (about 10 / typical number of legal moves)
     dirichlet_fraction: float = _f(0.25, ge=0, le=1)  # share of noise in the root prior, (1-eps) p + eps noise; AlphaZero: 0.25
     rollout_mix: float = _f(0.0, ge=0, le=1)  # lambda: leaf value = (1-lambda) v + lambda rollout outcome; AlphaGo: 0.5, AlphaZero: 0 (network value only)
+    inference_backend: Literal["torch", "openvino"] = "torch"  # known rules on the CPU: who runs the network's forward passes; "openvino" (pip install 'zeroplay[openvino]') compiles it with bf16 where the CPU has it (bench/networks.py), re-compiling when the weights change
+    eval_cache_entries: int = _f(1 << 16, ge=0)  # known rules: network evaluations kept per actor, keyed by the observation (LRU; emptied when the weights change); 0 = no cache
 
 
 @dataclass(frozen=True)
@@ -114,6 +116,7 @@ class SelfPlayConfig(_Section):
     resign_threshold: float | None = _f(None, ge=-1, le=1)  # resign when the root value (player to move's view, in [-1, 1]) falls below this; None = never resign; AlphaGo Zero: chosen to keep false positives under 5%
     resign_check_fraction: float = _f(0.1, ge=0, le=1)  # share of games with resignation disabled, played to the end to measure the false-positive rate; AlphaGo Zero: 0.1
     augment_symmetries: bool = False  # train on a random symmetry of each sampled position (the game's symmetries); AlphaGo Zero: True, AlphaZero: False
+    weights_refresh_steps: int = _f(1, ge=1)  # an actor takes published weights when they are at least this many training steps newer than its own (1 = every version); larger keeps its evaluation cache (and a compiled inference backend) longer; AlphaZero: continuous
 
 
 @dataclass(frozen=True)
@@ -178,7 +181,7 @@ class RunConfig(_Section):
     log_every: int = _f(100, ge=1)  # training steps between log lines
     device: str = "cpu"  # where the networks, the latents kept during search and the learner's batches live: "cpu", "cuda" or "cuda:N"
     algorithm: Literal["alphazero", "muzero"] = "alphazero"  # "alphazero": search with the game's rules; "muzero": search inside a learned model (representation, dynamics, prediction); the checkpoint's network says which
-    backend: Literal["local", "process"] = "local"  # where self-play runs: "local" interleaves it with learning in one process (bit-reproducible for a seed); "process" runs it in a second process beside the learner (both cores; not bit-reproducible, as it depends on timing). The old key run.processes=1|2 is read as local|process
+    backend: Literal["local", "process", "ray"] = "local"  # where self-play runs: "local" interleaves it with learning in one process (bit-reproducible for a seed); "process" runs it in a second process beside the learner (both cores; not bit-reproducible, as it depends on timing); "ray": ray.actors actors on a Ray cluster (the ray section). The old key run.processes=1|2 is read as local|process
     keep_checkpoints: int = _f(5, ge=0)  # the newest checkpoints kept in the run directory (0 = keep all); the run's first checkpoint (the arena's anchor) is always kept
     keep_every: int = _f(10_000, ge=0)  # also keep every checkpoint whose step is a multiple of this, for the history (0 = none); connect4 at ~20k steps/h and 4.5 MB a file: ~0.2 GB a day
 
@@ -188,10 +191,25 @@ class RunConfig(_Section):
             raise ConfigError(f"run.device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}")
 
 
+@dataclass(frozen=True)
+class RayConfig(_Section):
+    """Self-play on a Ray cluster (``run.backend = "ray"``, or ``zeroplay train --ray``)."""
+
+    section: ClassVar[str] = "ray"
+
+    address: str | None = None  # None: start a local cluster sized to the machine; "auto" or "HOST:PORT": join a running one
+    actors: int = _f(1, ge=1)  # self-play actors (Ray actors named SelfPlayActor), each playing selfplay.num_parallel_games games
+    actor_cpus: float = _f(1.0, gt=0)  # CPUs each actor reserves, and its torch intra-op threads (rounded, at least 1)
+    learner_gpus: float = _f(0.0, ge=0)  # GPUs of the learner (the driver process, on the head): more than 0 runs it on cuda
+    max_weight_lag: int = _f(20, ge=0)  # the learner pauses while an actor plays with weights more than this many versions old
+    moves_per_call: int = _f(8, ge=1)  # moves of all an actor's games per remote call: finished games ship in chunks this size
+    max_restarts: int = _f(-1, ge=-1)  # restarts of a dead actor (-1 = unlimited), each from the newest weights
+
+
 _SECTION_TYPES: dict[str, type] = {
     cls.section: cls
     for cls in (NetworkConfig, SearchConfig, SelfPlayConfig, LearnerConfig, MuZeroConfig,
-                BufferConfig, RunConfig)
+                BufferConfig, RunConfig, RayConfig)
 }
 
 
@@ -206,6 +224,7 @@ class TrainConfig:
     muzero: MuZeroConfig = field(default_factory=MuZeroConfig)  # learned-model targets and losses
     buffer: BufferConfig = field(default_factory=BufferConfig)  # replay buffer
     run: RunConfig = field(default_factory=RunConfig)  # checkpoints, arena, seed, logging
+    ray: RayConfig = field(default_factory=RayConfig)  # the Ray backend's cluster and actors
 
     def __post_init__(self) -> None:
         for name, cls in _SECTION_TYPES.items():

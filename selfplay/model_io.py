@@ -26,13 +26,27 @@ def network_from_spec(spec: dict):
     return algorithm.NETWORK_CLASS.from_spec(spec["kwargs"])
 
 
+def torch_device(name: str):
+    """The torch device called ``name`` ("cpu", "cuda", "cuda:N"); a one-line error where
+    torch sees no such device."""
+    import torch
+
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device {name!r}: torch sees no CUDA device here (use cpu)")
+    try:
+        return torch.device(name)
+    except RuntimeError:
+        raise ValueError(f"device {name!r}: expected cpu, cuda or cuda:N") from None
+
+
 def algorithm_of(checkpoint):
     """The ``selfplay.algorithms`` module a loaded checkpoint's network belongs to."""
     return algorithms.for_network(checkpoint.network_spec)
 
 
-def network_from_checkpoint(checkpoint):
-    """The trained network of a loaded ``selfplay.checkpoint.Checkpoint``, in eval mode."""
+def network_from_checkpoint(checkpoint, device: str = "cpu"):
+    """The trained network of a loaded ``selfplay.checkpoint.Checkpoint``, in eval mode, on
+    ``device``."""
     net = network_from_spec(checkpoint.network_spec)
     try:
         net.load_state_dict(checkpoint.model_state)
@@ -40,4 +54,4 @@ def network_from_checkpoint(checkpoint):
         first = str(error).strip().splitlines()[0]
         raise ValueError(f"checkpoint {str(checkpoint.path)!r} does not fit its network spec: "
                          f"{first}") from None
-    return net.eval()
+    return net.eval().to(torch_device(device))

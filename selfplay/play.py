@@ -41,23 +41,49 @@ def describe_search(out, row: int = 0) -> str:
     return f"engine: top moves {moves}; value {float(out.root_value[row]):+.2f} for the engine"
 
 
+class Quit(Exception):
+    """The person at the terminal ended the game (end of input, or 'quit')."""
+
+
+class HumanPlayer:
+    """The person at the terminal as an ``engine.Player``: asks for each position's move."""
+
+    def __init__(self, ask=input, name: str = "you"):
+        self.ask = ask
+        self.name = name
+
+    def choose(self, states, rng: np.random.Generator) -> np.ndarray:
+        actions = []
+        for state in states:
+            action = read_move(state, self.ask)
+            if action is None:
+                raise Quit
+            actions.append(action)
+        return np.array(actions, np.int64)
+
+
 def play_interactive(game, checkpoint: str, *, num_simulations: int, human_first: bool,
-                     rng: np.random.Generator, ask=input) -> int:
-    player = load_player(checkpoint, game, num_simulations, name="engine")
-    state = game.new_initial_state()
+                     rng: np.random.Generator, ask=input, device: str = "cpu",
+                     leaves_per_step: int = 1) -> int:
+    engine = load_player(checkpoint, game, num_simulations, name="engine", device=device,
+                         leaves_per_step=leaves_per_step)
     human = 0 if human_first else 1
+    players = {human: HumanPlayer(ask), 1 - human: engine}
+    state = game.new_initial_state()
     while not state.is_terminal():
         print(state)
-        if state.current_player() == human:
-            action = read_move(state, ask)
-            if action is None:
-                print("bye")
-                return 0
-        else:
-            out = player.search([state], rng)  # the search behind choose, kept for its top moves
+        player = players[state.current_player()]
+        if player is engine:
+            out = engine.search([state], rng)  # the search behind choose, kept for its top moves
             action = int(out.action[0])
             print(describe_search(out))
             print(f"engine plays {action}")
+        else:
+            try:
+                action = int(player.choose([state], rng)[0])
+            except Quit:
+                print("bye")
+                return 0
         state.apply_action(action)
         sys.stdout.flush()
     print(state)

@@ -1,10 +1,12 @@
 """Where the learner's games come from, by backend name (``run.backend``): ``local``, an actor in
-the same process (interleaved), or ``process``, an actor in a second process (self-play on one
-core, learning on the other).
+the same process (interleaved), ``process``, an actor in a second process (self-play on one
+core, learning on the other), or ``ray``, actors on a Ray cluster (``selfplay.ray_source``,
+imported only then).
 
 Both have one face: ``collect()`` returns finished trajectories, ``publish(weights, version)``
 hands new weights to the actor, ``allow(positions)`` caps how far self-play may run ahead of the
-learner (so that ``samples_per_position`` holds whichever side is faster).
+learner (so that ``samples_per_position`` holds whichever side is faster), ``metrics()`` says
+what the backend measures (logged with the learner's figures).
 """
 
 from __future__ import annotations
@@ -26,10 +28,12 @@ from selfplay.trajectory import Trajectory
 class LocalSelfPlay:
     """The actor runs inside ``collect``: one move of all its games per call."""
 
-    def __init__(self, game, net, config, rng: np.random.Generator):
+    def __init__(self, game, net, config, rng: np.random.Generator, version: int = 0):
         self.net = copy.deepcopy(net).eval()
         self.actor = Actor(game, self.net, config.search, config.selfplay, rng,
                            algorithm=algorithms.get(config.run.algorithm))
+        self.version = version
+        self.refresh_steps = config.selfplay.weights_refresh_steps
 
     @property
     def resign_stats(self) -> ResignStats:
@@ -39,10 +43,16 @@ class LocalSelfPlay:
         return self.actor.play_move()
 
     def publish(self, weights: dict, version: int) -> None:
-        self.net.load_state_dict(weights)
+        """Takes ``weights`` if they are ``selfplay.weights_refresh_steps`` versions newer."""
+        if version - self.version >= self.refresh_steps:
+            self.net.load_state_dict(weights)
+            self.version = version
 
     def allow(self, positions: int) -> None:
         pass  # interleaved: the loop itself alternates self-play and learning
+
+    def metrics(self) -> dict[str, float]:
+        return cache_metrics(self.actor)
 
     def close(self) -> None:
         pass
@@ -79,7 +89,8 @@ def _actor_process(game_name, game_options, config, network_spec, weights, seed,
         if finished:
             positions += sum(len(t) for t in finished)
             stats = source.resign_stats
-            trajectories.put((finished, stats.would_resign, stats.false_positives))
+            trajectories.put((finished, stats.would_resign, stats.false_positives,
+                              source.metrics()))
 
 
 class ProcessSelfPlay:
@@ -96,6 +107,7 @@ class ProcessSelfPlay:
         self.allowed = context.Value("q", 0)
         self.stop = context.Event()
         self.resign_stats = ResignStats()
+        self._metrics: dict[str, float] = {}  # the child's, as of its last shipment
         weights = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
         self.process = context.Process(
             target=_actor_process, daemon=True,
@@ -109,9 +121,11 @@ class ProcessSelfPlay:
         timeout = 0.05
         while True:
             try:
-                batch, would_resign, false_positives = self.trajectories.get(timeout=timeout)
+                batch, would_resign, false_positives, metrics = self.trajectories.get(
+                    timeout=timeout)
             except queue.Empty:
                 break
+            self._metrics = metrics
             finished.extend(batch)
             self.resign_stats = ResignStats(would_resign, false_positives)
             timeout = 0.0 if finished else timeout
@@ -126,6 +140,9 @@ class ProcessSelfPlay:
     def allow(self, positions: int) -> None:
         self.allowed.value = int(positions)
 
+    def metrics(self) -> dict[str, float]:
+        return dict(self._metrics)
+
     def close(self) -> None:
         self.stop.set()
         self.process.join(timeout=10)
@@ -134,15 +151,39 @@ class ProcessSelfPlay:
             self.process.join(timeout=5)
 
 
-BACKENDS = ("local", "process")
+def cache_metrics(actor) -> dict[str, float]:
+    """The actor's evaluation cache figures (``cache/*``), where its search model has one."""
+    evaluator = getattr(actor.model, "evaluator", None)
+    if not hasattr(evaluator, "hit_rate"):
+        return {}
+    return {"cache/hits": float(evaluator.hits), "cache/misses": float(evaluator.misses),
+            "cache/hit_rate": evaluator.hit_rate}
 
 
-def make_source(backend: str, game_name: str, game_options: dict, game, net, config, *, seed):
-    """The self-play source called ``backend``, starting from ``net``'s weights."""
+BACKENDS = ("local", "process", "ray")
+RAY_MISSING = ("run.backend = ray (--ray) needs Ray, which is not installed: "
+               "pip install 'zeroplay[ray]'")
+
+
+def make_source(backend: str, game_name: str, game_options: dict, game, net, config, *, seed,
+                version: int = 0):
+    """The self-play source called ``backend``, starting from ``net``'s weights (version
+    ``version``)."""
     if backend == "local":
-        return LocalSelfPlay(game, net, config, np.random.default_rng(seed))
+        return LocalSelfPlay(game, net, config, np.random.default_rng(seed), version)
     if backend == "process":
         from selfplay.model_io import network_spec
 
         return ProcessSelfPlay(game_name, game_options, net, network_spec(net), config, seed=seed)
+    if backend == "ray":
+        from selfplay.model_io import network_spec
+
+        try:
+            from selfplay.ray_source import RaySelfPlay
+        except ImportError as error:
+            if error.name is not None and error.name.split(".")[0] == "ray":
+                raise ValueError(RAY_MISSING) from None
+            raise
+        return RaySelfPlay(game_name, game_options, net, network_spec(net), config, seed=seed,
+                           version=version)
     raise ValueError(f"unknown run.backend {backend!r}; expected one of {', '.join(BACKENDS)}")

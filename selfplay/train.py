@@ -32,14 +32,14 @@ from selfplay.checkpoint import (checkpoint_path, latest_checkpoint, load_checkp
                                  prune_checkpoints, save_checkpoint)
 from selfplay.config import TrainConfig, config_to_dict
 from selfplay.learner import Learner
-from selfplay.model_io import build_network, network_spec
+from selfplay.model_io import build_network, network_spec, torch_device
 from selfplay.replay import ReplayBuffer
 from selfplay.sources import make_source
 
 BUFFER_FILE = "buffer.npz"
 RECENT_EPISODES = 100  # single-player runs report the mean return of the last this many episodes
 ARENA_OPENING_PLIES = 2  # random opening moves per arena game pair, so deterministic nets differ
-CLOSE_RESERVE_SECONDS = {"local": 0.0, "process": 2.0}  # stopping the source (joining its process)
+CLOSE_RESERVE_SECONDS = {"local": 0.0, "process": 2.0, "ray": 5.0}  # stopping the source (joining its process, or the actors and a local Ray)
 
 
 @dataclass(frozen=True)
@@ -169,7 +169,7 @@ class Trainer:
         seed = config.run.seed
         self.algorithm = algorithms.get(config.run.algorithm)
         self.algorithm.check_game(self.game)
-        self.net = build_network(self.game, config, seed=seed).to(_device(config.run.device))
+        self.net = build_network(self.game, config, seed=seed).to(torch_device(config.run.device))
         self.learner = Learner(self.net, config.learner, rng=np.random.default_rng([seed, 1]),
                                algorithm=self.algorithm, algorithm_config=config.muzero)
         self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
@@ -181,6 +181,7 @@ class Trainer:
         self.history: list[tuple[int, Path]] = []  # (step, path) of the run's checkpoints
         self.results: list[PairResult] = []  # every arena match of the run
         self.elapsed_before = 0.0  # wall time of the earlier runs this one resumes
+        self.positions_before = 0  # self-play positions (frames) of the earlier runs
         self.gate_net = None  # the weights the actors use when gating
         self.notes: list[str] = []
         # counters of this invocation
@@ -221,7 +222,8 @@ class Trainer:
         self.selfplay_lead = (max(self.config.learner.min_buffer_positions - len(self.buffer), 0)
                               + 16 * self.config.selfplay.num_parallel_games)
         self.source = make_source(self.config.run.backend, self.game_name, self.game_options,
-                                  self.game, self.net, self.config, seed=[seed, 2, step])
+                                  self.game, self.net, self.config, seed=[seed, 2, step],
+                                  version=self.learner.version)
         try:
             if not self.history:
                 self._checkpoint()
@@ -265,6 +267,7 @@ class Trainer:
         self.history = [(s, self.run_dir / name) for s, name in extra.get("checkpoints", [])
                         if (self.run_dir / name).exists()]
         self.elapsed_before = float(extra.get("elapsed_seconds", 0.0))
+        self.positions_before = int(extra.get("positions", _logged_frames(self.run_dir)))
         self.rated_steps = {s for s, _ in self.history}  # rated (or skipped) by the earlier run
         # A resumed run must not replay the first run's random numbers.
         self.learner.rng = np.random.default_rng([self.config.run.seed, 1, self.learner.step])
@@ -319,7 +322,7 @@ class Trainer:
             if self.recent_returns:
                 self.logger.scalars(learner.step, {
                     "selfplay/episode_return": self.mean_return,
-                    "selfplay/frames": self.positions,
+                    "selfplay/frames": self.positions_before + self.positions,
                     "run/minutes": (self.elapsed_before + seconds) / 60})
             self.logger.scalars(learner.step, {"buffer/positions": len(self.buffer),
                                                "buffer/bytes": self.buffer.nbytes})
@@ -329,6 +332,7 @@ class Trainer:
                 "selfplay/games": self.games_played,
                 "learner/samples_per_s": learner.samples_per_second,
                 "selfplay/resign_false_positive_rate": self.source.resign_stats.false_positive_rate,
+                **self.source.metrics(),
             })
 
     def _checkpoint(self) -> None:
@@ -360,6 +364,7 @@ class Trainer:
                 game_options=self.game_options, step=self.learner.step,
                 network_version=self.learner.version, network_spec=network_spec(self.net),
                 extra={"elapsed_seconds": self.elapsed_before + time.monotonic() - self.start,
+                       "positions": self.positions_before + self.positions,
                        "arena_results": [r.__dict__ for r in self.results],
                        "checkpoints": [[s, p.name] for s, p in self.history]})  # names in run_dir
             self.last_save_seconds = time.monotonic() - started
@@ -383,10 +388,11 @@ class Trainer:
         with self.clock("arena"):
             started = time.monotonic()
             try:
-                new_player = _checkpoint_player(self.game, new_path, sims)
+                new_player = _checkpoint_player(self.game, new_path, sims, self.config.run.device)
                 played = []
                 for opponent_path in opponents:
-                    opponent = _checkpoint_player(self.game, opponent_path, sims)
+                    opponent = _checkpoint_player(self.game, opponent_path, sims,
+                                                  self.config.run.device)
                     played.append(play_match(self.game, new_player, opponent, config.run.arena_games,
                                              self.arena_rng, opening_plies=ARENA_OPENING_PLIES,
                                              deadline=self.deadline))
@@ -507,15 +513,6 @@ class Trainer:
             buffer_bytes=self.buffer.nbytes)
 
 
-def _device(name: str):
-    """The torch device of ``run.device``; a one-line error where it is not there."""
-    import torch
-
-    if name.startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"run.device {name!r}: torch sees no CUDA device here (use cpu)")
-    return torch.device(name)
-
-
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
           minutes: float | None = None, steps: int | None = None, resume: bool = False,
           progress: bool = True, game_options: dict | None = None) -> TrainSummary:
@@ -531,5 +528,19 @@ def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
     return trainer.run(minutes=minutes, steps=steps, resume=resume)
 
 
-def _checkpoint_player(game, path: Path, simulations: int):
-    return load_player(str(path), game, simulations, name=path.name)
+def _logged_frames(run_dir: Path) -> int:
+    """The last ``selfplay/frames`` in a run's metrics.jsonl (checkpoints written before they
+    kept the count), or 0."""
+    frames = 0
+    path = run_dir / "metrics.jsonl"
+    if path.exists():
+        for line in path.read_text().splitlines():
+            try:
+                frames = int(json.loads(line).get("selfplay/frames", frames))
+            except (ValueError, AttributeError):
+                continue
+    return frames
+
+
+def _checkpoint_player(game, path: Path, simulations: int, device: str):
+    return load_player(str(path), game, simulations, name=path.name, device=device)

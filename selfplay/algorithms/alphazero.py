@@ -10,7 +10,9 @@ import torch
 import torch.nn.functional as F
 
 from engine import ILLEGAL_LOGIT, KnownRulesModel, MixedEvaluator, RolloutEvaluator, SearchPlayer
-from networks import AlphaZeroNet, NetworkEvaluator
+from networks import AlphaZeroNet, CachedEvaluator, NetworkEvaluator
+from networks.evaluator import cpu_has_fast_bf16
+from selfplay.config import SearchConfig
 
 NETWORK_KIND = "alphazero"
 NETWORK_CLASS = AlphaZeroNet
@@ -53,7 +55,8 @@ class KnownRulesRoots:
 
     def __init__(self, game, net, batch_size: int, node_capacity: int, search_config,
                  rng: np.random.Generator):
-        evaluator = NetworkEvaluator(net, device=_device_of(net))
+        evaluator = evaluator_for(net, search_config.eval_cache_entries,
+                                  search_config.inference_backend)
         if search_config.rollout_mix > 0:
             evaluator = MixedEvaluator(evaluator, RolloutEvaluator(game.num_actions),
                                        search_config.rollout_mix)
@@ -145,10 +148,30 @@ def player(game, net, num_simulations: int, name: str, **search_kwargs) -> Searc
     return SearchPlayer(game, evaluator(net), num_simulations, name=name, **search_kwargs)
 
 
-def evaluator(net) -> NetworkEvaluator:
+def evaluator(net):
     """The network as a known-rules leaf evaluator (analyze's --mix mixes rollouts into it), on
-    the device its weights are on."""
-    return NetworkEvaluator(net, device=_device_of(net))
+    the device its weights are on, with the default evaluation cache and backend."""
+    defaults = SearchConfig()
+    return evaluator_for(net, defaults.eval_cache_entries, defaults.inference_backend)
+
+
+def evaluator_for(net, cache_entries: int, backend: str = "torch"):
+    """The network's evaluator (``backend``: torch on the net's device, or OpenVINO on the CPU)
+    behind a cache of ``cache_entries`` positions (none for 0)."""
+    device = _device_of(net)
+    if backend == "openvino" and device.type == "cpu":
+        try:
+            from networks.openvino_evaluator import OpenVINOEvaluator
+        except ImportError as error:
+            if error.name is not None and error.name.split(".")[0] == "openvino":
+                raise ValueError("search.inference_backend = openvino needs OpenVINO, which is "
+                                 "not installed: pip install 'zeroplay[openvino]'") from None
+            raise
+        inner = OpenVINOEvaluator(net, precision="bf16" if cpu_has_fast_bf16() else "f32",
+                                  threads=torch.get_num_threads())
+    else:  # torch: also where OpenVINO has no device here (a GPU)
+        inner = NetworkEvaluator(net, device=device)
+    return CachedEvaluator(inner, cache_entries) if cache_entries else inner
 
 
 def _device_of(net) -> torch.device:

@@ -4,6 +4,7 @@ import torch
 
 from engine.types import Evaluator
 from networks import AlphaZeroNet, NetworkEvaluator
+from networks.evaluator import ObservationEvaluator
 
 torch.set_num_threads(1)
 
@@ -114,3 +115,82 @@ def test_wrong_shapes_and_options_raise_value_error():
         evaluator.predict(np.zeros((2, 3, 3), np.float32))
     with pytest.raises(ValueError, match="autocast_bf16"):
         NetworkEvaluator(make_net(), autocast_bf16="yes")
+
+
+# --- the evaluation cache --------------------------------------------------------------------
+
+class RowByRow(ObservationEvaluator):
+    """A NetworkEvaluator in fp32 that computes each row alone: its rows never depend on the
+    batch they came in, so a cache in front of it must change nothing, bit for bit."""
+
+    def __init__(self, net):
+        self.inner = NetworkEvaluator(net, autocast_bf16=False, channels_last=False)
+        self.net, self.num_actions = net, net.num_actions
+        self.rows_computed = 0
+
+    def predict(self, obs):
+        self.rows_computed += len(obs)
+        parts = [self.inner.predict(obs[i:i + 1]) for i in range(len(obs))]
+        return (np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts]))
+
+
+def _search_connect4(evaluator, seed=0):
+    import games
+    from engine import KnownRulesModel, search
+
+    game = games.make("connect4")
+    model = KnownRulesModel(game, 4, 65, evaluator, np.random.default_rng(seed))
+    for row, moves in enumerate(([], [3], [3, 3], [0, 6, 1])):
+        model.set_root(row, game.state_from_actions(moves))
+    return search(model, num_simulations=64, rng=np.random.default_rng(seed),
+                  dirichlet_fraction=0.0, temperature=0.0)
+
+
+def test_the_cache_changes_no_search_result_and_saves_evaluations():
+    from networks import CachedEvaluator
+
+    net = AlphaZeroNet((2, 6, 7), 7, blocks=1, channels=8, hidden=8).eval()
+    plain = RowByRow(net)
+    cached_inner = RowByRow(net)
+    cached = CachedEvaluator(cached_inner, entries=4096)
+    a, b = _search_connect4(plain), _search_connect4(cached)
+    np.testing.assert_array_equal(a.visit_counts, b.visit_counts)
+    np.testing.assert_array_equal(a.root_value, b.root_value)
+    np.testing.assert_array_equal(a.action, b.action)
+    # rows 0 and 1 ([] and [3]) and row 2 share positions deep in their trees: some were hits
+    assert cached.hits > 0 and cached.misses == cached_inner.rows_computed
+    assert cached.hits + cached.misses == plain.rows_computed
+
+
+def test_the_cache_is_emptied_when_the_weights_change_and_evicts_the_least_recent():
+    from networks import CachedEvaluator
+
+    net = make_net()
+    cache = CachedEvaluator(NetworkEvaluator(net, autocast_bf16=False), entries=2)
+    x = boards(3)
+    first = cache.predict(x[:1])
+    assert cache.predict(x[:1])[1] == first[1] and cache.hits == 1
+    net.load_state_dict(make_net(seed=1).state_dict())  # a new weight version
+    fresh = NetworkEvaluator(make_net(seed=1), autocast_bf16=False).predict(x[:1])
+    again = cache.predict(x[:1])
+    assert cache.hits == 1 and cache.misses == 2  # not answered from the old weights
+    np.testing.assert_allclose(again[1], fresh[1], atol=1e-6)
+    cache.predict(x[1:3])  # x1, x2 in: x0 (least recently used) goes
+    assert list(cache.last_hits) == [False, False]
+    cache.predict(x[:1])
+    assert list(cache.last_hits) == [False]
+    assert len(cache._slots) == 2
+
+
+def test_a_position_twice_in_one_call_is_computed_once():
+    from networks import CachedEvaluator
+
+    net = make_net()
+    inner = RowByRow(net)
+    cache = CachedEvaluator(inner, entries=8)
+    x = boards(2)
+    logits, value = cache.predict(np.stack([x[0], x[1], x[0]]))
+    assert inner.rows_computed == 2
+    np.testing.assert_array_equal(logits[0], logits[2])
+    with pytest.raises(ValueError, match="entries"):
+        CachedEvaluator(inner, entries=0)

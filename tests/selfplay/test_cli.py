@@ -3,6 +3,7 @@ one line on stderr with exit code 2 (DESIGN.md "Errors")."""
 
 import json
 import os
+import select
 import subprocess
 import sys
 import warnings
@@ -82,6 +83,29 @@ def test_analyze_prints_one_object_per_line_in_order():
     _check_analysis(results[5], [4, 0])
     assert results[6]["error"].startswith("line 7: move 1 (9)")
     _check_analysis(results[7], [8, 7, 6])
+
+
+def test_analyze_answers_a_client_line_by_line():
+    """A program that writes one position and waits for its answer, as engine protocols do,
+    gets each answer before it writes the next line."""
+    process = subprocess.Popen([*ZEROPLAY, "analyze", "tictactoe", "--sims", "8"],
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, bufsize=1)
+    try:
+        for moves in (["4"], ["4", "0"], ["x"], ["4", "0", "8"]):
+            process.stdin.write(" ".join(moves) + "\n")
+            process.stdin.flush()
+            # analyze that waited for the end of its input would never answer here
+            assert select.select([process.stdout], [], [], 60)[0], f"no answer to {moves}"
+            answer = json.loads(process.stdout.readline())
+            if moves == ["x"]:
+                assert answer == {"error": "line 3: move 1 ('x'): expected an integer action id"}
+            else:
+                _check_analysis(answer, [int(m) for m in moves])
+        process.stdin.close()
+        assert process.wait(timeout=60) == 2  # one line was bad
+    finally:
+        process.kill()
 
 
 def test_analyze_positions_file_with_a_checkpoint_and_rollout_mix(checkpoints, tmp_path):
@@ -243,3 +267,38 @@ def test_user_mistakes_through_the_console_script(bad_files, case):
     assert "Traceback" not in done.stderr
     assert len(done.stderr.splitlines()) == 1, done.stderr
     assert expected in done.stderr
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+@pytest.mark.parametrize("algorithm", ["alphazero", "muzero"])
+def test_a_checkpoint_plays_on_cuda_through_load_player(tmp_path, algorithm):
+    from selfplay.agents import load_player
+
+    game = games.make("tictactoe")
+    summary = train("tictactoe", load_config("tictactoe", None, TINY, algorithm=algorithm),
+                    tmp_path, steps=1, progress=False)
+    player = load_player(summary.checkpoint, game, 8, device="cuda")
+    net = player.net if algorithm == "muzero" else player.evaluator.net
+    assert next(net.parameters()).is_cuda
+    state = game.new_initial_state()
+    assert state.legal_actions_mask()[player.choose([state], np.random.default_rng(0))[0]]
+
+
+def test_the_human_at_the_terminal_is_a_player_that_asks_until_a_legal_move(capsys):
+    from engine import Player
+    from selfplay.play import HumanPlayer, Quit
+
+    game = games.make("tictactoe")
+    state = game.state_from_actions([4])
+    answers = iter(["x", "4", "0"])
+    human = HumanPlayer(ask=lambda prompt: next(answers))
+    assert isinstance(human, Player)
+    assert human.choose([state], np.random.default_rng(0)).tolist() == [0]
+    out = capsys.readouterr().out
+    assert "expected an action id" in out and "4 is not legal here" in out
+
+    def end_of_input(prompt):
+        raise EOFError
+
+    with pytest.raises(Quit):
+        HumanPlayer(ask=end_of_input).choose([state], np.random.default_rng(0))

@@ -240,3 +240,12 @@ def test_train_on_a_missing_cuda_device_is_a_one_line_error(tmp_path, capfd):
     err = capfd.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "torch sees no CUDA device here" in err[0]
     assert not (tmp_path / "run").exists()
+    # the inference verbs take --device too, and refuse a missing one the same way
+    for argv in (["analyze", "tictactoe", "--device", "cuda"],
+                 ["arena", "random", "mcts:4", "--game", "tictactoe", "--device", "cuda:0"],
+                 ["eval", "gym:CartPole-v1", "--checkpoint", "x.pt", "--device", "cuda"],
+                 ["play", "tictactoe", "--checkpoint", "x.pt", "--device", "cuda"]):
+        assert main(argv) == 2
+        err = capfd.readouterr().err.strip().splitlines()
+        assert err == [f"zeroplay {argv[0]}: error: device {argv[argv.index('--device') + 1]!r}: "
+                       "torch sees no CUDA device here (use cpu)"]

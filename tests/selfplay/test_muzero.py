@@ -176,6 +176,11 @@ def test_alphazero_searches_cartpole_with_its_real_simulator(tmp_path):
     checkpoint = load_checkpoint(summary.checkpoint)
     assert checkpoint.network_spec["kind"] == "alphazero"
     assert summary.mean_return is not None and summary.mean_return >= 8  # CartPole: 1 per step
+    # a resumed run counts its frames on from the first run's (the curve's x axis)
+    first = load_checkpoint(summary.checkpoint).extra["positions"]
+    assert first == summary.positions > 0
+    again = train("gym:CartPole-v1", config, tmp_path, steps=2, resume=True, progress=False)
+    assert load_checkpoint(again.checkpoint).extra["positions"] == first + again.positions
 
 
 def test_a_game_whose_state_cannot_be_cloned_asks_for_muzero(monkeypatch, capfd, tmp_path):

@@ -55,3 +55,24 @@ def test_process_source_waits_for_allowance_then_ships_games():
     finally:
         source.close()
     assert not source.process.is_alive()
+
+
+def test_an_actor_takes_weights_only_when_they_are_refresh_steps_newer():
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, [*TINY, "selfplay.weights_refresh_steps=3"])
+    net = build_network(game, config, seed=0)
+    source = LocalSelfPlay(game, net, config, np.random.default_rng(0))
+    newer = build_network(game, config, seed=1).state_dict()
+
+    def holds(weights):
+        return all((v == weights[k]).all() for k, v in source.net.state_dict().items())
+
+    source.publish(newer, 2)
+    assert not holds(newer) and source.version == 0
+    source.publish(newer, 3)
+    assert holds(newer) and source.version == 3
+    source.collect()  # one move of every game: the actor's evaluation cache reports its lookups
+    metrics = source.metrics()
+    assert metrics["cache/misses"] > 0
+    assert metrics["cache/hit_rate"] == metrics["cache/hits"] / (
+        metrics["cache/hits"] + metrics["cache/misses"])
