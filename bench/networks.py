@@ -221,10 +221,13 @@ def main() -> None:
     parser.add_argument("--batches", type=int, nargs="+", default=[1, 16, 64, 256])
     parser.add_argument("--no-compile", action="store_true", help="skip the torch.compile modes")
     parser.add_argument("--nets", nargs="+", default=None, help="names of the nets to time")
+    parser.add_argument("--modes", nargs="+", default=None,
+                        help="torch modes and backends to time (fp32, the reference, always)")
     args = parser.parse_args()
     torch.set_num_threads(1)
     modes = [m for m in [*MODES, *BACKENDS]
-             if not (args.no_compile and m.startswith("compile"))]
+             if not (args.no_compile and m.startswith("compile"))
+             and (args.modes is None or m in args.modes or m == "fp32")]
     rng = np.random.default_rng(0)
     results = {}
     for name, shape, actions, kwargs in NETS:

@@ -28,6 +28,9 @@ from pathlib import Path
 
 import torch
 
+# This file's folder comes first on sys.path when it runs as a script, where its own name
+# would shadow the ray package: keep the repository root instead.
+sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from selfplay.checkpoint import latest_checkpoint  # noqa: E402

@@ -2,12 +2,12 @@
 share of the time spent in network forward passes (the search must not be the bottleneck).
 
 Variants, timed in one run (interleaved when --repeats > 1): ``baseline`` (no evaluation cache,
-torch), ``cache`` (the cache, torch), ``openvino`` (no cache, the OpenVINO backend) and
-``default`` (the config as it is). The last line is one JSON object with
+torch), ``cache`` (the cache, torch), ``openvino`` (no cache, the OpenVINO backend),
+``cache_openvino`` (both) and ``default`` (the config as it is). The last line is one JSON object with
 ``baseline_positions_per_s``, ``positions_per_s`` (the default) and the cache's hit rate by ply.
 
 Usage: python bench/selfplay.py [--game connect4] [--moves 20] [--repeats 1]
-       [--variants baseline cache openvino default] [--set key=value ...]
+       [--variants baseline cache openvino cache_openvino default] [--set key=value ...]
 """
 
 from __future__ import annotations
@@ -58,6 +58,7 @@ VARIANTS = {
     "baseline": ["search.eval_cache_entries=0", "search.inference_backend=torch"],
     "cache": ["search.inference_backend=torch"],
     "openvino": ["search.eval_cache_entries=0", "search.inference_backend=openvino"],
+    "cache_openvino": ["search.inference_backend=openvino"],
     "default": [],
 }
 
@@ -76,7 +77,7 @@ class PlyHits:
             self.hits[ply] = self.hits.get(ply, 0) + int(hit)
 
     def rates(self) -> dict[int, float]:
-        return {p: round(self.hits[p] / self.lookups[p], 3) for p in sorted(self.lookups)}
+        return {int(p): round(self.hits[p] / self.lookups[p], 3) for p in sorted(self.lookups)}
 
 
 class TimedCacheEvaluator(TimedEvaluator):

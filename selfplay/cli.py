@@ -217,7 +217,10 @@ def _eval_episodes(game, args) -> int:
     return 0
 
 
-DEFAULT_LEAVES_PER_STEP = 1  # leaves per tree per network call in the inference verbs
+# Leaves per tree per network call in the inference verbs: bench/leaves.py, one connect4
+# position at 800 simulations with a 5x64 net, 663 simulations/s at L = 1, 3,233 at 16 (4.9x),
+# 5,537 at 32 (8.4x).
+DEFAULT_LEAVES_PER_STEP = 16
 
 
 def _inference_arguments(p) -> None:

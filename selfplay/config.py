@@ -101,7 +101,7 @@ class SearchConfig(_Section):
     dirichlet_alpha: float = _f(0.3, gt=0)  # root Dirichlet noise concentration; AlphaZero: 0.3 chess, 0.15 shogi, 0.03 Go (about 10 / typical number of legal moves)
     dirichlet_fraction: float = _f(0.25, ge=0, le=1)  # share of noise in the root prior, (1-eps) p + eps noise; AlphaZero: 0.25
     rollout_mix: float = _f(0.0, ge=0, le=1)  # lambda: leaf value = (1-lambda) v + lambda rollout outcome; AlphaGo: 0.5, AlphaZero: 0 (network value only)
-    inference_backend: Literal["torch", "openvino"] = "torch"  # known rules on the CPU: who runs the network's forward passes; "openvino" (pip install 'zeroplay[openvino]') compiles it with bf16 where the CPU has it (bench/networks.py), re-compiling when the weights change
+    inference_backend: Literal["torch", "openvino", "auto"] = "torch"  # known rules on the CPU: who runs self-play's forward passes; "openvino" (pip install 'zeroplay[openvino]') compiles the net with bf16 where the CPU has it (connect4 5x64 at batch 128: 2.2x torch's bf16, bench/networks.py) and compiles again (~0.9 s) when the actor takes new weights, so pair it with selfplay.weights_refresh_steps of ~100; "auto": openvino where installed, else torch. The inference verbs (analyze, arena, play, eval) use "auto"
     eval_cache_entries: int = _f(1 << 16, ge=0)  # known rules: network evaluations kept per actor, keyed by the observation (LRU; emptied when the weights change); 0 = no cache
 
 

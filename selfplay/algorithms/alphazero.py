@@ -149,27 +149,31 @@ def player(game, net, num_simulations: int, name: str, **search_kwargs) -> Searc
 
 
 def evaluator(net):
-    """The network as a known-rules leaf evaluator (analyze's --mix mixes rollouts into it), on
-    the device its weights are on, with the default evaluation cache and backend."""
-    defaults = SearchConfig()
-    return evaluator_for(net, defaults.eval_cache_entries, defaults.inference_backend)
+    """The network as a known-rules leaf evaluator for play and analysis (fixed weights; analyze's
+    --mix mixes rollouts into it): the default evaluation cache, and the fastest backend here
+    ("auto": OpenVINO where installed, on the CPU; torch on the net's device otherwise)."""
+    return evaluator_for(net, SearchConfig().eval_cache_entries, "auto")
 
 
 def evaluator_for(net, cache_entries: int, backend: str = "torch"):
-    """The network's evaluator (``backend``: torch on the net's device, or OpenVINO on the CPU)
-    behind a cache of ``cache_entries`` positions (none for 0)."""
+    """The network's evaluator (``backend``: "torch" on the net's device, "openvino" on the CPU,
+    or "auto", OpenVINO where it is installed) behind a cache of ``cache_entries`` positions
+    (none for 0). Off the CPU (a GPU) it is torch whatever ``backend`` says."""
     device = _device_of(net)
-    if backend == "openvino" and device.type == "cpu":
+    inner = None
+    if backend in ("openvino", "auto") and device.type == "cpu":
         try:
             from networks.openvino_evaluator import OpenVINOEvaluator
         except ImportError as error:
-            if error.name is not None and error.name.split(".")[0] == "openvino":
+            if error.name is None or error.name.split(".")[0] != "openvino":
+                raise
+            if backend == "openvino":
                 raise ValueError("search.inference_backend = openvino needs OpenVINO, which is "
                                  "not installed: pip install 'zeroplay[openvino]'") from None
-            raise
-        inner = OpenVINOEvaluator(net, precision="bf16" if cpu_has_fast_bf16() else "f32",
-                                  threads=torch.get_num_threads())
-    else:  # torch: also where OpenVINO has no device here (a GPU)
+        else:
+            inner = OpenVINOEvaluator(net, precision="bf16" if cpu_has_fast_bf16() else "f32",
+                                      threads=torch.get_num_threads())
+    if inner is None:
         inner = NetworkEvaluator(net, device=device)
     return CachedEvaluator(inner, cache_entries) if cache_entries else inner
 

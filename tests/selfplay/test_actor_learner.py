@@ -168,3 +168,22 @@ def test_prioritised_training_run_updates_priorities(tmp_path):
     buffer = ReplayBuffer.load(tmp_path / "buffer.npz")
     batch = buffer.sample(256, np.random.default_rng(0))
     assert len(set(np.round(batch.probabilities, 12))) > 1  # priorities are no longer uniform
+
+
+def test_the_evaluator_backend_is_chosen_by_name_and_auto_falls_back_to_torch(monkeypatch):
+    import sys
+
+    from networks import CachedEvaluator, NetworkEvaluator
+    from selfplay.algorithms.alphazero import evaluator_for
+
+    game = games.make("tictactoe")
+    net = build_network(game, load_config("tictactoe"), seed=0)
+    plain = evaluator_for(net, 0, "torch")
+    assert isinstance(plain, NetworkEvaluator)
+    cached = evaluator_for(net, 128, "torch")
+    assert isinstance(cached, CachedEvaluator) and cached.entries == 128
+    monkeypatch.setitem(sys.modules, "openvino", None)  # OpenVINO absent
+    monkeypatch.delitem(sys.modules, "networks.openvino_evaluator", raising=False)
+    assert isinstance(evaluator_for(net, 0, "auto"), NetworkEvaluator)
+    with pytest.raises(ValueError, match=r"pip install 'zeroplay\[openvino\]'"):
+        evaluator_for(net, 0, "openvino")

@@ -156,13 +156,14 @@ def _tiny_checkpoint(game, path):
 
 
 def test_checkpoint_specs_with_and_without_simulations(tictactoe, tmp_path, monkeypatch):
-    from networks import NetworkEvaluator
+    from networks.evaluator import ObservationEvaluator
 
     monkeypatch.chdir(tmp_path)
     _tiny_checkpoint(tictactoe, tmp_path / "run" / "ckpt_000000.pt")
     player = parse_player("run/ckpt_000000.pt:3", tictactoe, default_simulations=5)
-    # the network behind the evaluation cache
-    assert isinstance(player.evaluator.inner, NetworkEvaluator) and player.num_simulations == 3
+    # the network (torch, or OpenVINO where installed) behind the evaluation cache
+    assert isinstance(player.evaluator.inner, ObservationEvaluator)
+    assert player.num_simulations == 3
     assert parse_player("run/ckpt_000000.pt", tictactoe, default_simulations=5).num_simulations == 5
     with pytest.raises(ValueError, match="simulations must be a positive integer"):
         parse_player("run/ckpt_000000.pt:0", tictactoe, default_simulations=5)
@@ -170,12 +171,12 @@ def test_checkpoint_specs_with_and_without_simulations(tictactoe, tmp_path, monk
 
 def test_checkpoint_in_a_folder_named_mcts_is_a_checkpoint(tictactoe, tmp_path, monkeypatch):
     """A relative checkpoint path that starts with "mcts" is not pure MCTS with rollouts."""
-    from networks import NetworkEvaluator
+    from networks.evaluator import ObservationEvaluator
 
     monkeypatch.chdir(tmp_path)
     _tiny_checkpoint(tictactoe, tmp_path / "mcts_runs" / "ckpt_000000.pt")
     player = parse_player("mcts_runs/ckpt_000000.pt", tictactoe, default_simulations=5)
-    assert isinstance(player.evaluator.inner, NetworkEvaluator)
+    assert isinstance(player.evaluator.inner, ObservationEvaluator)
 
 
 def test_checkpoint_for_another_game_is_refused(tictactoe, tmp_path):
