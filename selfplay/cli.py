@@ -219,7 +219,9 @@ def _eval_episodes(game, args) -> int:
 
 # Leaves per tree per network call in the inference verbs: bench/leaves.py, one connect4
 # position at 800 simulations with a 5x64 net, 663 simulations/s at L = 1, 3,233 at 16 (4.9x),
-# 5,537 at 32 (8.4x).
+# 5,537 at 32 (8.4x). Strength holds: a connect4 MuZero checkpoint's Pons rates at 600 simulations,
+# L = 1 against 16: 4.1/3.8, 9.9/9.5, 12.0/12.1, 9.7/9.4, 20.3/19.3, 24.3/24.6 % (95% intervals
+# about +-2 points a set).
 DEFAULT_LEAVES_PER_STEP = 16
 
 

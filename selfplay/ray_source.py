@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 import time
 
 import numpy as np
@@ -142,6 +143,11 @@ class RaySelfPlay:
         self.pending: list[Trajectory] = []  # results collected while publish waited
         self.lags: list[int] = []  # weight lag of each chunk since the last metrics()
         self.start = time.monotonic()
+        # The object store's figure comes from a gRPC call that can take a while and would
+        # swallow a Ctrl-C (gRPC turns it into a cancelled call): a daemon thread asks.
+        self.store_bytes: int | None = None
+        self._stop = threading.Event()
+        threading.Thread(target=self._watch_store, daemon=True, name="object-store").start()
         # Actors search on the CPU whatever the learner's device (CPU-only nodes included).
         actor_config = dataclasses.replace(
             config, run=dataclasses.replace(config.run, device="cpu"))
@@ -210,12 +216,12 @@ class RaySelfPlay:
         misses = sum(a.metrics.get("cache/misses", 0.0) for a in self.actors)
         if hits + misses:
             out["cache/hit_rate"] = hits / (hits + misses)
-        used = object_store_bytes()
-        if used is not None:
-            out["ray/object_store_bytes"] = float(used)
+        if self.store_bytes is not None:
+            out["ray/object_store_bytes"] = float(self.store_bytes)
         return out
 
     def close(self) -> None:
+        self._stop.set()
         for actor in self.actors:
             ray.kill(actor.handle, no_restart=True)
         self.actors = []
@@ -224,6 +230,13 @@ class RaySelfPlay:
             ray.shutdown()
 
     # --- helpers -------------------------------------------------------------------------------
+
+    def _watch_store(self) -> None:
+        while not self._stop.is_set():
+            used = object_store_bytes()
+            if used is not None:
+                self.store_bytes = used
+            self._stop.wait(STORE_POLL_SECONDS)
 
     def _submit_idle(self) -> None:
         now = time.monotonic()
@@ -271,6 +284,7 @@ class RaySelfPlay:
 
 
 RETRY_SECONDS = 0.2  # between calls to an actor that Ray is restarting
+STORE_POLL_SECONDS = 5.0  # between two readings of the object store's bytes in use
 
 
 def object_store_bytes() -> int | None:
