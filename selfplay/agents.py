@@ -47,7 +47,7 @@ def load_network_evaluator(path: str, game, *, device: str = "cpu"):
 
 
 def load_player(path: str, game, num_simulations: int, *, name: str | None = None,
-                device: str = "cpu", **search_kwargs):
+                device: str = "cpu", backend: str = "auto", **search_kwargs):
     """An ``engine.Player`` searching with a checkpoint's network on ``device``, whichever
     algorithm made it (known rules for AlphaZero, the learned model for MuZero); refuses
     another game's."""
@@ -56,4 +56,5 @@ def load_player(path: str, game, num_simulations: int, *, name: str | None = Non
 
     checkpoint = load_checkpoint(path, expected_game=game.name)
     return algorithm_of(checkpoint).player(game, network_from_checkpoint(checkpoint, device),
-                                           num_simulations, name=name or path, **search_kwargs)
+                                           num_simulations, name=name or path, backend=backend,
+                                           **search_kwargs)

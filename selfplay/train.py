@@ -388,11 +388,10 @@ class Trainer:
         with self.clock("arena"):
             started = time.monotonic()
             try:
-                new_player = _checkpoint_player(self.game, new_path, sims, self.config.run.device)
+                new_player = _checkpoint_player(self.game, new_path, sims, self.config)
                 played = []
                 for opponent_path in opponents:
-                    opponent = _checkpoint_player(self.game, opponent_path, sims,
-                                                  self.config.run.device)
+                    opponent = _checkpoint_player(self.game, opponent_path, sims, self.config)
                     played.append(play_match(self.game, new_player, opponent, config.run.arena_games,
                                              self.arena_rng, opening_plies=ARENA_OPENING_PLIES,
                                              deadline=self.deadline))
@@ -471,7 +470,8 @@ class Trainer:
         with the current network (best of two, the first may warm up)."""
         run = self.config.run
         player = self.algorithm.player(self.game, copy.deepcopy(self.gate_net),
-                                       run.arena_simulations, name="probe")
+                                       run.arena_simulations, name="probe",
+                                       backend=self.config.search.inference_backend)
         rng = np.random.default_rng([run.seed, 4, self.learner.step])  # not the arena's stream
         states = random_openings(self.game, max(run.arena_games // 2, 1), ARENA_OPENING_PLIES, rng)
         times = []
@@ -542,5 +542,7 @@ def _logged_frames(run_dir: Path) -> int:
     return frames
 
 
-def _checkpoint_player(game, path: Path, simulations: int, device: str):
-    return load_player(str(path), game, simulations, name=path.name, device=device)
+def _checkpoint_player(game, path: Path, simulations: int, config):
+    """A checkpoint's player for the run's arena, on the run's device and inference backend."""
+    return load_player(str(path), game, simulations, name=path.name, device=config.run.device,
+                       backend=config.search.inference_backend)

@@ -143,16 +143,19 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
     return total, metrics, value_errors
 
 
-def player(game, net, num_simulations: int, name: str, **search_kwargs) -> SearchPlayer:
-    """Known-rules search with the network's priors and values (no noise, most visited)."""
-    return SearchPlayer(game, evaluator(net), num_simulations, name=name, **search_kwargs)
+def player(game, net, num_simulations: int, name: str, backend: str = "auto",
+           **search_kwargs) -> SearchPlayer:
+    """Known-rules search with the network's priors and values (no noise, most visited), the
+    network run by ``backend`` (see ``evaluator_for``)."""
+    return SearchPlayer(game, evaluator(net, backend), num_simulations, name=name,
+                        **search_kwargs)
 
 
-def evaluator(net):
+def evaluator(net, backend: str = "auto"):
     """The network as a known-rules leaf evaluator for play and analysis (fixed weights; analyze's
-    --mix mixes rollouts into it): the default evaluation cache, and the fastest backend here
-    ("auto": OpenVINO where installed, on the CPU; torch on the net's device otherwise)."""
-    return evaluator_for(net, SearchConfig().eval_cache_entries, "auto")
+    --mix mixes rollouts into it): the default evaluation cache, and by default the fastest
+    backend here ("auto": OpenVINO where installed, on the CPU; torch otherwise)."""
+    return evaluator_for(net, SearchConfig().eval_cache_entries, backend)
 
 
 def evaluator_for(net, cache_entries: int, backend: str = "torch"):

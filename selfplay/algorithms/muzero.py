@@ -110,7 +110,9 @@ class LearnedSearchPlayer:
         return self.search(states, rng).action
 
 
-def player(game, net, num_simulations: int, name: str, **search_kwargs) -> LearnedSearchPlayer:
+def player(game, net, num_simulations: int, name: str, backend: str = "auto",
+           **search_kwargs) -> LearnedSearchPlayer:
+    """Search inside the learned model (torch: ``backend`` is for known-rules evaluators)."""
     return LearnedSearchPlayer(game, net, num_simulations, name, **search_kwargs)
 
 
