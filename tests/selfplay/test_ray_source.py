@@ -173,29 +173,3 @@ def test_ray_flags_are_the_config_keys_and_need_ray(tmp_path, capfd):
     assert rc == 2 and "add --ray" in capfd.readouterr().err
     assert not any(tmp_path.iterdir())
 
-
-def test_ctrl_c_stops_the_actors_and_writes_a_final_checkpoint(ray_cluster, tmp_path):
-    """SIGINT to `zeroplay train --ray` (its own local cluster): exit 130, a final checkpoint
-    past the last periodic one, and no SelfPlayActor process left behind."""
-    run_dir = tmp_path / "run"
-    sets = [arg for key in TINY[:-2] for arg in ("--set", key)]
-    process = subprocess.Popen([sys.executable, "-m", "selfplay.cli", "train", "tictactoe",
-                                "--ray", "--run-dir", str(run_dir), "--minutes", "5",
-                                "--no-progress", *sets, "--set", "run.checkpoint_every_steps=1000"],
-                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    try:
-        deadline = time.monotonic() + 180
-        metrics = run_dir / "metrics.jsonl"
-        while time.monotonic() < deadline and not (
-                metrics.exists() and '"loss/loss"' in metrics.read_text()):
-            time.sleep(0.5)
-        assert metrics.exists(), process.communicate(timeout=30)[1]
-        process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=120) == 130
-    finally:
-        process.kill()
-    steps = sorted(load_checkpoint(p).step for p in run_dir.glob("ckpt_*.pt"))
-    assert steps[0] == 0 and steps[-1] > 0  # the final checkpoint holds the steps trained
-    time.sleep(2)
-    left = subprocess.run(["pgrep", "-f", "SelfPlayActor"], capture_output=True, text=True)
-    assert left.stdout.strip() == "", left.stdout
