@@ -29,14 +29,29 @@ class ResignStats:
 
 class _GameRecord:
     __slots__ = ("observations", "legal", "actions", "policies", "values", "players", "rewards",
-                 "discounts", "resign_allowed", "would_resign")
+                 "discounts", "full_search", "resign_allowed", "would_resign")
 
     def __init__(self, resign_allowed: bool):
         self.observations, self.legal, self.actions = [], [], []
         self.policies, self.values, self.players = [], [], []
-        self.rewards, self.discounts = [], []
+        self.rewards, self.discounts, self.full_search = [], [], []
         self.resign_allowed = resign_allowed
         self.would_resign: int | None = None  # the player who would have resigned first
+
+
+def resignation_values(out, gumbel: bool) -> np.ndarray:
+    """[B] the value a player resigns on, for the player to move.
+
+    PUCT's root value is the mean of its visits, which go mostly to the best moves. Gumbel's
+    root value also averages sequential halving's forced visits to weak moves (0.43 against
+    PUCT's 0.95 on won tic-tac-toe positions), so under Gumbel a player resigns on the Q of the
+    move it chose instead (the root value where that move was never visited).
+    """
+    if not gumbel:
+        return out.root_value
+    rows = np.arange(len(out.action))
+    chosen_q = out.q_values[rows, np.maximum(out.action, 0)]
+    return np.where(np.isfinite(chosen_q) & (out.action >= 0), chosen_q, out.root_value)
 
 
 class Actor:
@@ -86,17 +101,25 @@ class Actor:
         """Advances every game by one move; returns the games that finished."""
         game, cfg, scfg = self.game, self.config, self.search_config
         self.roots.set_roots(self.states)
-        out = search(self.model, num_simulations=scfg.num_simulations, rng=self.rng,
+        # Playout cap randomization: this move of all B games is a full search (a policy
+        # target) or a fast one (value only). No draw when it is off keeps the seeded stream.
+        full = cfg.full_search_fraction >= 1 or self.rng.random() < cfg.full_search_fraction
+        simulations = scfg.num_simulations if full else min(cfg.fast_simulations,
+                                                            scfg.num_simulations)
+        out = search(self.model, num_simulations=simulations, rng=self.rng,
                      gumbel=scfg.gumbel, max_considered_actions=scfg.max_considered_actions,
                      pb_c_init=scfg.pb_c_init, pb_c_base=scfg.pb_c_base,
                      dirichlet_alpha=scfg.dirichlet_alpha,
-                     dirichlet_fraction=scfg.dirichlet_fraction, temperature=1.0)
+                     # A fast search is for playing, as KataGo's: no root noise.
+                     dirichlet_fraction=scfg.dirichlet_fraction if full else 0.0,
+                     temperature=1.0)
         finished = []
+        resign_values = resignation_values(out, scfg.gumbel)
         for row, state in enumerate(self.states):
             record = self.records[row]
             player = state.current_player()
             value = float(out.root_value[row])
-            if self._resigns(record, player, value):
+            if self._resigns(record, player, float(resign_values[row])):
                 finished.append(self._finish(row, resigned_player=player))
                 continue
             move_number = len(record.actions)
@@ -111,6 +134,7 @@ class Actor:
             record.policies.append(out.policy[row].astype(np.float32))
             record.values.append(value)
             record.players.append(player)
+            record.full_search.append(full)
             state.apply_action(action)
             terminal = state.is_terminal()
             truncated = terminal and bool(getattr(state, "truncated", False))
@@ -170,6 +194,7 @@ class Actor:
             end="resigned" if resigned_player is not None else
                 ("truncated" if truncated else "terminated"),
             final_value=float(final_value),
+            full_search=np.asarray(record.full_search, bool),
         )
         self.states[row] = self._new_state()
         self.records[row] = self._new_record()

@@ -26,6 +26,16 @@ def parse_moves(line: str) -> list[int]:
     return moves
 
 
+def split_lines(text: str) -> list[str]:
+    r"""The lines of ``text``, split at ``\n`` only (``\r\n`` accepted); a last line without a
+    newline counts. ``str.splitlines`` would also split at U+0085, U+2028, \x0b, \x0c and
+    \x1c-\x1e, giving one input line two answers and shifting every later line number."""
+    lines = text.split("\n")
+    if lines[-1] == "":
+        lines.pop()
+    return [line[:-1] if line.endswith("\r") else line for line in lines]
+
+
 def read_line_batches(fd: int, chunk: int = 1 << 16) -> Iterator[list[str]]:
     """The lines arriving on file descriptor ``fd``, in batches: each batch holds every
     complete line that has arrived by the time the first of them was read. A client that
@@ -46,7 +56,7 @@ def read_line_batches(fd: int, chunk: int = 1 << 16) -> Iterator[list[str]]:
         if finished and pending:
             lines.append(pending)
         if lines:
-            yield [line.decode("utf-8", errors="replace").rstrip("\r") for line in lines]
+            yield [line.decode("utf-8", errors="replace").removesuffix("\r") for line in lines]
 
 
 def analyze_lines(game, lines: Iterable[str], searcher, *,

@@ -36,8 +36,11 @@ def _cmd_games(args) -> int:
     for name in games.available():
         try:
             game = games.make(name)
-        except (ValueError, ImportError) as error:  # an adapter whose package is missing
-            print(f"{name:<30} {'-':>7} {'-':>7}  ({error})")
+        # Whatever stops one env (a missing package, a PettingZoo release without that
+        # version) is one line, and the listing goes on.
+        except Exception as error:  # noqa: BLE001
+            reason = str(error).strip().splitlines()[0] if str(error).strip() else ""
+            print(f"{name:<30} {'-':>7} {'-':>7}  ({type(error).__name__}: {reason})")
             continue
         print(f"{name:<30} {game.num_actions:>7} {game.num_players:>7}")
     return 0
@@ -45,7 +48,7 @@ def _cmd_games(args) -> int:
 
 def _cmd_analyze(args) -> int:
     import games
-    from selfplay.analyze import analyze_lines, read_line_batches
+    from selfplay.analyze import analyze_lines, read_line_batches, split_lines
     from selfplay.agents import make_searcher
 
     game = games.make(args.game)
@@ -55,7 +58,7 @@ def _cmd_analyze(args) -> int:
     if args.positions:
         try:
             with open(args.positions, encoding="utf-8") as f:
-                batches = iter([f.read().splitlines()])
+                batches = iter([split_lines(f.read())])
         except OSError as error:
             raise ValueError(f"cannot read positions file {args.positions!r}: "
                              f"{error.strerror}") from None

@@ -116,6 +116,8 @@ class SelfPlayConfig(_Section):
     resign_threshold: float | None = _f(None, ge=-1, le=1)  # resign when the root value (player to move's view, in [-1, 1]) falls below this; None = never resign; AlphaGo Zero: chosen to keep false positives under 5%
     resign_check_fraction: float = _f(0.1, ge=0, le=1)  # share of games with resignation disabled, played to the end to measure the false-positive rate; AlphaGo Zero: 0.1
     augment_symmetries: bool = False  # train on a random symmetry of each sampled position (the game's symmetries); AlphaGo Zero: True, AlphaZero: False
+    full_search_fraction: float = _f(1.0, ge=0, le=1)  # playout cap randomization (KataGo, Wu 2019): the share of moves searched with search.num_simulations and recorded as policy targets; the others get selfplay.fast_simulations and train only the value; 1 = every move a full search (off); KataGo: 0.25
+    fast_simulations: int = _f(8, ge=1)  # simulations of a fast move under playout cap randomization (full_search_fraction < 1); KataGo: 100 against 600 full
     weights_refresh_steps: int = _f(1, ge=1)  # an actor takes published weights when they are at least this many training steps newer than its own (1 = every version); larger keeps its evaluation cache (and a compiled inference backend) longer; AlphaZero: continuous
 
 
@@ -136,6 +138,7 @@ class LearnerConfig(_Section):
     samples_per_position: float = _f(1.0, gt=0)  # training samples drawn per new position generated (throttles the learner against the actors); AlphaZero chess: of order 1 (700k steps x 4096 over 44M games), not stated as such
     min_buffer_positions: int = _f(10_000, ge=0)  # positions in the buffer before the first training step; no paper value
     max_grad_norm: float | None = _f(None, gt=0)  # clip the gradient's global L2 norm to this before each step; None = no clipping; EfficientZero: 5
+    value_target_mix: float = _f(0.0, ge=0, le=1)  # AlphaZero: the value target (1 - m) z + m root value, the game's outcome mixed with the search's value of the position (for the player to move); 0 = z alone; AlphaZero: 0, Oracle's connect4 AlphaZero (Prasad et al. 2019): 0.5
     mixed_precision: Literal["auto", "bf16", "off"] = "auto"  # bf16 autocast (+ channels-last) for the training step; "auto": on for conv nets on a CPU with native bf16 (5x64 connect4 net, batch 256: 1810 vs 705 samples/s fp32, bench/learner.py), off for MLP nets; weights stay fp32
 
 

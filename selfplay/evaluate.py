@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from games import play_actions
+from selfplay.analyze import split_lines
 
 EVAL_BATCH = 500  # positions searched at once (large batches make bf16 inference pay)
 
@@ -38,7 +39,7 @@ def read_benchmark(path: str | Path) -> list[LabelledPosition]:
     except OSError as error:
         raise ValueError(f"cannot read benchmark file {str(path)!r}: {error.strerror}") from None
     positions = []
-    for number, line in enumerate(text.splitlines(), start=1):
+    for number, line in enumerate(split_lines(text), start=1):
         if not line.strip():
             continue
         try:

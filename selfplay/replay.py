@@ -39,7 +39,7 @@ from selfplay.errors import ReplayError
 __all__ = ["ENDS", "Batch", "ReplayBuffer", "ReplayError", "Windows"]
 
 _FORMAT = "zeroplay_replay"  # marker in saved files
-_FORMAT_VERSION = 2  # 2 added actions, rewards, root values, game lengths and ends; 1 still loads
+_FORMAT_VERSION = 3  # 2 added actions, rewards, root values, game lengths and ends; 3 the full-search flags; 1 and 2 still load
 from selfplay.trajectory import ENDS  # how a game ended, stored as its index
 _COMPACT_EXACT = (np.uint8, np.int8, np.int16, np.bool_)  # dtypes that must hold observations exactly
 
@@ -56,6 +56,8 @@ class Batch:
     players: np.ndarray  # [N] int8, player to move
     game_ids: np.ndarray  # [N] int64, the game each position comes from
     move_indices: np.ndarray  # [N] int32, ply of the position in its game (0 = initial state)
+    root_values: np.ndarray  # [N] float32, the search's value of the position, for the player to move
+    full_search: np.ndarray  # [N] bool, the policy is a target (a full search; playout cap randomization)
     probabilities: np.ndarray  # [N] float64, chance each row had of being drawn (1/len if uniform), for importance weights
 
 
@@ -72,6 +74,7 @@ class Windows:
     rewards: np.ndarray  # [N, K+1] float32, reward of the step into step k (for the player who acted there); 0 at k = 0
     policies: np.ndarray  # [N, K+1, A] float32, policy targets
     inside: np.ndarray  # [N, K+1] bool, step k lies inside the game (not absorbing)
+    full_search: np.ndarray  # [N, K+1] bool, step k lies inside and its policy is a target (playout cap randomization)
     observations: np.ndarray | None = None  # [N, K+1, *observation_shape] float32 when asked for (consistency loss); zeros past the end
 
 
@@ -134,6 +137,7 @@ class ReplayBuffer:
         self._root_values = np.zeros(c, dtype=np.float32)
         self._game_lengths = np.zeros(c, dtype=np.int32)
         self._ends = np.zeros(c, dtype=np.int8)  # index into ENDS
+        self._full_search = np.ones(c, dtype=bool)  # the policy is a target (version 1-2 files: all)
         self._size = 0  # valid positions: slots [0, size)
         self._write_pos = 0  # the slot the next position goes to
         self._total_added = 0  # positions ever added
@@ -168,7 +172,7 @@ class ReplayBuffer:
             values: np.ndarray, players: np.ndarray, *, game_lengths: Any = None,
             priorities: np.ndarray | None = None, actions: np.ndarray | None = None,
             rewards: np.ndarray | None = None, root_values: np.ndarray | None = None,
-            ends: Any = None) -> np.ndarray:
+            ends: Any = None, full_search: np.ndarray | None = None) -> np.ndarray:
         """Appends the positions of one or more finished games, in order.
 
         Args:
@@ -186,6 +190,7 @@ class ReplayBuffer:
           rewards: [T] reward of each step for the player who acted (default 0).
           root_values: [T] the search's value of each position (default: ``values``).
           ends: [G] how each game ended, names from ``ENDS`` (default "terminated").
+          full_search: [T] bool, the positions whose policies are targets (default all).
 
         Returns:
           [G] int64: the ids given to the games.
@@ -205,7 +210,7 @@ class ReplayBuffer:
         if priorities is not None:
             expected["priorities"] = (np.asarray(priorities, dtype=np.float64), (t,))
         for name, given in (("actions", actions), ("rewards", rewards),
-                            ("root_values", root_values)):
+                            ("root_values", root_values), ("full_search", full_search)):
             if given is not None:
                 expected[name] = (np.asarray(given), (t,))
         for name, (array, shape) in expected.items():
@@ -236,8 +241,11 @@ class ReplayBuffer:
         if len(end_names) != len(lengths) or any(e not in ENDS for e in end_names):
             raise ReplayError(f"ends must name how each of the {len(lengths)} games ended "
                               f"({', '.join(ENDS)}), got {end_names!r}")
-        extra = {name: expected[name][0] for name in ("actions", "rewards", "root_values")
+        extra = {name: expected[name][0]
+                 for name in ("actions", "rewards", "root_values", "full_search")
                  if name in expected}
+        if "full_search" in extra and extra["full_search"].dtype != bool:
+            raise ReplayError(f"full_search must be bool, got {extra['full_search'].dtype}")
         for name in ("rewards", "root_values"):
             if name in extra and not np.isfinite(extra[name].astype(np.float64)).all():
                 raise ReplayError(f"{name} must be finite")
@@ -260,6 +268,7 @@ class ReplayBuffer:
             (self._root_values, extra.get("root_values", value).astype(np.float32)),
             (self._game_lengths, np.repeat(lengths, lengths).astype(np.int32)),
             (self._ends, np.repeat([ENDS.index(e) for e in end_names], lengths).astype(np.int8)),
+            (self._full_search, extra.get("full_search", np.ones(t, bool))),
         ]
         keep = min(t, self.capacity)  # more than the capacity at once: only the last ones stay
         start = (self._write_pos + t - keep) % self.capacity
@@ -287,7 +296,7 @@ class ReplayBuffer:
             trajectory.observations, trajectory.legal_masks, trajectory.policies,
             trajectory.values_to_end(discount), trajectory.players, actions=trajectory.actions,
             rewards=trajectory.rewards, root_values=trajectory.root_values,
-            ends=[trajectory.end])[0])
+            ends=[trajectory.end], full_search=trajectory.full_search_mask)[0])
 
     # --- sampling ------------------------------------------------------------------------
 
@@ -317,6 +326,8 @@ class ReplayBuffer:
             players=self._players[indices],
             game_ids=self._game_ids[indices],
             move_indices=self._move_indices[indices],
+            root_values=self._root_values[indices],
+            full_search=self._full_search[indices],
             probabilities=probabilities,
         )
 
@@ -378,6 +389,7 @@ class ReplayBuffer:
             observations[~inside] = 0.0
         return Windows(actions=actions.astype(np.int64), values=values, rewards=rewards,
                        policies=policies.astype(np.float32), inside=inside,
+                       full_search=inside & self._full_search[slots],
                        observations=observations)
 
     def _observations_at(self, slots: np.ndarray) -> np.ndarray:
@@ -416,6 +428,7 @@ class ReplayBuffer:
             if policies.shape != (len(indices), self.num_actions) or not np.isfinite(policies).all():
                 raise ValueError(f"policies must be finite [{len(indices)}, {self.num_actions}]")
             self._policies[indices[current]] = policies[current]
+            self._full_search[indices[current]] = True  # a reanalysed policy is a full search's
         if root_values is not None:
             root_values = np.asarray(root_values, dtype=np.float32).reshape(-1)
             if root_values.shape != indices.shape or not np.isfinite(root_values).all():
@@ -470,7 +483,8 @@ class ReplayBuffer:
                 "game_ids": self._game_ids, "move_indices": self._move_indices,
                 "priorities": self._priorities, "actions": self._actions,
                 "rewards": self._rewards, "root_values": self._root_values,
-                "game_lengths": self._game_lengths, "ends": self._ends}
+                "game_lengths": self._game_lengths, "ends": self._ends,
+                "full_search": self._full_search}
 
     def save(self, path: str | Path) -> Path:
         """Writes the buffer to ``path`` (an .npz) atomically; returns the path."""
@@ -505,9 +519,9 @@ class ReplayBuffer:
                 meta = json.loads(str(data["meta"]))
                 if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
                     raise ReplayError(f"{where} is not a zeroplay replay buffer")
-                if meta.get("version") not in (1, _FORMAT_VERSION):
+                if meta.get("version") not in (1, 2, _FORMAT_VERSION):
                     raise ReplayError(f"{where} has format version {meta.get('version')!r}; "
-                                      f"this zeroplay reads versions 1 and {_FORMAT_VERSION}")
+                                      f"this zeroplay reads versions 1 to {_FORMAT_VERSION}")
                 arrays = {name: data[name] for name in data.files if name != "meta"}
         except ReplayError:
             raise
@@ -536,6 +550,8 @@ class ReplayBuffer:
                                   f"{write_pos}, capacity {buffer.capacity})")
             if meta["version"] == 1:
                 arrays.update(_version_1_columns(arrays, size))
+            if meta["version"] < 3:  # every position had the full search
+                arrays["full_search"] = np.ones(size, dtype=bool)
             for name, target in buffer._columns().items():
                 if name not in arrays:
                     raise ReplayError(f"{where} lacks the array {name!r}")

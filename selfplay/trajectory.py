@@ -34,10 +34,18 @@ class Trajectory:
     returns: np.ndarray  # [P] float64, final outcome per player (after a resignation too)
     end: str  # how the episode ended: one of ENDS
     final_value: float = 0.0  # value of the state after the last step, for the player who made the last move: the bootstrap of a truncated episode (0 when terminated or resigned)
+    full_search: np.ndarray | None = None  # [T] bool, the move had the full search and its policy is a target (playout cap randomization); None = every move
 
     def __post_init__(self) -> None:
         if self.end not in ENDS:
             raise ValueError(f"end must be one of {', '.join(ENDS)}, got {self.end!r}")
+
+    @property
+    def full_search_mask(self) -> np.ndarray:
+        """[T] bool: the steps whose policies are training targets."""
+        if self.full_search is None:
+            return np.ones(len(self.actions), bool)
+        return np.asarray(self.full_search, bool)
 
     @property
     def resigned(self) -> bool:

@@ -150,6 +150,18 @@ def _check_env_name(env_name: str) -> _EnvFacts:
     raise ValueError(f"unknown PettingZoo env {env_name!r}; expected one of: {supported}")
 
 
+def _spec(pettingzoo, registry_id: str):
+    """The installed PettingZoo's registry entry for ``registry_id``. A PettingZoo release
+    without this version of the env (1.27 has go_v5, not go_v6) is a one-line ValueError that
+    names the versions it has, rather than the registry's traceback."""
+    try:
+        return pettingzoo.spec("aec", registry_id)
+    except pettingzoo.env_registry.exceptions.PettingZooRegistryError as error:
+        raise ValueError(f"PettingZoo {getattr(pettingzoo, '__version__', '?')} has no "
+                         f"{registry_id} ({error}); zeroplay's adapter is written for "
+                         f"pettingzoo>=1.28") from None
+
+
 # --------------------------------------------------------------------------------------- copying
 
 
@@ -314,7 +326,7 @@ class PettingZooGame:
 
         import pettingzoo
 
-        spec = pettingzoo.spec("aec", self._facts.registry_id)
+        spec = _spec(pettingzoo, self._facts.registry_id)
         creator_kwargs = dict(env_kwargs)
         # Build with the ansi renderer where the env has one, so that str(state) can use it.
         probe = self._make(pettingzoo, spec, creator_kwargs)
@@ -360,7 +372,7 @@ class PettingZooGame:
     def _fresh_state(self) -> PettingZooState:
         import pettingzoo
 
-        spec = pettingzoo.spec("aec", self._facts.registry_id)
+        spec = _spec(pettingzoo, self._facts.registry_id)
         env = self._make(pettingzoo, spec, self._creator_kwargs)
         env.reset()
         return PettingZooState(self, env, [])

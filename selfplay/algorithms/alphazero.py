@@ -25,8 +25,9 @@ class TrainingBatch:
     observations: np.ndarray  # [N, *observation_shape] float32
     legal_masks: np.ndarray  # [N, A] bool
     policies: np.ndarray  # [N, A] float32, search policy targets
-    values: np.ndarray  # [N] float32, outcome z for the player to move
+    values: np.ndarray  # [N] float32, value targets for the player to move: the outcome z, mixed with the root value by learner.value_target_mix
     weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
+    full_search: np.ndarray | None = None  # [N] bool, the policy is a target (playout cap randomization); None = all
 
 
 def check_game(game) -> None:
@@ -85,7 +86,17 @@ def augment(batch: TrainingBatch, symmetries, rng: np.random.Generator) -> Train
             obs[idx] = symmetry.transform_observation(batch.observations[idx])
             legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
             policy[idx] = symmetry.transform_policy(batch.policies[idx])
-    return TrainingBatch(obs, legal, policy, batch.values, batch.weights)
+    return TrainingBatch(obs, legal, policy, batch.values, batch.weights, batch.full_search)
+
+
+def value_targets(outcomes: np.ndarray, root_values: np.ndarray, mix: float) -> np.ndarray:
+    """[N] float32: ``(1 - mix) z + mix v_root``, the outcome (the buffer's value to the end)
+    mixed with the search's value of the same position, both for the player to move. The
+    outcome is unbiased but noisy (one game's result, whatever later mistakes); the root value
+    is the search's view of this position, biased by the network it used."""
+    if mix == 0:
+        return outcomes
+    return ((1.0 - mix) * outcomes + mix * root_values).astype(np.float32)
 
 
 def importance_weights(sample, buffer_size: int, prioritized: bool) -> np.ndarray | None:
@@ -99,19 +110,22 @@ def importance_weights(sample, buffer_size: int, prioritized: bool) -> np.ndarra
 
 def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=None
                ) -> TrainingBatch:
-    """The sampled positions with their search policies and outcomes (the buffer's values to
-    the end), through a random symmetry when ``selfplay.augment_symmetries`` is on."""
+    """The sampled positions with their search policies and value targets, through a random
+    symmetry when ``selfplay.augment_symmetries`` is on."""
     batch = TrainingBatch(
         observations=sample.observations, legal_masks=sample.legal_masks,
-        policies=sample.policies, values=sample.values,
-        weights=importance_weights(sample, len(buffer), config.buffer.prioritized))
+        policies=sample.policies,
+        values=value_targets(sample.values, sample.root_values, config.learner.value_target_mix),
+        weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
+        full_search=None if sample.full_search.all() else sample.full_search)
     if config.selfplay.augment_symmetries:
         batch = augment(batch, game.symmetries, rng)
     return batch
 
 
 def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:
-    """Policy cross-entropy + squared value error (L2 through the optimiser's weight decay).
+    """Policy cross-entropy (over the rows whose policies are targets) + squared value error
+    (L2 through the optimiser's weight decay).
 
     Returns the loss, its parts and diagnostics as floats, and |v - z| per sample."""
     obs = learner.tensor(batch.observations, np.float32)
@@ -125,7 +139,12 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
     log_policy = F.log_softmax(logits.masked_fill(~legal, ILLEGAL_LOGIT), dim=-1)
     weights = (torch.ones_like(target_value) if batch.weights is None
                else learner.tensor(batch.weights, np.float32))
-    policy_loss = (-(target_policy * log_policy).sum(-1) * weights).mean()
+    policy_errors = -(target_policy * log_policy).sum(-1) * weights
+    if batch.full_search is None:
+        policy_loss = policy_errors.mean()
+    else:  # fast searches' policies are not targets: the mean over the full searches' rows
+        full = learner.tensor(batch.full_search, bool).float()
+        policy_loss = (policy_errors * full).sum() / full.sum().clamp_min(1.0)
     value_loss = ((value - target_value) ** 2 * weights).mean()
     total = policy_loss + value_loss
     with torch.no_grad():

@@ -37,7 +37,8 @@ class UnrollBatch:
     values: np.ndarray  # [N, K+1] float32, n-step value targets
     rewards: np.ndarray  # [N, K+1] float32, reward targets of the step into k (k = 0 unused)
     policies: np.ndarray  # [N, K+1, A] float32, policy targets
-    inside: np.ndarray  # [N, K+1] bool, step k lies inside its game (policy loss only there)
+    inside: np.ndarray  # [N, K+1] bool, step k lies inside its game
+    full_search: np.ndarray | None = None  # [N, K+1] bool, step k's policy is a target (inside, and a full search); None = wherever inside
     weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
     next_observations: np.ndarray | None = None  # [N, K+1, *observation_shape] for the consistency loss
 
@@ -156,7 +157,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
     return UnrollBatch(
         observations=sample.observations, legal_masks=sample.legal_masks,
         actions=windows.actions, values=windows.values, rewards=windows.rewards,
-        policies=windows.policies, inside=windows.inside,
+        policies=windows.policies, inside=windows.inside, full_search=(None if np.array_equal(windows.full_search, windows.inside)
+                     else windows.full_search),
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
         next_observations=windows.observations)
 
@@ -185,6 +187,8 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     rewards = learner.tensor(batch.rewards)
     policies = learner.tensor(batch.policies)
     inside = learner.tensor(batch.inside).float()
+    # The policy loss only where the step's policy is a target (inside, and a full search).
+    targets = inside if batch.full_search is None else learner.tensor(batch.full_search).float()
     weights = (torch.ones(len(values), device=values.device) if batch.weights is None
                else learner.tensor(batch.weights, np.float32))
     value_targets = scalar_to_support(values, net.support_size)
@@ -194,6 +198,8 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         first = net.initial_inference(obs)
     root_logits = first.policy_logits.float().masked_fill(~legal, ILLEGAL_LOGIT)
     policy_loss = _cross_entropy(root_logits, policies[:, 0])
+    if batch.full_search is not None:
+        policy_loss = policy_loss * targets[:, 0]
     value_loss = _cross_entropy(first.value_logits, value_targets[:, 0])
     reward_loss = torch.zeros_like(value_loss)
     consistency = torch.zeros_like(value_loss)
@@ -204,8 +210,8 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
             step = net.recurrent_inference(hidden, actions[:, k - 1])
         hidden = step.hidden
         scale = 1.0 / steps
-        policy_loss = policy_loss + scale * inside[:, k] * _cross_entropy(step.policy_logits,
-                                                                          policies[:, k])
+        policy_loss = policy_loss + scale * targets[:, k] * _cross_entropy(step.policy_logits,
+                                                                           policies[:, k])
         value_loss = value_loss + scale * _cross_entropy(step.value_logits, value_targets[:, k])
         reward_loss = reward_loss + scale * _cross_entropy(step.reward_logits, reward_targets[:, k])
         if config.consistency_weight > 0 and batch.next_observations is not None:

@@ -92,6 +92,36 @@ def test_unknown_or_unsupported_env_raises_listing_supported(name):
     assert all(supported in message for supported in SUPPORTED)
 
 
+def test_a_pettingzoo_release_without_the_env_version_is_one_line_and_games_lists_on(
+        monkeypatch, capsys):
+    """PettingZoo 1.27 has go_v5 where 1.28 has go_v6: the adapter says so on one line, and
+    `zeroplay games` reports that env on its row and lists the others."""
+    import pettingzoo
+    from pettingzoo.env_registry.exceptions import VersionNotFound
+
+    from selfplay.cli import main
+
+    real_spec = pettingzoo.spec
+
+    def spec_of_1_27(kind, registry_id):
+        if registry_id == "classic/go-v6":
+            raise VersionNotFound("Environment version v6 for 'classic/go' not found. "
+                                  "Available version: v5")
+        return real_spec(kind, registry_id)
+
+    monkeypatch.setattr(pettingzoo, "spec", spec_of_1_27)
+    with pytest.raises(ValueError) as error:
+        PettingZooGame("go_v6")
+    assert "\n" not in str(error.value)
+    assert "classic/go-v6" in str(error.value) and "v5" in str(error.value)
+    assert "pettingzoo>=1.28" in str(error.value)
+    assert main(["games"]) == 0
+    rows = {line.split()[0]: line for line in capsys.readouterr().out.splitlines()[1:]}
+    assert "ValueError" in rows["pettingzoo:go_v6"] and "v5" in rows["pettingzoo:go_v6"]
+    assert rows["pettingzoo:connect_four_v3"].split()[1:3] == ["7", "2"]
+    assert rows["connect4"].split()[1:3] == ["7", "2"]
+
+
 def test_bad_arguments_raise_value_error():
     with pytest.raises(ValueError, match="clone"):
         PettingZooGame("tictactoe_v3", clone="pickle")

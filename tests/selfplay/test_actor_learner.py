@@ -80,6 +80,75 @@ def test_resignation_ends_games_and_check_games_measure_false_positives():
     assert stats.false_positive_rate == stats.false_positives / stats.would_resign
 
 
+def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
+    """X to move wins at once (0 3 1 4: X plays 2). Gumbel's root value averages sequential
+    halving's forced visits to the losing moves, far below the win; a player resigning on it
+    would resign won games. The chosen move's Q is the win."""
+    from engine import search
+    from selfplay.actor import resignation_values
+
+    game, config, net = _setup(overrides=["search.gumbel=true", "search.num_simulations=16",
+                                          "selfplay.resign_threshold=0.5",
+                                          "selfplay.resign_check_fraction=0"])
+    won = [0, 3, 1, 4]
+    actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
+    actor.roots.set_roots([game.state_from_actions(won) for _ in range(actor.batch_size)])
+    out = search(actor.model, num_simulations=16, rng=np.random.default_rng(1), gumbel=True)
+    assert (out.root_value < 0.5).all()  # what resignation read before: every game resigned
+    assert (out.action == 2).all()
+    np.testing.assert_allclose(resignation_values(out, gumbel=True), 1.0)
+    np.testing.assert_array_equal(resignation_values(out, gumbel=False), out.root_value)
+
+    actor.states = [game.state_from_actions(won) for _ in range(actor.batch_size)]
+    finished = actor.play_move()
+    assert len(finished) == actor.batch_size  # every X won with 2, nobody resigned
+    assert all(t.end == "terminated" and t.actions.tolist() == [2] for t in finished)
+
+
+def test_a_resignation_before_the_first_recorded_move_trains_on(tmp_path, monkeypatch):
+    """A player resigning on its game's first position leaves an empty trajectory: training
+    skips it (the buffer refuses empty games) but counts the game."""
+    from selfplay import actor as actor_module
+    from selfplay.train import train
+
+    lengths = []
+    finish = actor_module.Actor._finish
+
+    def recording_finish(self, *args, **kwargs):
+        trajectory = finish(self, *args, **kwargs)
+        lengths.append(len(trajectory))
+        return trajectory
+
+    monkeypatch.setattr(actor_module.Actor, "_finish", recording_finish)
+    config = load_config("tictactoe", None, [
+        "selfplay.num_parallel_games=8", "search.num_simulations=4", "run.arena_games=0",
+        "learner.min_buffer_positions=30", "learner.batch_size=16", "network.blocks=1",
+        "network.channels=8", "network.hidden=16",
+        "selfplay.resign_threshold=0.99", "selfplay.resign_check_fraction=0.5"])
+    summary = train("tictactoe", config, tmp_path / "run", steps=2, progress=False)
+    assert 0 in lengths  # some games ended before their first recorded move
+    assert summary.games == len(lengths)  # and were counted
+    assert summary.positions == sum(lengths) and summary.steps == 2
+
+
+def test_playout_cap_randomization_flags_each_move_and_searches_fast_ones_briefly():
+    """Full searches (8 simulations) are policy targets; fast ones (2 simulations, no noise)
+    are flagged, and their visit shares are multiples of 1/2."""
+    game, config, net = _setup(overrides=["selfplay.full_search_fraction=0.5",
+                                          "selfplay.fast_simulations=2"])
+    actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
+    flags = np.concatenate([t.full_search for t in _play_games(actor, 16)])
+    assert 0.3 < flags.mean() < 0.7
+    trajectories = _play_games(actor, 16)
+    fast_policies = np.concatenate([t.policies[~t.full_search] for t in trajectories])
+    full_policies = np.concatenate([t.policies[t.full_search] for t in trajectories])
+    np.testing.assert_allclose(fast_policies * 2, np.round(fast_policies * 2), atol=1e-6)
+    assert not np.allclose(full_policies * 2, np.round(full_policies * 2), atol=1e-6)
+    off = Actor(game, net, config.search, dataclasses.replace(config.selfplay,
+                full_search_fraction=1.0), np.random.default_rng(0))
+    assert all(t.full_search.all() for t in _play_games(off, 8))
+
+
 def test_learner_reduces_loss_on_a_fixed_batch():
     game, config, net = _setup()
     rng = np.random.default_rng(0)

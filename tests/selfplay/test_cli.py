@@ -120,6 +120,22 @@ def test_analyze_positions_file_with_a_checkpoint_and_rollout_mix(checkpoints, t
     _check_analysis(results[1], [0, 1, 3])
 
 
+@pytest.mark.parametrize("separator", ["\u0085", "\u2028", "\x0b", "\x0c", "\x1c", "\x1e"])
+def test_analyze_answers_each_line_once_whatever_it_holds(tmp_path, separator):
+    """Only \\n ends a line: a line holding another Unicode line break gets one answer (an
+    error), and the lines after it keep their numbers, from a file and from a pipe alike."""
+    text = f"a{separator}b\r\n3\n"
+    positions = tmp_path / "positions.txt"
+    positions.write_text(text, encoding="utf-8", newline="")
+    for args, stdin in ((["--positions", positions], ""), ([], text)):
+        done = zeroplay("analyze", "tictactoe", "--sims", 4, *args, stdin=stdin)
+        results = [json.loads(line) for line in done.stdout.split("\n") if line]
+        assert len(results) == 2, done.stdout
+        assert results[0]["error"].startswith("line 1: ")
+        _check_analysis(results[1], [3])
+        assert done.returncode == 2
+
+
 def test_arena_json_adds_up():
     done = zeroplay("arena", "random", "mcts:20", "--game", "tictactoe", "--games", 4, "--json")
     assert done.returncode == 0, done.stderr

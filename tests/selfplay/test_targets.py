@@ -2,6 +2,8 @@
 and not at termination, two-player signs, absorbing steps past the end, AlphaZero's z as the
 case K = 0, n = to the end, and the reanalyze write-back."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -178,3 +180,82 @@ def test_a_version_1_buffer_file_loads_with_its_outcomes_as_targets(tmp_path):
                     rng=np.random.default_rng(0))
     np.testing.assert_allclose(w.values[:, 0], [3.25, 4.5, 5, 4], atol=1e-6)
     np.testing.assert_array_equal(w.inside[:, 1], [True, True, True, False])
+
+
+def _alphazero_batch(trajectory, overrides, seed=0):
+    """AlphaZero's training batch of every position of ``trajectory`` (the buffer's only game)."""
+    from selfplay.algorithms import alphazero
+    from selfplay.config import apply_overrides, default_config
+
+    config = apply_overrides(default_config("tictactoe"),
+                             ["selfplay.augment_symmetries=false", *overrides])
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(trajectory, discount=1.0)
+    sample = buffer.sample(256, np.random.default_rng(seed))
+    return sample, alphazero.make_batch(buffer, sample, np.random.default_rng(seed), game=None,
+                                        config=config)
+
+
+def test_value_target_mix_averages_the_outcome_and_the_root_value():
+    """Player 1 wins; the search valued the positions 0.1 .. 0.4 (for the player to move)."""
+    game = _trajectory(rewards=[0, 0, 0, 1], root_values=[0.1, 0.2, 0.3, 0.4],
+                       players=[0, 1, 0, 1], returns=[-1, 1])
+    z = np.array([-1, 1, -1, 1], np.float32)
+    root = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
+    for mix, expected in ((0.0, z), (0.5, 0.5 * z + 0.5 * root), (1.0, root)):
+        sample, batch = _alphazero_batch(game, [f"learner.value_target_mix={mix}"])
+        np.testing.assert_allclose(batch.values, expected[sample.move_indices], atol=1e-6)
+    assert sample.move_indices.min() == 0 and sample.move_indices.max() == 3
+
+
+def test_playout_cap_flags_reach_the_batch_and_only_full_searches_train_the_policy():
+    import torch
+
+    from selfplay.algorithms import alphazero
+
+    full = np.array([True, False, True, False])
+    game = dataclasses.replace(_trajectory(**SINGLE), full_search=full)
+    sample, batch = _alphazero_batch(game, [])
+    np.testing.assert_array_equal(sample.full_search, full[sample.move_indices])
+    np.testing.assert_array_equal(batch.full_search, full[sample.move_indices])
+    # Windows (MuZero) carry the flags per unroll step, False past the end.
+    w = _windows(game, discount=GAMMA, unroll_steps=2, td_steps=2)
+    np.testing.assert_array_equal(w.full_search, [[1, 0, 1], [0, 1, 0], [1, 0, 0], [0, 0, 0]])
+
+    class Learner:  # what alphazero.loss needs of the learner
+        tensor = staticmethod(lambda a, dtype=None: torch.as_tensor(np.asarray(a, dtype)))
+        prepare_input = staticmethod(lambda x: x)
+        autocast = staticmethod(lambda: torch.autocast("cpu", enabled=False))
+
+    class Net(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.logits = torch.nn.Linear(1, A)
+
+        def forward(self, obs):
+            return self.logits(obs / 100.0), torch.zeros(len(obs))
+
+    net = Net()
+    changed = dataclasses.replace(batch, policies=np.where(
+        batch.full_search[:, None], batch.policies, np.float32(1.0 / A)))
+    def loss(batch) -> float:
+        return float(alphazero.loss(net, batch, Learner())[0].detach())
+
+    assert loss(batch) == pytest.approx(loss(changed), abs=1e-7)  # fast rows do not count
+    full_changed = dataclasses.replace(batch, policies=np.where(
+        batch.full_search[:, None], np.float32(1.0 / A), batch.policies))
+    assert abs(loss(full_changed) - loss(batch)) > 1e-3
+
+
+def test_full_search_flags_survive_save_and_load_and_reanalysis_makes_a_target(tmp_path):
+    full = np.array([True, False, True, False])
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(dataclasses.replace(_trajectory(**SINGLE), full_search=full),
+                          discount=GAMMA)
+    loaded = ReplayBuffer.load(buffer.save(tmp_path / "replay.npz"))
+    np.testing.assert_array_equal(loaded.sample(64, np.random.default_rng(0)).full_search,
+                                  full[loaded.sample(64, np.random.default_rng(0)).move_indices])
+    loaded.update_targets(np.array([1]), np.array([0]), policies=np.full((1, A), 1.0 / A))
+    windows = loaded.windows(np.array([0]), unroll_steps=3, td_steps=None, discount=GAMMA,
+                             rng=np.random.default_rng(0))
+    np.testing.assert_array_equal(windows.full_search, [[True, True, True, False]])

@@ -1,0 +1,298 @@
+"""Learning efficiency by measurement: train several configs for N minutes each (on several
+seeds), score their checkpoints over time on the Pons connect4 sets, and write a table
+(markdown and JSON) and a plot of mistake rate against wall time per config.
+
+    python bench/sweep.py --out bench/results/sweep_c4 --minutes 15 --seeds 0 1 \\
+        --config base= --config mix50=learner.value_target_mix=0.5 \\
+        --config pcr=selfplay.full_search_fraction=0.25,selfplay.fast_simulations=8
+
+Each config is ``NAME=KEY=VALUE,KEY=VALUE`` (``--set`` overrides of `zeroplay train`; an empty
+list is the game's default config). Runs go to ``OUT/runs/NAME_sSEED`` with every checkpoint
+kept (``run.keep_checkpoints=0``); the sweep's state is ``OUT/sweep.json``, written after every
+step, so a sweep stopped anywhere (a session's end) continues where it was when started again
+with the same arguments: a run cut short resumes from its newest checkpoint (``--resume``) for
+the minutes it still owes, and checkpoints already scored are not scored again.
+
+Scores: checkpoint by checkpoint at the wall-time marks ``--score-every`` apart (the first
+checkpoint at or after each mark, and the last one), ``zeroplay eval`` at ``--sims`` simulations
+on the first ``--positions`` positions of every set. Each rate comes with its 95% Wilson
+interval; a config's row gives the mean over seeds and each seed's rates, so configs are
+compared on seeds, not on one run's noise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import glob
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+ROOT = Path(__file__).resolve().parents[1]
+PONS = sorted(glob.glob(str(ROOT.parent / "shared" / "data" / "connect4" / "pons_*.jsonl")))
+SET_NAMES = {"begin_easy": "BE", "middle_easy": "ME", "end_easy": "EE",
+             "begin_medium": "BM", "middle_medium": "MM", "begin_hard": "BH"}
+ORDER = ["BE", "ME", "EE", "BM", "MM", "BH"]
+_ZEROPLAY = Path(sys.executable).with_name("zeroplay")
+ZEROPLAY = [str(_ZEROPLAY)] if _ZEROPLAY.exists() else [sys.executable, "-m", "selfplay.cli"]
+
+
+def set_name(path: str) -> str:
+    stem = Path(path).stem
+    for key, short in SET_NAMES.items():
+        if stem.endswith(key):
+            return short
+    return stem
+
+
+def wilson(mistakes: int, total: int, z: float = 1.96) -> tuple[float, float]:
+    """95% Wilson score interval of a rate (a rate of 0 still has an upper bound)."""
+    if total == 0:
+        return 0.0, 1.0
+    p = mistakes / total
+    centre = (p + z * z / (2 * total)) / (1 + z * z / total)
+    half = z * math.sqrt(p * (1 - p) / total + z * z / (4 * total * total)) / (1 + z * z / total)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def parse_config(text: str) -> tuple[str, list[str]]:
+    name, _, overrides = text.partition("=")
+    if not name or not name.replace("_", "").replace("-", "").isalnum():
+        raise SystemExit(f"--config must be NAME=KEY=VALUE,...; got {text!r}")
+    return name, [o for o in overrides.split(",") if o]
+
+
+# --- state ----------------------------------------------------------------------------------
+
+def load_state(path: Path) -> dict:
+    return json.loads(path.read_text()) if path.exists() else {"runs": {}}
+
+
+def save_state(path: Path, state: dict) -> None:
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps(state, indent=1))
+    os.replace(tmp, path)
+
+
+def checkpoints(run_dir: Path) -> list[tuple[Path, int, float]]:
+    """(path, step, elapsed seconds) of the run's checkpoints, oldest first."""
+    found = []
+    for path in sorted(run_dir.glob("ckpt_*.pt")):
+        try:
+            ckpt = torch.load(path, map_location="cpu", weights_only=True)
+        except Exception:  # noqa: BLE001 - a checkpoint being written, or cut short
+            continue
+        found.append((path, int(ckpt["step"]), float(ckpt["extra"].get("elapsed_seconds", 0.0))))
+    return sorted(found, key=lambda item: item[1])
+
+
+# --- training and scoring -------------------------------------------------------------------
+
+def train(args, run_dir: Path, overrides: list[str], seed: int) -> None:
+    """Trains until the run's newest checkpoint is ``args.minutes`` old (resuming if needed)."""
+    while True:
+        done = checkpoints(run_dir)
+        elapsed = done[-1][2] if done else 0.0
+        owed = args.minutes - elapsed / 60.0
+        if done and owed < 0.5:  # within the final checkpoint's reserve
+            return
+        command = [*ZEROPLAY, "train", args.game, "--minutes", f"{owed:.2f}", "--run-dir",
+                   str(run_dir), "--set", f"run.seed={seed}", "--set", "run.keep_checkpoints=0"]
+        for override in overrides:
+            command += ["--set", override]
+        if done:
+            command.append("--resume")
+        print(f"  train: {' '.join(command[len(ZEROPLAY):])}", flush=True)
+        with open(run_dir.parent / f"{run_dir.name}.log", "a") as log:
+            code = subprocess.call(command, stdout=log, stderr=subprocess.STDOUT)
+        if code != 0:
+            raise SystemExit(f"training {run_dir} failed with exit code {code}; see its .log")
+        if not done:
+            continue  # the first call made checkpoints: check the minutes it reached
+        return
+
+
+def marks_to_score(args, done: list[tuple[Path, int, float]]) -> list[tuple[Path, int, float]]:
+    """The first checkpoint at or after each ``--score-every`` mark, and the last."""
+    chosen = []
+    mark = args.score_every * 60.0
+    for item in done[1:]:  # the first (step 0) is the untrained net
+        if item[2] >= mark:
+            chosen.append(item)
+            while mark <= item[2]:
+                mark += args.score_every * 60.0
+    if done and (not chosen or chosen[-1] != done[-1]):
+        chosen.append(done[-1])
+    if args.score_untrained and done:
+        chosen.insert(0, done[0])
+    return chosen
+
+
+def subset(args, out: Path) -> list[str]:
+    """The benchmark files cut to their first ``--positions`` lines (kept in OUT/sets)."""
+    if args.positions is None:
+        return args.benchmark
+    folder = out / f"sets_{args.positions}"
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for path in args.benchmark:
+        target = folder / Path(path).name
+        if not target.exists():
+            lines = [line for line in Path(path).read_text().split("\n") if line.strip()]
+            target.write_text("\n".join(lines[: args.positions]) + "\n")
+        paths.append(str(target))
+    return paths
+
+
+def score(args, checkpoint: Path, sets: list[str]) -> dict:
+    command = [*ZEROPLAY, "eval", args.game, "--checkpoint", str(checkpoint), "--sims",
+               str(args.sims), "--json", "--benchmark", *sets]
+    started = time.time()
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise SystemExit(f"eval of {checkpoint} failed: {done.stderr.strip()[-400:]}")
+    rows = json.loads(done.stdout)
+    result = {set_name(row["file"]): [row["mistakes"], row["positions"]] for row in rows}
+    print(f"  scored {checkpoint.name} in {time.time() - started:.0f} s: "
+          + " ".join(f"{k} {100 * m / t:.1f}" for k, (m, t) in result.items()), flush=True)
+    return result
+
+
+# --- report ---------------------------------------------------------------------------------
+
+def final_scores(state: dict, name: str) -> list[dict]:
+    """Each seed's last scored checkpoint of config ``name``."""
+    finals = []
+    for run in state["runs"].values():
+        if run["config"] == name and run["scores"]:
+            last = max(run["scores"].values(), key=lambda s: s["seconds"])
+            finals.append({"seed": run["seed"], **last})
+    return sorted(finals, key=lambda s: s["seed"])
+
+
+def report(args, state: dict, out: Path) -> None:
+    configs = {run["config"]: run["overrides"] for run in state["runs"].values()}
+    lines = [f"# Sweep: {args.game}, {args.minutes:g} min per run, {args.sims} simulations, "
+             f"{args.positions or 'all'} positions per set", "",
+             "Mistake rates (%) of each run's last checkpoint; a config's first line is the mean over "
+             "its seeds (the 95% interval of the pooled counts), then one line per seed.", "",
+             "| config | seed | minutes | steps | " + " | ".join(ORDER) + " | mean |",
+             "|---|---|---|---|" + "---|" * (len(ORDER) + 1)]
+    table = {}
+    for name, overrides in configs.items():
+        finals = final_scores(state, name)
+        if not finals:
+            continue
+        pooled = {}
+        for key in ORDER:
+            m = sum(f["sets"][key][0] for f in finals if key in f["sets"])
+            t = sum(f["sets"][key][1] for f in finals if key in f["sets"])
+            pooled[key] = (m, t)
+        rates = {k: 100 * m / t for k, (m, t) in pooled.items() if t}
+        cells = [f"{rates[k]:.1f} [{100 * wilson(*pooled[k])[0]:.1f}, "
+                 f"{100 * wilson(*pooled[k])[1]:.1f}]" if k in rates else "-" for k in ORDER]
+        mean = sum(rates.values()) / max(len(rates), 1)
+        label = f"{name} (`{', '.join(overrides) or 'default'}`)"
+        lines.append(f"| **{label}** | all {len(finals)} | "
+                     f"{sum(f['seconds'] for f in finals) / 60 / len(finals):.0f} | "
+                     f"{sum(f['step'] for f in finals) // len(finals)} | " + " | ".join(cells)
+                     + f" | **{mean:.2f}** |")
+        for f in finals:
+            seed_rates = [100 * f["sets"][k][0] / f["sets"][k][1] if k in f["sets"] else float("nan")
+                          for k in ORDER]
+            lines.append(f"| | {f['seed']} | {f['seconds'] / 60:.0f} | {f['step']} | "
+                         + " | ".join(f"{r:.1f}" for r in seed_rates)
+                         + f" | {sum(seed_rates) / len(seed_rates):.2f} |")
+        table[name] = {"overrides": overrides, "pooled": pooled, "rates": rates, "mean": mean,
+                       "seeds": finals}
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+    (out / "table.json").write_text(json.dumps(table, indent=1))
+    print("\n".join(lines))
+    plot(state, out)
+
+
+def plot(state: dict, out: Path) -> None:
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("(no matplotlib: no plot; pip install matplotlib)")
+        return
+    fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
+    colours = {}
+    for run in sorted(state["runs"].values(), key=lambda r: (r["config"], r["seed"])):
+        colour = colours.setdefault(run["config"], f"C{len(colours)}")
+        scores = sorted(run["scores"].values(), key=lambda s: s["seconds"])
+        for ax, key in zip(axes.flat, ORDER):
+            points = [(s["seconds"] / 60, 100 * s["sets"][key][0] / s["sets"][key][1])
+                      for s in scores if key in s["sets"]]
+            if points:
+                ax.plot(*zip(*points), "o-", color=colour, alpha=0.8, ms=3,
+                        label=run["config"] if run["seed"] == min(
+                            r["seed"] for r in state["runs"].values()
+                            if r["config"] == run["config"]) else None)
+    for ax, key in zip(axes.flat, ORDER):
+        ax.set_title(key)
+        ax.set_ylabel("mistakes (%)")
+        ax.grid(alpha=0.3)
+    for ax in axes[1]:
+        ax.set_xlabel("wall minutes")
+    axes.flat[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(out / "mistakes_vs_minutes.png", dpi=90)
+    print(f"plot: {out / 'mistakes_vs_minutes.png'}")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", required=True, type=Path)
+    parser.add_argument("--game", default="connect4")
+    parser.add_argument("--minutes", type=float, default=15.0)
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
+    parser.add_argument("--config", action="append", default=[], metavar="NAME=OVERRIDES")
+    parser.add_argument("--sims", type=int, default=600)
+    parser.add_argument("--positions", type=int, default=None,
+                        help="positions per set (the first N; default all)")
+    parser.add_argument("--score-every", type=float, default=5.0, metavar="MINUTES")
+    parser.add_argument("--score-untrained", action="store_true")
+    parser.add_argument("--benchmark", nargs="+", default=PONS)
+    parser.add_argument("--report-only", action="store_true")
+    args = parser.parse_args(argv)
+    configs = [parse_config(c) for c in args.config] or [("base", [])]
+    args.out.mkdir(parents=True, exist_ok=True)
+    state_path = args.out / "sweep.json"
+    state = load_state(state_path)
+    sets = subset(args, args.out)
+    for name, overrides in configs:
+        for seed in args.seeds:
+            key = f"{name}_s{seed}"
+            run = state["runs"].setdefault(key, {"config": name, "overrides": overrides,
+                                                 "seed": seed, "scores": {}})
+            if run["overrides"] != overrides:
+                raise SystemExit(f"{key} was run with {run['overrides']}, now {overrides}: "
+                                 f"use another name or another --out")
+            save_state(state_path, state)
+            if args.report_only:
+                continue
+            run_dir = args.out / "runs" / key
+            run_dir.mkdir(parents=True, exist_ok=True)
+            print(f"{key}: {', '.join(overrides) or 'default config'}", flush=True)
+            train(args, run_dir, overrides, seed)
+            for path, step, seconds in marks_to_score(args, checkpoints(run_dir)):
+                if path.name not in run["scores"]:
+                    run["scores"][path.name] = {"step": step, "seconds": seconds,
+                                                "sets": score(args, path, sets)}
+                    save_state(state_path, state)
+    report(args, state, args.out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
