@@ -29,11 +29,14 @@ class AlphaZeroNet(SpecMixin, nn.Module):
         value_head: ``"tanh"`` (value in [-1, 1]) or ``"scalar"`` (unbounded value).
         policy_channels: 1x1-conv channels of the conv policy head (2 in AlphaGo Zero).
         value_channels: 1x1-conv channels of the conv value head (1 in AlphaGo Zero).
+        reply_head: an auxiliary head predicting the opponent's reply, the move played after
+            this position (KataGo's, Wu 2019): trained beside the policy for the features it
+            teaches the trunk, never read by the search (``forward`` does not compute it).
     """
 
     def __init__(self, observation_shape, num_actions: int, *, blocks: int = 5,
                  channels: int = 64, hidden: int = 64, value_head: str = "tanh",
-                 policy_channels: int = 2, value_channels: int = 1):
+                 policy_channels: int = 2, value_channels: int = 1, reply_head: bool = False):
         super().__init__()
         shape = check_shape(observation_shape)
         check_positive(num_actions=num_actions, channels=channels, hidden=hidden,
@@ -47,21 +50,31 @@ class AlphaZeroNet(SpecMixin, nn.Module):
         self._spec = dict(observation_shape=list(shape), num_actions=num_actions, blocks=blocks,
                           channels=channels, hidden=hidden, value_head=value_head,
                           policy_channels=policy_channels, value_channels=value_channels)
+        if reply_head:  # only then in the spec: older checkpoints' specs stay as they were
+            self._spec["reply_head"] = True
         trunk_shape = (channels, *shape[1:])
         self.trunk = make_tower(shape, channels, blocks)
         self.policy = PolicyHead(trunk_shape, num_actions, policy_channels)
         self.value = ScalarHead(trunk_shape, hidden, 1, value_channels)
+        self.reply = PolicyHead(trunk_shape, num_actions, policy_channels) if reply_head else None
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs [B, *observation_shape] float32 -> (policy_logits [B, A], value [B]).
 
         The value is from the point of view of the player to move (whose view ``obs`` is).
         """
+        policy, value, _ = self.heads(obs, reply=False)
+        return policy, value
+
+    def heads(self, obs: torch.Tensor, *, reply: bool = True
+              ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None]:
+        """(policy_logits [B, A], value [B], reply_logits [B, A] or None without the head)."""
         features = self.trunk(obs)
         value = self.value(features).squeeze(-1)
         if self.value_head == "tanh":
             value = torch.tanh(value)
-        return self.policy(features), value
+        reply_logits = self.reply(features) if reply and self.reply is not None else None
+        return self.policy(features), value, reply_logits
 
 
 def build_alphazero_net(observation_shape, num_actions: int, **kwargs) -> AlphaZeroNet:

@@ -58,6 +58,7 @@ class Batch:
     move_indices: np.ndarray  # [N] int32, ply of the position in its game (0 = initial state)
     root_values: np.ndarray  # [N] float32, the search's value of the position, for the player to move
     full_search: np.ndarray  # [N] bool, the policy is a target (a full search; playout cap randomization)
+    next_actions: np.ndarray  # [N] int64, the move played after this position's (the opponent's reply in a two-player game); -1 after the last move or where not recorded
     probabilities: np.ndarray  # [N] float64, chance each row had of being drawn (1/len if uniform), for importance weights
 
 
@@ -328,8 +329,19 @@ class ReplayBuffer:
             move_indices=self._move_indices[indices],
             root_values=self._root_values[indices],
             full_search=self._full_search[indices],
+            next_actions=self._next_actions(indices),
             probabilities=probabilities,
         )
+
+    def _next_actions(self, indices: np.ndarray) -> np.ndarray:
+        """[N] the action played at the position after each slot's, in the same game (-1 for a
+        game's last position): a game's positions lie in consecutive slots, and the later one
+        is overwritten only after the earlier."""
+        following = (indices + 1) % self.capacity
+        inside = ((self._move_indices[indices] + 1 < self._game_lengths[indices])
+                  & (following < self._size)
+                  & (self._game_ids[following] == self._game_ids[indices]))
+        return np.where(inside, self._actions[following], -1).astype(np.int64)
 
     def windows(self, indices: np.ndarray, *, unroll_steps: int, td_steps: int | None,
                 discount: float, rng: np.random.Generator,

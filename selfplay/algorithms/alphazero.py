@@ -28,6 +28,7 @@ class TrainingBatch:
     values: np.ndarray  # [N] float32, value targets for the player to move: the outcome z, mixed with the root value by learner.value_target_mix
     weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
     full_search: np.ndarray | None = None  # [N] bool, the policy is a target (playout cap randomization); None = all
+    replies: np.ndarray | None = None  # [N] int64, the next move played (the reply head's target), -1 where none; None without the head
 
 
 def check_game(game) -> None:
@@ -48,7 +49,8 @@ def build_network(game, config, *, seed: int) -> AlphaZeroNet:
         return AlphaZeroNet(
             game.observation_shape, game.num_actions, blocks=network.blocks,
             channels=network.channels, hidden=network.hidden,
-            value_head="tanh" if game.num_players == 2 else "scalar")
+            value_head="tanh" if game.num_players == 2 else "scalar",
+            reply_head=config.learner.reply_loss_weight > 0)
 
 
 class KnownRulesRoots:
@@ -80,13 +82,19 @@ def augment(batch: TrainingBatch, symmetries, rng: np.random.Generator) -> Train
     choice = rng.integers(len(symmetries) + 1, size=len(batch.values))
     obs, legal, policy = (batch.observations.copy(), batch.legal_masks.copy(),
                           batch.policies.copy())
+    replies = None if batch.replies is None else batch.replies.copy()
     for k, symmetry in enumerate(symmetries, start=1):
         idx = np.flatnonzero(choice == k)
         if len(idx):
             obs[idx] = symmetry.transform_observation(batch.observations[idx])
             legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
             policy[idx] = symmetry.transform_policy(batch.policies[idx])
-    return TrainingBatch(obs, legal, policy, batch.values, batch.weights, batch.full_search)
+            if replies is not None:  # an action id through the symmetry, as a one-hot policy
+                moved = idx[batch.replies[idx] >= 0]
+                one_hot = np.eye(batch.policies.shape[1], dtype=np.float32)[batch.replies[moved]]
+                replies[moved] = symmetry.transform_policy(one_hot).argmax(axis=1)
+    return TrainingBatch(obs, legal, policy, batch.values, batch.weights, batch.full_search,
+                         replies)
 
 
 def value_targets(outcomes: np.ndarray, root_values: np.ndarray, mix: float) -> np.ndarray:
@@ -117,7 +125,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
         policies=sample.policies,
         values=value_targets(sample.values, sample.root_values, config.learner.value_target_mix),
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
-        full_search=None if sample.full_search.all() else sample.full_search)
+        full_search=None if sample.full_search.all() else sample.full_search,
+        replies=sample.next_actions if config.learner.reply_loss_weight > 0 else None)
     if config.selfplay.augment_symmetries:
         batch = augment(batch, game.symmetries, rng)
     return batch
@@ -133,8 +142,15 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
     legal = learner.tensor(batch.legal_masks, bool)
     target_policy = learner.tensor(batch.policies, np.float32)
     target_value = learner.tensor(batch.values, np.float32)
+    reply_weight = learner.config.reply_loss_weight if batch.replies is not None else 0.0
+    if reply_weight > 0 and getattr(net, "reply", None) is None:
+        raise ValueError("learner.reply_loss_weight > 0 needs a network with a reply head, and "
+                         "this run's was built without one: start a new run (not --resume)")
     with learner.autocast():
-        logits, value = net(obs)
+        if reply_weight > 0:
+            logits, value, reply_logits = net.heads(obs)
+        else:
+            (logits, value), reply_logits = net(obs), None
     logits, value = logits.float(), value.float()
     log_policy = F.log_softmax(logits.masked_fill(~legal, ILLEGAL_LOGIT), dim=-1)
     weights = (torch.ones_like(target_value) if batch.weights is None
@@ -147,6 +163,14 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
         policy_loss = (policy_errors * full).sum() / full.sum().clamp_min(1.0)
     value_loss = ((value - target_value) ** 2 * weights).mean()
     total = policy_loss + value_loss
+    reply_loss = None
+    if reply_logits is not None:  # the opponent's reply, where the game went on
+        replies = learner.tensor(batch.replies, np.int64)
+        played = (replies >= 0).float()
+        reply_errors = F.cross_entropy(reply_logits.float(), replies.clamp_min(0),
+                                       reduction="none")
+        reply_loss = (reply_errors * played * weights).sum() / played.sum().clamp_min(1.0)
+        total = total + reply_weight * reply_loss
     with torch.no_grad():
         probs = log_policy.exp()
         entropy = -(probs * log_policy.clamp_min(-30)).sum(-1).mean()
@@ -159,6 +183,8 @@ def loss(net, batch: TrainingBatch, learner) -> tuple[torch.Tensor, dict, np.nda
         "policy_kl": float(policy_loss.detach() - target_entropy),
         "value_error": float(value_errors.mean()),
     }
+    if reply_loss is not None:
+        metrics["reply_loss"] = float(reply_loss.detach())
     return total, metrics, value_errors
 
 

@@ -1,6 +1,7 @@
 """Actor trajectories, resignation bookkeeping, learner steps and augmentation."""
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -147,6 +148,31 @@ def test_playout_cap_randomization_flags_each_move_and_searches_fast_ones_briefl
     off = Actor(game, net, config.search, dataclasses.replace(config.selfplay,
                 full_search_fraction=1.0), np.random.default_rng(0))
     assert all(t.full_search.all() for t in _play_games(off, 8))
+
+
+def test_a_reply_head_trains_beside_the_policy_and_its_checkpoint_plays(tmp_path):
+    """learner.reply_loss_weight > 0: the new net has the head, the loss logs its part, and the
+    checkpoint loads through the verbs (the search never reads the head)."""
+    from selfplay.agents import load_player
+    from selfplay.train import train
+
+    config = load_config("tictactoe", None, [
+        "selfplay.num_parallel_games=8", "search.num_simulations=4", "run.arena_games=0",
+        "learner.min_buffer_positions=30", "learner.batch_size=16", "network.blocks=1",
+        "network.channels=8", "network.hidden=16", "learner.reply_loss_weight=0.15",
+        "run.log_every=1"])
+    summary = train("tictactoe", config, tmp_path / "run", steps=3, progress=False)
+    logged = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    assert any("loss/reply_loss" in row for row in logged)
+    game = games.make("tictactoe")
+    player = load_player(summary.checkpoint, game, 8, backend="torch")
+    assert player.choose([game.new_initial_state()], np.random.default_rng(0))[0] in range(9)
+    # a run without the head, resumed with the weight, is refused on one line
+    plain = dataclasses.replace(config, learner=dataclasses.replace(config.learner,
+                                                                     reply_loss_weight=0.0))
+    train("tictactoe", plain, tmp_path / "plain", steps=1, progress=False)
+    with pytest.raises(ValueError, match="--resume keeps the run.s network.*reply_head"):
+        train("tictactoe", config, tmp_path / "plain", steps=2, progress=False, resume=True)
 
 
 def test_learner_reduces_loss_on_a_fixed_batch():

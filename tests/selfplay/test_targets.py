@@ -259,3 +259,33 @@ def test_full_search_flags_survive_save_and_load_and_reanalysis_makes_a_target(t
     windows = loaded.windows(np.array([0]), unroll_steps=3, td_steps=None, discount=GAMMA,
                              rng=np.random.default_rng(0))
     np.testing.assert_array_equal(windows.full_search, [[True, True, True, False]])
+
+
+def test_next_actions_are_the_replies_within_each_game():
+    buffer = ReplayBuffer(6, (1,), A)
+    buffer.add_trajectory(_trajectory(**SINGLE), discount=GAMMA)  # actions 0 1 2 0, slots 0-3
+    second = _trajectory(rewards=[0, 1], root_values=[0, 0], players=[0, 1], returns=[-1, 1])
+    buffer.add_trajectory(second, discount=1.0)  # actions 0 1, slots 4-5
+    np.testing.assert_array_equal(buffer._next_actions(np.arange(6)), [1, 2, 0, -1, 1, -1])
+    buffer.add_trajectory(second, discount=1.0)  # overwrites slots 0-1 (the first game's start)
+    np.testing.assert_array_equal(buffer._next_actions(np.arange(6)), [1, -1, 0, -1, 1, -1])
+
+
+def test_replies_go_through_the_same_symmetry_as_the_position():
+    import games
+    from selfplay.algorithms.alphazero import TrainingBatch, augment
+
+    game = games.make("connect4")
+    n = 64
+    rng = np.random.default_rng(0)
+    policies = np.zeros((n, 7), np.float32)
+    replies = rng.integers(0, 7, size=n)
+    replies[:4] = -1
+    policies[np.arange(n), np.maximum(replies, 0)] = 1.0  # the policy points at the reply
+    batch = TrainingBatch(np.zeros((n, *game.observation_shape), np.float32),
+                          np.ones((n, 7), bool), policies, np.zeros(n, np.float32),
+                          replies=replies)
+    out = augment(batch, game.symmetries, np.random.default_rng(1))
+    moved = out.replies >= 0
+    np.testing.assert_array_equal(out.replies[moved], out.policies[moved].argmax(axis=1))
+    assert (out.replies[:4] == -1).all() and (out.replies != replies).any()
