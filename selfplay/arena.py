@@ -59,13 +59,18 @@ class ArenaTimeout(TimeoutError):
 
 
 def play_match(game, first: Player, second: Player, num_games: int, rng: np.random.Generator,
-               *, opening_plies: int = 0, deadline: float | None = None) -> PairResult:
+               *, opening_plies: int = 0, deadline: float | None = None,
+               games: list | None = None) -> PairResult:
     """``num_games`` games, colours alternated: game 2i has ``first`` moving first, game 2i+1
     the same opening with colours swapped (so deterministic players still play distinct,
     balanced games when ``opening_plies`` > 0).
 
     ``deadline`` (a ``time.monotonic()`` value) abandons the match with :class:`ArenaTimeout`
-    once passed: a half-played match has no result worth fitting."""
+    once passed: a half-played match has no result worth fitting.
+
+    ``games``, when given, gets one dict per finished game: ``players`` (the names by player
+    index, the first mover's first), ``actions`` (every move from the initial state, the
+    opening's included) and ``returns`` (per player)."""
     openings = random_openings(game, (num_games + 1) // 2, opening_plies, rng)
     states = [openings[i // 2].clone() for i in range(num_games)]
     # seat[i][p]: the player object in seat p of game i
@@ -88,6 +93,10 @@ def play_match(game, first: Player, second: Player, num_games: int, rng: np.rand
                     states[i].apply_action(int(action))
     wins = draws = losses = 0
     for i, state in enumerate(states):
+        if games is not None:
+            names = [first.name if seat == first_seat[i] else second.name for seat in (0, 1)]
+            games.append({"players": names, "actions": [int(a) for a in state.history()],
+                          "returns": [float(r) for r in state.returns()]})
         outcome = state.returns()[first_seat[i]]
         wins += outcome > 0
         draws += outcome == 0

@@ -38,6 +38,9 @@ from selfplay.sources import make_source
 
 BUFFER_FILE = "buffer.npz"
 RECENT_EPISODES = 100  # single-player runs report the mean return of the last this many episodes
+METRICS_FILE = "metrics.jsonl"  # one JSON object per logged step (``step``, ``time``, scalars)
+GAMES_FILE = "games.jsonl"  # the arena's games and sampled self-play games, for replay
+SELFPLAY_GAMES_KEPT = 2  # self-play games kept in GAMES_FILE per checkpoint interval
 ARENA_OPENING_PLIES = 2  # random opening moves per arena game pair, so deterministic nets differ
 CLOSE_RESERVE_SECONDS = {"local": 0.0, "process": 2.0, "ray": 5.0}  # stopping the source (joining its process, or the actors and a local Ray)
 
@@ -90,7 +93,8 @@ class _Logger:
             self.writer = SummaryWriter(str(run_dir / "tb"))
         except ImportError:  # tensorboard is optional; scalars go to metrics.jsonl regardless
             pass
-        self.metrics = open(run_dir / "metrics.jsonl", "a", encoding="utf-8")
+        self.metrics = open(run_dir / METRICS_FILE, "a", encoding="utf-8")
+        self.games = open(run_dir / GAMES_FILE, "a", encoding="utf-8")
         self.bar = None
         if progress:
             from tqdm import tqdm
@@ -105,8 +109,15 @@ class _Logger:
         if self.writer is not None:
             for key, value in values.items():
                 self.writer.add_scalar(key, value, step)
-        self.metrics.write(json.dumps({"step": step, **values}) + "\n")
+        record = {"step": step, "time": round(time.time(), 3), **values}  # wall time, for plots
+        self.metrics.write(json.dumps(record) + "\n")
         self.metrics.flush()
+
+    def keep_game(self, step: int, kind: str, game: str, record: dict) -> None:
+        """One played game (``players``, ``actions``, ``returns``) into GAMES_FILE."""
+        self.games.write(json.dumps({"kind": kind, "step": step, "game": game,
+                                     "time": round(time.time(), 3), **record}) + "\n")
+        self.games.flush()
 
     def note(self, text: str) -> None:
         """A message for the person watching (stderr, above the progress bar)."""
@@ -127,6 +138,7 @@ class _Logger:
         if self.writer is not None:
             self.writer.close()
         self.metrics.close()
+        self.games.close()
 
 
 class _PhaseClock:
@@ -195,6 +207,7 @@ class Trainer:
         self.last_save_seconds = 1.0
         self.seconds_per_arena_move: float | None = None  # one arena search, timed once
         self.recent_returns: collections.deque = collections.deque(maxlen=RECENT_EPISODES)
+        self.kept_selfplay_games = 0  # kept since the last checkpoint (SELFPLAY_GAMES_KEPT)
 
     # --- the run, top to bottom ----------------------------------------------------------
 
@@ -287,11 +300,23 @@ class Trainer:
                     self.buffer.add_trajectory(trajectory, discount=self.game.discount)
                 if self.game.num_players == 1:
                     self.recent_returns.append(float(trajectory.returns[0]))
+                else:
+                    self._keep_selfplay_game(trajectory)
                 self.games_played += 1
                 new_positions += len(trajectory)
         self.positions += new_positions
         if len(self.buffer) >= max(self.config.learner.min_buffer_positions, 1):
             self.owed_samples += self.config.learner.samples_per_position * new_positions
+
+    def _keep_selfplay_game(self, trajectory) -> None:
+        """The first few games of each checkpoint interval, for replay (a board game's
+        self-play starts from the initial position)."""
+        if self.kept_selfplay_games >= SELFPLAY_GAMES_KEPT or not len(trajectory):
+            return
+        self.kept_selfplay_games += 1
+        self.logger.keep_game(self.learner.step, "selfplay", self.game.name, {
+            "players": ["self-play", "self-play"], "actions": trajectory.actions.tolist(),
+            "returns": [float(r) for r in trajectory.returns], "end": trajectory.end})
 
     def _learn(self) -> None:
         """The training steps the new positions paid for; checkpoints on the way; publish."""
@@ -340,6 +365,7 @@ class Trainer:
         path = self._save()
         self._rate(path)
         self._prune()
+        self.kept_selfplay_games = 0
 
     def _final_checkpoint(self) -> None:
         if not self.history or self.history[-1][0] != self.learner.step:
@@ -389,29 +415,33 @@ class Trainer:
             started = time.monotonic()
             try:
                 new_player = _checkpoint_player(self.game, new_path, sims, self.config)
-                played = []
+                played, kept = [], []
                 for opponent_path in opponents:
                     opponent = _checkpoint_player(self.game, opponent_path, sims, self.config)
                     played.append(play_match(self.game, new_player, opponent, config.run.arena_games,
                                              self.arena_rng, opening_plies=ARENA_OPENING_PLIES,
-                                             deadline=self.deadline))
+                                             deadline=self.deadline, games=kept))
             except ArenaTimeout:
                 self._skip_arena(new_path, "the budget ran out during its games")
                 return
             self.seconds_per_match = (time.monotonic() - started) / len(opponents)
+        for record in kept:
+            self.logger.keep_game(self.learner.step, "arena", self.game.name, record)
         for opponent_path, result in zip(opponents, played):
             self.results.append(result)
             if opponent_path == self.history[-2][1]:
                 new_score = result.score
         names = [self.history[0][1].name] + [p.name for _, p in self.history[1:]]
+        logged = {"arena/score_vs_previous": new_score}
         try:
-            elo = ratings(self.results, names).rating(new_path.name)
+            fitted = ratings(self.results, names)
+            index = fitted.names.index(new_path.name)
+            elo = float(fitted.ratings[index])
+            logged.update({"arena/elo": elo, "arena/elo_lower": float(fitted.lower[index]),
+                           "arena/elo_upper": float(fitted.upper[index])})
         except ValueError:
             elo = None
         self.last_elo = elo
-        logged = {"arena/score_vs_previous": new_score}
-        if elo is not None:
-            logged["arena/elo"] = elo
         self.logger.scalars(self.learner.step, logged)
         if config.run.gating and new_score is not None and new_score >= config.run.gating_threshold:
             self.gate_net.load_state_dict(self.net.state_dict())
@@ -532,7 +562,7 @@ def _logged_frames(run_dir: Path) -> int:
     """The last ``selfplay/frames`` in a run's metrics.jsonl (checkpoints written before they
     kept the count), or 0."""
     frames = 0
-    path = run_dir / "metrics.jsonl"
+    path = run_dir / METRICS_FILE
     if path.exists():
         for line in path.read_text().splitlines():
             try:

@@ -306,3 +306,41 @@ def test_a_fresh_run_into_an_existing_run_dir_is_refused_and_touches_nothing(tmp
     line = _one_error_line(capfd)
     assert "already holds a run" in line and "--resume" in line
     assert _snapshot(run_dir) == before
+
+
+def test_a_run_keeps_its_arena_games_and_a_few_self_play_games_for_replay(tiny_run):
+    """games.jsonl (zeroplay serve's replay): every arena game with its players and moves, and
+    at most SELFPLAY_GAMES_KEPT self-play games per checkpoint interval; the metrics carry the
+    wall time and each rated checkpoint's Elo interval."""
+    import json
+
+    from selfplay.train import GAMES_FILE, METRICS_FILE, SELFPLAY_GAMES_KEPT
+
+    run_dir, config, _ = tiny_run
+    kept = [json.loads(line) for line in (run_dir / GAMES_FILE).read_text().splitlines()]
+    arena = [g for g in kept if g["kind"] == "arena"]
+    # checkpoint 5 plays the first (also the previous one), 6 plays 5 and the first:
+    # three matches of config.run.arena_games games
+    assert len(arena) == config.run.arena_games * (1 + 2)
+    game = games.make("tictactoe")
+    for record in kept:
+        state = game.new_initial_state()
+        for action in record["actions"]:
+            state.apply_action(action)
+        if record["kind"] == "arena" or record["end"] == "terminated":
+            assert state.is_terminal() and list(state.returns()) == record["returns"]
+    for record in arena:
+        names = {f"ckpt_{record['step']:06d}.pt"}
+        assert names <= set(record["players"]) and len(set(record["players"])) == 2
+    selfplay = [g for g in kept if g["kind"] == "selfplay"]
+    assert selfplay and all(g["players"] == ["self-play", "self-play"] for g in selfplay)
+    per_interval = {}
+    for record in selfplay:
+        interval = record["step"] // config.run.checkpoint_every_steps
+        per_interval[interval] = per_interval.get(interval, 0) + 1
+    assert max(per_interval.values()) <= SELFPLAY_GAMES_KEPT
+    metrics = [json.loads(line) for line in (run_dir / METRICS_FILE).read_text().splitlines()]
+    assert all(isinstance(m["time"], float) for m in metrics)
+    rated = [m for m in metrics if "arena/elo" in m]
+    assert [m["step"] for m in rated] == [5, 6]
+    assert all(m["arena/elo_lower"] <= m["arena/elo"] <= m["arena/elo_upper"] for m in rated)
