@@ -190,6 +190,9 @@ class _Backend(Protocol):
 
     def text(self, sim: Any) -> str: ...
 
+    def render(self, sim: Any) -> np.ndarray:
+        """[H, W, 3] uint8: the moment as a picture (``render_mode="rgb_array"``)."""
+
 
 class _EnvSim:
     """A gym env and its last observation (float32, read-only, shared by clones)."""
@@ -285,6 +288,12 @@ class _GymBackend:
     def frame(self, sim: _EnvSim) -> None:
         return None
 
+    def render(self, sim: _EnvSim) -> np.ndarray:
+        if getattr(sim.env, "render_mode", None) != "rgb_array":
+            raise ValueError(f"game {self.name!r}: make it with render_mode='rgb_array' to "
+                             f"render its frames")
+        return np.asarray(sim.env.render(), np.uint8)
+
     def text(self, sim: _EnvSim) -> str:
         return "observation " + np.array2string(sim.obs, precision=4, threshold=32,
                                                 max_line_width=10_000)
@@ -351,6 +360,15 @@ class _MinAtarBackend:
     def frame(self, environment) -> None:
         return None
 
+    def render(self, environment) -> np.ndarray:
+        """The grid, each cell in the colour of the highest channel set there, 16 pixels a cell
+        (MinAtar's own display needs matplotlib)."""
+        planes = environment.state()  # [10, 10, C] bool
+        top = planes.shape[-1] - 1 - np.argmax(planes[..., ::-1], axis=-1)
+        palette = _channel_palette(planes.shape[-1])
+        image = np.where(planes.any(axis=-1)[..., None], palette[top], 0).astype(np.uint8)
+        return np.repeat(np.repeat(image, 16, axis=0), 16, axis=1)
+
     def text(self, environment) -> str:
         """The 10x10 grid: each cell the highest channel set there (its index in base 36)."""
         planes = environment.state()
@@ -362,6 +380,13 @@ class _MinAtarBackend:
         names = sorted(environment.env.channels.items(), key=lambda item: item[1])
         legend = " ".join(f"{digits[index]}={channel}" for channel, index in names)
         return "\n".join(rows + [legend])
+
+
+def _channel_palette(channels: int) -> np.ndarray:
+    """[C, 3] uint8: a distinct bright colour per MinAtar channel."""
+    hues = np.arange(channels) / max(channels, 1)
+    rgb = 0.5 + 0.5 * np.cos(2 * np.pi * (hues[:, None] + np.array([0.0, 1 / 3, 2 / 3])))
+    return (64 + 191 * rgb).astype(np.uint8)
 
 
 @dataclass(frozen=True)
@@ -532,6 +557,10 @@ class _AtariBackend:
     def frame(self, sim: _AtariSim) -> np.ndarray:
         return sim.frames[-1]
 
+    def render(self, sim: _AtariSim) -> np.ndarray:
+        """The newest preprocessed frame (grayscale, 84 x 84) as RGB."""
+        return np.repeat(np.asarray(sim.frames[-1], np.uint8)[..., None], 3, axis=-1)
+
     def text(self, sim: _AtariSim) -> str:
         return f"frame {sim.episode_frame}, lives {sim.lives}"
 
@@ -610,6 +639,11 @@ class GymnasiumState:
         """The newest uint8 frame (read-only; [84, 84] for Atari), or None where observations
         are not stacked frames (``game.frame_stack == 1``)."""
         return self._game._backend.frame(self._sim)
+
+    def render(self) -> np.ndarray:
+        """[H, W, 3] uint8: this moment as Gymnasium's ``rgb_array`` (a ``gym:`` game made with
+        ``render_mode="rgb_array"``), MinAtar's grid in colours, or Atari's preprocessed frame."""
+        return self._game._backend.render(self._sim)
 
     def history(self) -> list[int]:
         actions = []

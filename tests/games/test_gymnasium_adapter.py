@@ -349,3 +349,29 @@ def test_identity_and_pickling():
 def test_importing_games_does_not_import_gymnasium():
     code = "import sys, games; assert 'gymnasium' not in sys.modules, 'gymnasium imported'"
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_render_draws_each_kind_as_rgb():
+    """``state.render()`` (zeroplay serve's episode frames): Gymnasium's rgb_array, MinAtar's
+    grid in colours, Atari's preprocessed frame; a gym game made without the render mode says
+    how to make it."""
+    cartpole = games.make("gym:CartPole-v1", render_mode="rgb_array")
+    state = cartpole.new_initial_state(seed=3)
+    first = state.render()
+    for _ in range(8):
+        state.apply_action(1)
+    moved = state.clone().render()  # a clone renders its own moment
+    assert np.array_equal(state.render(), moved)
+    assert first.shape == moved.shape == (400, 600, 3) and first.dtype == np.uint8
+    assert not np.array_equal(first, moved)
+    one_line_error("render_mode='rgb_array'", cached("gym:CartPole-v1").new_initial_state().render)
+    needs("minatar")
+    grid = cached("minatar:breakout").new_initial_state(seed=1)
+    image = grid.render()
+    planes = grid.observation(0)  # [C, 10, 10]
+    assert image.shape == (160, 160, 3)
+    occupied = planes.any(axis=0)
+    assert (image[::16, ::16].any(axis=-1) == occupied).all()  # a lit cell where a plane is set
+    needs("ale_py")
+    pong = cached("atari:Pong").new_initial_state(seed=1)
+    assert np.array_equal(pong.render()[..., 0], pong.frame())
