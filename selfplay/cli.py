@@ -220,6 +220,14 @@ def _eval_episodes(game, args) -> int:
     return 0
 
 
+def _cmd_serve(args) -> int:
+    from selfplay.serve import serve
+
+    return serve(run_dirs=args.run_dir_list, checkpoints=args.checkpoint, host=args.host,
+                 port=args.port, device=args.device, leaves_per_step=args.leaves_per_step,
+                 max_simulations=args.max_sims)
+
+
 # Leaves per tree per network call in the inference verbs: bench/leaves.py, one connect4
 # position at 800 simulations with a 5x64 net, 663 simulations/s at L = 1, 3,233 at 16 (4.9x),
 # 5,537 at 32 (8.4x). Strength holds: a connect4 MuZero checkpoint's Pons rates at 600 simulations,
@@ -333,6 +341,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true")
     _inference_arguments(p)
     p.set_defaults(run=_cmd_eval)
+
+    p = verb("serve", help="a local web page: play the engine, watch its analysis, replay a "
+                           "run's games, follow its training")
+    p.add_argument("--run-dir", dest="run_dir_list", action="append", default=[],
+                   metavar="DIR", help="a run directory to serve (repeatable): its metrics, "
+                   "kept games and checkpoints")
+    p.add_argument("--checkpoint", action="append", default=[], metavar="PATH",
+                   help="a checkpoint to play and analyse with (repeatable)")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address to listen on (default 127.0.0.1: this machine only)")
+    p.add_argument("--port", type=_port, default=8000, help="port (default 8000; 0 = any free)")
+    p.add_argument("--max-sims", type=_positive_int, default=100_000, metavar="N",
+                   help="the most simulations one search may run (default 100000; fewer where "
+                        "a game's tree would not fit in ~350 MB)")
+    _inference_arguments(p)
+    p.set_defaults(run=_cmd_serve)
     return parser
 
 
@@ -343,6 +367,16 @@ def _positive_int(text: str) -> int:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return value
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number 0..65535, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 0..65535, got {text!r}")
     return value
 
 
