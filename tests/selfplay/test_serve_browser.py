@@ -279,12 +279,16 @@ def test_the_training_view_draws_the_runs_points_and_follows_the_run(setup):
     speed = [r["selfplay/positions_per_s"] for r in records if "selfplay/positions_per_s" in r]
     assert [p["y"] for p in points("speed", "self-play positions/s")] == speed
     driver.save_screenshot(str(setup[4] / "serve-training.png"))
-    # the run goes on: new lines are drawn without a reload
+    assert driver.find_element(By.ID, "training-pons-none").is_displayed()  # none logged
+    # the run goes on: new lines are drawn without a reload (Pons rates too, once logged)
     with open(run / "metrics.jsonl", "a") as f:
         f.write(json.dumps({"step": 20, "time": records[-1]["time"] + 30,
                             "arena/elo": 42.0, "arena/elo_lower": 10.0,
-                            "arena/elo_upper": 74.0}) + "\n")
+                            "arena/elo_upper": 74.0,
+                            "eval/pons_L3_R1_mistake_rate": 0.25}) + "\n")
     _wait(driver, lambda d: points("elo", "Elo")[-1] == {"x": 20, "y": 42.0}, timeout=10)
+    assert points("pons", "eval/pons_L3_R1_mistake_rate") == [{"x": 20, "y": 0.25}]
+    assert not driver.find_element(By.ID, "training-pons-none").is_displayed()
     _select(driver, "training-x", "minutes")
     minutes = points("elo", "Elo")[-1]["x"]
     assert minutes == pytest.approx((records[-1]["time"] + 30 - records[0]["time"]) / 60)

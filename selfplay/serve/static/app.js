@@ -70,6 +70,10 @@ const socket = {
   // One request at a time per page (the server runs one search per connection).
   request(message, handler) {
     const id = this.nextId++;
+    if (message.type !== "engine_move" && play.thinking) {  // the engine move is given up
+      play.thinking = false;
+      renderPlay();
+    }
     this.handlers.clear();
     this.handlers.set(id, handler);
     this.pending = { ...message, id };
@@ -723,6 +727,7 @@ function showView(view) {
   persist();
   document.querySelectorAll(".view").forEach((el) => el.classList.toggle("active", el.id === `view-${view}`));
   document.querySelectorAll("#tabs button").forEach((el) => el.classList.toggle("active", el.dataset.view === view));
+  if (view === "play" && play.position) maybeEngineMove();  // one given up meanwhile
   if (view === "replay") showReplay();
   if (view === "training") pollTraining();
 }
