@@ -11,6 +11,7 @@ with the newest network and writes the fresh policy and root value back into the
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -154,13 +155,40 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
     windows = buffer.windows(sample.indices, unroll_steps=muzero.unroll_steps,
                              td_steps=_td_steps(muzero), discount=game.discount, rng=rng,
                              with_observations=muzero.consistency_weight > 0)
-    return UnrollBatch(
+    full_search = (None if np.array_equal(windows.full_search, windows.inside)
+                   else windows.full_search)
+    batch = UnrollBatch(
         observations=sample.observations, legal_masks=sample.legal_masks,
         actions=windows.actions, values=windows.values, rewards=windows.rewards,
-        policies=windows.policies, inside=windows.inside, full_search=(None if np.array_equal(windows.full_search, windows.inside)
-                     else windows.full_search),
+        policies=windows.policies, inside=windows.inside, full_search=full_search,
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
         next_observations=windows.observations)
+    if config.selfplay.augment_symmetries and game.symmetries:
+        batch = augment(batch, game.symmetries, rng)
+    return batch
+
+
+def augment(batch: UnrollBatch, symmetries, rng: np.random.Generator) -> UnrollBatch:
+    """Each unroll through a random element of the game's symmetry group (identity included):
+    its start position and legal mask, every step's policy target and next observation, and
+    the actions unrolled (an action id goes to its image, the inverse of the permutation that
+    moves policies)."""
+    choice = rng.integers(len(symmetries) + 1, size=len(batch.observations))
+    obs, legal = batch.observations.copy(), batch.legal_masks.copy()
+    actions, policies = batch.actions.copy(), batch.policies.copy()
+    following = None if batch.next_observations is None else batch.next_observations.copy()
+    for k, symmetry in enumerate(symmetries, start=1):
+        idx = np.flatnonzero(choice == k)
+        if not len(idx):
+            continue
+        obs[idx] = symmetry.transform_observation(batch.observations[idx])
+        legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
+        policies[idx] = symmetry.transform_policy(batch.policies[idx])
+        actions[idx] = np.argsort(symmetry.action_permutation)[batch.actions[idx]]
+        if following is not None:
+            following[idx] = symmetry.transform_observation(batch.next_observations[idx])
+    return dataclasses.replace(batch, observations=obs, legal_masks=legal, actions=actions,
+                               policies=policies, next_observations=following)
 
 
 # --- loss ------------------------------------------------------------------------------------

@@ -194,3 +194,54 @@ def test_a_game_whose_state_cannot_be_cloned_asks_for_muzero(monkeypatch, capfd,
     err = capfd.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].endswith("use --algo muzero")
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_symmetry_augmentation_moves_a_whole_unroll_consistently():
+    """connect4's mirror: the start position, its legal mask, every step's policy and next
+    observation are mirrored, and the unrolled actions go to their mirror columns."""
+    game = games.make("connect4")
+    rng = np.random.default_rng(0)
+    n, k = 64, 3
+    batch = muzero.UnrollBatch(
+        observations=rng.random((n, *game.observation_shape)).astype(np.float32),
+        legal_masks=rng.random((n, 7)) > 0.3,
+        actions=rng.integers(0, 7, size=(n, k)), values=rng.random((n, k + 1)),
+        rewards=rng.random((n, k + 1)), policies=rng.random((n, k + 1, 7)).astype(np.float32),
+        inside=np.ones((n, k + 1), bool),
+        next_observations=rng.random((n, k + 1, *game.observation_shape)).astype(np.float32))
+    out = muzero.augment(batch, game.symmetries, np.random.default_rng(1))
+    mirrored = ~np.all(out.observations == batch.observations, axis=(1, 2, 3))
+    assert 0 < mirrored.sum() < n
+    m, same = mirrored, ~mirrored
+    np.testing.assert_array_equal(out.observations[m], batch.observations[m][..., ::-1])
+    np.testing.assert_array_equal(out.legal_masks[m], batch.legal_masks[m][:, ::-1])
+    np.testing.assert_array_equal(out.policies[m], batch.policies[m][..., ::-1])
+    np.testing.assert_array_equal(out.actions[m], 6 - batch.actions[m])
+    np.testing.assert_array_equal(out.next_observations[m],
+                                  batch.next_observations[m][..., ::-1])
+    np.testing.assert_array_equal(out.actions[same], batch.actions[same])
+    np.testing.assert_array_equal(out.values, batch.values)
+
+    # make_batch applies it when the config asks: a game 3 2 4 ... comes out mirrored in some rows
+    from selfplay.trajectory import Trajectory
+
+    state, observations, moves = game.new_initial_state(), [], [3, 2, 4, 0]
+    for move in moves:
+        observations.append(state.observation(state.current_player()))
+        state.apply_action(move)
+    policies = np.eye(7, dtype=np.float32)[moves]
+    buffer = ReplayBuffer(16, game.observation_shape, 7)
+    buffer.add_trajectory(Trajectory(
+        observations=np.asarray(observations), legal_masks=np.ones((4, 7), bool),
+        actions=np.asarray(moves), rewards=np.zeros(4, np.float32),
+        discounts=np.ones(4, np.float32), players=np.array([0, 1, 0, 1]), policies=policies,
+        root_values=np.zeros(4, np.float32), returns=np.zeros(2), end="truncated"))
+    for overrides, mirrors in ((["selfplay.augment_symmetries=true"], True), ([], False)):
+        config = load_config("connect4", None, overrides, algorithm="muzero")
+        sample = buffer.sample(32, np.random.default_rng(2))
+        out = muzero.make_batch(buffer, sample, np.random.default_rng(3), game=game,
+                                config=config)
+        first = np.asarray(moves)[sample.move_indices]
+        assert set(out.actions[:, 0][sample.move_indices < 3]) <= (
+            set(first) | ({6 - a for a in first} if mirrors else set()))
+        assert (out.policies[:, 0].argmax(1) != first).any() == mirrors
