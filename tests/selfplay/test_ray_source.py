@@ -173,3 +173,40 @@ def test_ray_flags_are_the_config_keys_and_need_ray(tmp_path, capfd):
     assert rc == 2 and "add --ray" in capfd.readouterr().err
     assert not any(tmp_path.iterdir())
 
+
+
+def test_ctrl_c_stops_the_actors_and_writes_a_final_checkpoint(ray_cluster, tmp_path):
+    """SIGINT to `zeroplay train --ray` (a bare --ray: a local cluster of its own, even with
+    this test's cluster running and named by RAY_ADDRESS): exit 130, a final checkpoint past
+    the last periodic one, and no SelfPlayActor of its cluster left behind."""
+    run_dir = tmp_path / "run"
+    sets = [arg for key in TINY[:-2] for arg in ("--set", key)]
+    env = dict(os.environ, RAY_ADDRESS=ray_cluster.get_runtime_context().gcs_address)
+    existing = set(_actor_processes())  # this module's cluster's, if any
+    process = subprocess.Popen([sys.executable, "-m", "selfplay.cli", "train", "tictactoe",
+                                "--ray", "--run-dir", str(run_dir), "--minutes", "5",
+                                "--no-progress", *sets, "--set", "run.checkpoint_every_steps=1000"],
+                               stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                               env=env)
+    try:
+        deadline = time.monotonic() + 180
+        metrics = run_dir / "metrics.jsonl"
+        while time.monotonic() < deadline and process.poll() is None and not (
+                metrics.exists() and '"loss/loss"' in metrics.read_text()):
+            time.sleep(0.5)
+        assert process.poll() is None, process.communicate(timeout=30)[1]
+        assert metrics.exists()
+        ours = set(_actor_processes()) - existing
+        process.send_signal(signal.SIGINT)
+        assert process.wait(timeout=120) == 130, process.communicate(timeout=30)[1]
+    finally:
+        process.kill()
+    steps = sorted(load_checkpoint(p).step for p in run_dir.glob("ckpt_*.pt"))
+    assert steps[0] == 0 and steps[-1] > 0  # the final checkpoint holds the steps trained
+    time.sleep(2)
+    assert ours and not ours & set(_actor_processes()), ours
+
+
+def _actor_processes() -> list[str]:
+    return subprocess.run(["pgrep", "-f", "SelfPlayActor"], capture_output=True,
+                          text=True).stdout.split()
