@@ -4,6 +4,15 @@ Each kernel walks all B rows in one call, so the Python driver pays one dispatch
 step, whatever B is. The formulas follow MuZero (PUCT with c(s) = c1 + log((N + c2 + 1) / c2))
 and Gumbel MuZero (sequential halving at the root, deterministic selection inside the tree,
 completed Q with the mixed value).
+
+MCTS-Solver (Winands, Bjornsson and Saito 2008), where the model's terminals are exact
+(``solver``): a terminal node is proven with its value 0; a node with a child whose edge value
+reaches ``win_value`` (the best value there is: 1 where values are bounded) is proven with it; a
+node all of whose legal children are proven takes the best of their edge values. A proven node's
+``node_value`` is its exact value from then on, so every Q read through it is exact; backups
+above it carry that value instead of the leaf's estimate; a descent stops at a proven node below
+the root (as at a terminal one) and never picks an edge proven lost while another is open; at a
+proven root it never picks an edge proven below the root's value.
 """
 
 from __future__ import annotations
@@ -42,11 +51,32 @@ def _edge_q(node_value, children_index, children_reward, children_discount, b, n
     return children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
 
 
+NOT_CHOSEN = -1e300
+"""Score of an edge the solver rules out: below every real score, above the starting -inf, so
+that a node whose every edge is ruled out still picks one."""
+
+
+@numba.njit(cache=True, inline="always")
+def _ruled_out(node_value, node_proven, children_index, children_reward, children_discount, b,
+               node, a, node_is_proven, win_value):
+    """Whether the solver keeps selection off edge (node, a): an edge proven below the node's
+    exact value where the node is proven, an edge proven lost (worth -win_value) elsewhere."""
+    c = children_index[b, node, a]
+    if c < 0 or not node_proven[b, c]:
+        return False
+    q = children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
+    if node_is_proven:
+        return q < node_value[b, node]
+    return q <= -win_value
+
+
 @numba.njit(cache=True)
-def _puct_action(node_visits, node_value, children_index, children_prior, children_reward,
-                 children_discount, legal, q_min_max, use_min_max, b, node, prior_row,
-                 pb_c_init, pb_c_base, use_virtual, node_virtual, edge_virtual):
+def _puct_action(node_visits, node_value, node_proven, children_index, children_prior,
+                 children_reward, children_discount, legal, q_min_max, use_min_max, b, node,
+                 prior_row, pb_c_init, pb_c_base, use_virtual, node_virtual, edge_virtual,
+                 solver, win_value):
     num_actions = children_index.shape[2]
+    node_is_proven = solver and node_proven[b, node]
     parent_visits = node_visits[b, node]
     if use_virtual:
         parent_visits += node_virtual[b, node]
@@ -74,6 +104,9 @@ def _puct_action(node_visits, node_value, children_index, children_prior, childr
             q = (q * visits + worst * vl) / (visits + vl)
             visits += vl
         score = _normalize(q, lo, hi, use_min_max) + explore * prior_row[a] / (1.0 + visits)
+        if solver and _ruled_out(node_value, node_proven, children_index, children_reward,
+                                 children_discount, b, node, a, node_is_proven, win_value):
+            score = NOT_CHOSEN
         if score > best:
             best = score
             best_a = a
@@ -82,11 +115,13 @@ def _puct_action(node_visits, node_value, children_index, children_prior, childr
 
 @numba.njit(cache=True)
 def completed_q(node_visits, node_value, raw_value, children_index, children_prior,
-                children_reward, children_discount, legal, b, node, prior_row, out):
-    """Gumbel MuZero's completed Q of ``node``'s edges, rescaled to [0, 1] over the node.
+                children_reward, children_discount, legal, b, node, prior_row, q_lo, q_hi, out):
+    """Gumbel MuZero's completed Q of ``node``'s edges, rescaled to [0, 1].
 
     Unvisited edges take the mixed value v_mix (raw value blended with the prior-weighted Q of
-    the visited edges). Writes ``out`` [A] and returns the largest edge visit count.
+    the visited edges). The rescaling is over the node's own Q values (mctx), or over the fixed
+    bounds [q_lo, q_hi] where q_hi > q_lo (clipped to them). Writes ``out`` [A] and returns the
+    largest edge visit count.
     """
     num_actions = children_index.shape[2]
     sum_visits = 0.0
@@ -118,6 +153,12 @@ def completed_q(node_visits, node_value, raw_value, children_index, children_pri
         if legal[b, node, a]:
             lo = min(lo, q)
             hi = max(hi, q)
+    if q_hi > q_lo:
+        # Fixed bounds: a tiny gap between noisy Q values stays tiny.
+        for a in range(num_actions):
+            out[a] = (min(max(out[a], q_lo), q_hi) - q_lo) / (q_hi - q_lo) \
+                if legal[b, node, a] else 0.0
+        return max_visits
     scale = max(hi - lo, 1e-8)
     for a in range(num_actions):
         out[a] = (out[a] - lo) / scale if legal[b, node, a] else 0.0
@@ -127,12 +168,13 @@ def completed_q(node_visits, node_value, raw_value, children_index, children_pri
 @numba.njit(cache=True)
 def improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
                     children_reward, children_discount, legal, b, node, prior_row, c_visit,
-                    c_scale, out):
+                    c_scale, q_lo, q_hi, out):
     """out[a] = logit(a) + sigma(completed Q(a)) on legal edges, -inf elsewhere (Gumbel MuZero's
     improved policy logits, sigma(q) = (c_visit + max visits) * c_scale * q)."""
     num_actions = children_index.shape[2]
     max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
-                             children_reward, children_discount, legal, b, node, prior_row, out)
+                             children_reward, children_discount, legal, b, node, prior_row, q_lo,
+                             q_hi, out)
     sigma = (c_visit + max_visits) * c_scale
     for a in range(num_actions):
         if legal[b, node, a]:
@@ -157,14 +199,14 @@ def softmax_legal(logits, out):
 
 
 @numba.njit(cache=True)
-def _gumbel_interior_action(node_visits, node_value, raw_value, children_index, children_prior,
-                            children_reward, children_discount, legal, b, node, prior_row,
-                            c_visit, c_scale, scratch):
+def _gumbel_interior_action(node_visits, node_value, raw_value, node_proven, children_index,
+                            children_prior, children_reward, children_discount, legal, b, node,
+                            prior_row, c_visit, c_scale, q_lo, q_hi, scratch, solver, win_value):
     """Deterministic selection inside the tree: argmax of pi'(a) - N(a) / (1 + sum N)."""
     num_actions = children_index.shape[2]
     improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
                     children_reward, children_discount, legal, b, node, prior_row, c_visit,
-                    c_scale, scratch)
+                    c_scale, q_lo, q_hi, scratch)
     softmax_legal(scratch, scratch)
     sum_visits = node_visits[b, node] - 1
     best = -np.inf
@@ -175,6 +217,9 @@ def _gumbel_interior_action(node_visits, node_value, raw_value, children_index, 
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
         score = scratch[a] - visits / (1.0 + sum_visits)
+        if solver and _ruled_out(node_value, node_proven, children_index, children_reward,
+                                 children_discount, b, node, a, False, win_value):
+            score = NOT_CHOSEN
         if score > best:
             best = score
             best_a = a
@@ -184,30 +229,33 @@ def _gumbel_interior_action(node_visits, node_value, raw_value, children_index, 
 @numba.njit(cache=True)
 def gumbel_root_scores(node_visits, node_value, raw_value, children_index, children_prior,
                        children_reward, children_discount, legal, b, prior_row, gumbel_row,
-                       c_visit, c_scale, out):
+                       c_visit, c_scale, q_lo, q_hi, out):
     """out[a] = g(a) + logit(a) + sigma(completed Q(a)) for the legal root edges, -inf elsewhere.
     Returns the largest root edge visit count."""
     max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
                                  children_prior, children_reward, children_discount, legal, b, 0,
-                                 prior_row, c_visit, c_scale, out)
+                                 prior_row, c_visit, c_scale, q_lo, q_hi, out)
     for a in range(len(out)):
         out[a] += gumbel_row[a]
     return max_visits
 
 
 @numba.njit(cache=True)
-def select(node_visits, node_value, raw_value, node_terminal, children_index, children_prior,
-           children_reward, children_discount, legal, q_min_max, root_prior, gumbel,
-           considered_visit, active, mode, use_min_max, pb_c_init, pb_c_base, c_visit, c_scale,
-           out_node, out_action, use_virtual, pending, node_virtual, edge_virtual):
+def select(node_visits, node_value, raw_value, node_terminal, node_proven, children_index,
+           children_prior, children_reward, children_discount, legal, q_min_max, root_prior,
+           gumbel, considered_visit, active, mode, use_min_max, pb_c_init, pb_c_base, c_visit,
+           c_scale, q_lo, q_hi, solver, win_value, out_node, out_action, use_virtual, pending,
+           node_virtual, edge_virtual):
     """One simulation's descent in each active row.
 
     Writes, per row, the node where the descent stopped and the action to expand from it
-    (``out_action = -1`` when it stopped at a terminal node, which is backed up as is).
-    ``considered_visit[b]`` is the sequential-halving visit target at the root (Gumbel mode).
-    With ``use_virtual`` (leaf batching, PUCT), the leaves in flight count as lost visits
-    (``node_virtual``, ``edge_virtual``) and a descent that reaches a child still ``pending``
-    evaluation stops there with ``out_action = COLLISION``.
+    (``out_action = -1`` when it stopped at a terminal node, or with ``solver`` at a proven node
+    below the root; either is backed up as is). ``considered_visit[b]`` is the
+    sequential-halving visit target at the root (Gumbel mode). ``q_lo``, ``q_hi``: fixed
+    bounds for Gumbel's rescaling of Q where q_hi > q_lo. With ``use_virtual`` (leaf batching,
+    PUCT), the leaves in flight count as lost visits (``node_virtual``, ``edge_virtual``) and a
+    descent that reaches a child still ``pending`` evaluation stops there with
+    ``out_action = COLLISION``.
     """
     batch, capacity, num_actions = children_index.shape
     scratch = np.empty(num_actions)
@@ -223,7 +271,7 @@ def select(node_visits, node_value, raw_value, node_terminal, children_index, ch
                 out_node[b] = node
                 out_action[b] = COLLISION
                 break
-            if node_terminal[b, node]:
+            if node_terminal[b, node] or (solver and node > 0 and node_proven[b, node]):
                 out_node[b] = node
                 out_action[b] = -1
                 break
@@ -231,7 +279,7 @@ def select(node_visits, node_value, raw_value, node_terminal, children_index, ch
             if mode == MODE_GUMBEL and node == 0:
                 gumbel_root_scores(node_visits, node_value, raw_value, children_index,
                                    children_prior, children_reward, children_discount, legal, b,
-                                   prior_row, gumbel[b], c_visit, c_scale, scores)
+                                   prior_row, gumbel[b], c_visit, c_scale, q_lo, q_hi, scores)
                 a = -1
                 best = -np.inf
                 for i in range(num_actions):
@@ -246,14 +294,17 @@ def select(node_visits, node_value, raw_value, node_terminal, children_index, ch
                             best = scores[i]
                             a = i
             elif mode == MODE_GUMBEL:
-                a = _gumbel_interior_action(node_visits, node_value, raw_value, children_index,
-                                            children_prior, children_reward, children_discount,
-                                            legal, b, node, prior_row, c_visit, c_scale, scratch)
+                a = _gumbel_interior_action(node_visits, node_value, raw_value, node_proven,
+                                            children_index, children_prior, children_reward,
+                                            children_discount, legal, b, node, prior_row,
+                                            c_visit, c_scale, q_lo, q_hi, scratch, solver,
+                                            win_value)
             else:
-                a = _puct_action(node_visits, node_value, children_index, children_prior,
-                                 children_reward, children_discount, legal, q_min_max,
-                                 use_min_max, b, node, prior_row, pb_c_init, pb_c_base,
-                                 use_virtual, node_virtual, edge_virtual)
+                a = _puct_action(node_visits, node_value, node_proven, children_index,
+                                 children_prior, children_reward, children_discount, legal,
+                                 q_min_max, use_min_max, b, node, prior_row, pb_c_init,
+                                 pb_c_base, use_virtual, node_virtual, edge_virtual, solver,
+                                 win_value)
             if a < 0:  # no legal action at a non-terminal node: treat it as terminal
                 node_terminal[b, node] = True
                 out_node[b] = node
@@ -319,12 +370,16 @@ def fill_children(raw_value, node_terminal, children_prior, children_reward, chi
 
 
 @numba.njit(cache=True)
-def backup(node_visits, node_value, raw_value, parents, action_from_parent, children_reward,
-           children_discount, q_min_max, leaves):
+def backup(node_visits, node_value, raw_value, node_terminal, node_proven, parents,
+           action_from_parent, children_index, children_reward, children_discount, legal,
+           q_min_max, leaves, solver, win_value):
     """Backs the leaf values up to the roots; ``leaves[b] = -1`` skips row b.
 
     A new leaf contributes its evaluator value (0 at a terminal node); the value turns into each
-    parent's point of view through the edge's reward and discount.
+    parent's point of view through the edge's reward and discount. With ``solver``, a terminal
+    leaf is proven, a proven node passes on its exact value instead of what came from below
+    (its mean stays that value), and a parent is proven as soon as its children allow it (see
+    the module docstring).
     """
     batch = len(leaves)
     for b in range(batch):
@@ -332,16 +387,25 @@ def backup(node_visits, node_value, raw_value, parents, action_from_parent, chil
         if node < 0:
             continue
         # A new leaf holds its evaluator value; the only nodes revisited as leaves are terminal
-        # ones, whose raw value is 0.
+        # ones, whose raw value is 0, and (solver) proven ones, which hold their exact value.
         v = raw_value[b, node]
+        if solver and node_terminal[b, node] and not node_proven[b, node]:
+            node_proven[b, node] = True
+            node_value[b, node] = 0.0
         while True:
             n = node_visits[b, node]
-            node_value[b, node] = (node_value[b, node] * n + v) / (n + 1)
+            if solver and node_proven[b, node]:
+                v = node_value[b, node]
+            else:
+                node_value[b, node] = (node_value[b, node] * n + v) / (n + 1)
             node_visits[b, node] = n + 1
             parent = parents[b, node]
             if parent < 0:
                 break
             a = action_from_parent[b, node]
+            if solver and node_proven[b, node] and not node_proven[b, parent]:
+                _try_prove(node_value, node_proven, children_index, children_reward,
+                           children_discount, legal, b, parent, a, win_value)
             v = children_reward[b, parent, a] + children_discount[b, parent, a] * v
             q = children_reward[b, parent, a] + children_discount[b, parent, a] * node_value[b, node]
             if q < q_min_max[b, 0]:
@@ -352,9 +416,36 @@ def backup(node_visits, node_value, raw_value, parents, action_from_parent, chil
 
 
 @numba.njit(cache=True)
+def _try_prove(node_value, node_proven, children_index, children_reward, children_discount,
+               legal, b, node, proven_action, win_value):
+    """Proves ``node`` after its child through ``proven_action`` was proven, where it can be:
+    that edge reaches ``win_value`` (nothing beats it), or every legal edge is proven (the node
+    is worth the best of them). A proven node's value is exact from then on."""
+    c = children_index[b, node, proven_action]
+    q = children_reward[b, node, proven_action] + children_discount[b, node, proven_action] \
+        * node_value[b, c]
+    if q >= win_value:
+        node_proven[b, node] = True
+        node_value[b, node] = q
+        return
+    best = -np.inf
+    for a in range(children_index.shape[2]):
+        if not legal[b, node, a]:
+            continue
+        c = children_index[b, node, a]
+        if c < 0 or not node_proven[b, c]:
+            return
+        best = max(best, children_reward[b, node, a] + children_discount[b, node, a]
+                   * node_value[b, c])
+    if best > -np.inf:
+        node_proven[b, node] = True
+        node_value[b, node] = best
+
+
+@numba.njit(cache=True)
 def gumbel_root_result(node_visits, node_value, raw_value, children_index, children_prior,
                        children_reward, children_discount, legal, root_prior, gumbel, active,
-                       c_visit, c_scale, out_policy, out_action):
+                       c_visit, c_scale, q_lo, q_hi, out_policy, out_action):
     """Gumbel MuZero's outputs per row: the improved policy softmax(logits + sigma(completed Q))
     and the action, the best g + logits + sigma(Q) among the most visited root edges."""
     batch, capacity, num_actions = children_index.shape
@@ -366,7 +457,7 @@ def gumbel_root_result(node_visits, node_value, raw_value, children_index, child
             continue
         max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
                                      children_prior, children_reward, children_discount, legal,
-                                     b, 0, root_prior[b], c_visit, c_scale, scores)
+                                     b, 0, root_prior[b], c_visit, c_scale, q_lo, q_hi, scores)
         softmax_legal(scores, out_policy[b])
         best = -np.inf
         for a in range(num_actions):

@@ -36,6 +36,10 @@ class KnownRulesModel:
         self.num_actions = game.num_actions
         self.node_capacity = node_capacity
         self.values_bounded = game.num_players == 2
+        # A two-player game's terminals are the rules' own (MCTS-Solver proves on them); a
+        # single-agent episode can end at a time limit (truncated: its value is not 0) and an
+        # environment may be stochastic, so no proof is drawn there.
+        self.exact_terminals = game.num_players == 2
         self.evaluator = evaluator
         self.rng = rng
         self.pool = game.new_pool(batch_size * node_capacity)

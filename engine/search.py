@@ -22,9 +22,10 @@ class SearchOutput:
     visit_counts: np.ndarray  # [B, A] int64, visits of the root edges
     policy: np.ndarray  # [B, A] float64, policy target: visit shares (PUCT) or Gumbel's improved policy
     action_policy: np.ndarray  # [B, A] float64, the distribution ``action`` was drawn from
-    root_value: np.ndarray  # [B] float64, mean backed-up value, for the player to move at the root
+    root_value: np.ndarray  # [B] float64, mean backed-up value (exact if proven), root's mover
     raw_root_value: np.ndarray  # [B] float64, the evaluator's value of the root
     q_values: np.ndarray  # [B, A] float64, Q of the root edges (NaN where never visited)
+    proven: np.ndarray  # [B] float64, the root's exact value (MCTS-Solver), NaN where unproven
     tree: Tree
 
 
@@ -85,6 +86,8 @@ def search(
     temperature: float = 1.0,
     min_max_q: bool | None = None,
     leaves_per_step: int = 1,
+    solver: bool | None = None,
+    q_bounds: tuple[float, float] | None = None,
 ) -> SearchOutput:
     """Searches the model's B roots with ``num_simulations`` simulations each.
 
@@ -117,6 +120,22 @@ def search(
         step early, so no leaf is evaluated twice and every tree still gets exactly
         ``num_simulations`` simulations. Few trees (analysis, play, an arena of few games)
         then make batched calls of up to L rows instead of one.
+      solver: MCTS-Solver (Winands et al. 2008): terminal nodes are proven with their exact
+        value, a node with a child proven lost for the child's mover (its edge worth 1, where
+        values are bounded) is proven won, and a node whose legal children are all proven takes
+        the best of their values. Proven nodes back up their exact value, descents stop at them
+        (below the root) and never pick a proven-lost edge while another is open, nor at a
+        proven root an edge proven below its value. At a root proven won (drawn, lost) the
+        action, ``policy`` and ``action_policy`` keep only the edges proven at that value
+        (visit shares, or the improved policy, renormalised over them); at an unproven root
+        the proven-lost edges get no mass. ``proven`` in the output says which roots are
+        proven. None = on exactly where the model's terminals are exact
+        (``model.exact_terminals``: known rules of two-player games); a learned model has no
+        terminals inside its tree.
+      q_bounds: Gumbel only: fixed bounds (lo, hi) for the rescaling of the completed Q to
+        [0, 1] at the root and inside the tree, e.g. (-1, 1) for board games; None rescales
+        over each node's own Q values (mctx), which turns a tiny gap between noisy Q values
+        into a full unit.
 
     Returns:
       A SearchOutput; row i depends only on row i of the model and of the random draws.
@@ -142,6 +161,16 @@ def search(
             f"nodes + {num_simulations} simulations")
     if min_max_q is None:
         min_max_q = not getattr(model, "values_bounded", False)
+    exact_terminals = bool(getattr(model, "exact_terminals", False))
+    if solver is None:
+        solver = exact_terminals
+    elif solver and not exact_terminals:
+        raise ValueError(f"solver=True needs a model whose terminals are exact "
+                         f"(model.exact_terminals True); {type(model).__name__} has none")
+    solver = bool(solver)
+    # The best value there is: a child edge worth it proves its parent at once.
+    win_value = 1.0 if getattr(model, "values_bounded", False) else np.inf
+    q_lo, q_hi = _check_q_bounds(q_bounds)
 
     _evaluate_roots(model, tree)
     legal_root = tree.legal[:, 0, :]
@@ -168,9 +197,9 @@ def search(
     c_base = 0.0 if pb_c_base is None else float(pb_c_base)
     if leaves_per_step > 1:
         _simulate_in_batches(model, tree, num_simulations, int(leaves_per_step), root_prior,
-                             active, min_max_q, pb_c_init, c_base)
+                             active, min_max_q, pb_c_init, c_base, solver, win_value)
         return _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
-                            temperature, rng)
+                            q_lo, q_hi, temperature, rng, solver, win_value)
     mode = kernels.MODE_GUMBEL if gumbel else kernels.MODE_PUCT
     out_node = np.empty(batch, np.int64)
     out_action = np.empty(batch, np.int64)
@@ -179,11 +208,12 @@ def search(
     for sim in range(num_simulations):
         if schedules is not None:
             considered_visit[:] = [s[sim] for s in schedules]
-        kernels.select(t.node_visits, t.node_value, t.raw_value, t.node_terminal,
+        kernels.select(t.node_visits, t.node_value, t.raw_value, t.node_terminal, t.node_proven,
                        t.children_index, t.children_prior, t.children_reward,
                        t.children_discount, t.legal, t.q_min_max, root_prior, gumbel_draws,
                        considered_visit, active, mode, min_max_q, pb_c_init, c_base, c_visit,
-                       c_scale, out_node, out_action, False, *no_virtual)
+                       c_scale, q_lo, q_hi, solver, win_value, out_node, out_action, False,
+                       *no_virtual)
         leaves = out_node.copy()
         rows = np.flatnonzero(out_action >= 0)
         if len(rows):
@@ -197,12 +227,29 @@ def search(
                 t.action_from_parent, t.children_index, t.children_prior, t.children_reward,
                 t.children_discount, t.legal, t.num_nodes, rows, nodes, actions, reward,
                 discount, prior, value, child_legal, terminal)
-        kernels.backup(t.node_visits, t.node_value, t.raw_value, t.parents,
-                       t.action_from_parent, t.children_reward, t.children_discount,
-                       t.q_min_max, leaves)
+        _backup(t, leaves, solver, win_value)
 
     return _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
-                        temperature, rng)
+                        q_lo, q_hi, temperature, rng, solver, win_value)
+
+
+def _check_q_bounds(q_bounds) -> tuple[float, float]:
+    """``q_bounds`` as the kernels take them: (0, 0) for per-node rescaling."""
+    if q_bounds is None:
+        return 0.0, 0.0
+    try:
+        lo, hi = (float(x) for x in q_bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"q_bounds must be None or a pair (lo, hi), got {q_bounds!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"q_bounds must be finite with lo < hi, got {q_bounds!r}")
+    return lo, hi
+
+
+def _backup(t: Tree, leaves: np.ndarray, solver: bool, win_value: float) -> None:
+    kernels.backup(t.node_visits, t.node_value, t.raw_value, t.node_terminal, t.node_proven,
+                   t.parents, t.action_from_parent, t.children_index, t.children_reward,
+                   t.children_discount, t.legal, t.q_min_max, leaves, solver, win_value)
 
 
 def _step_arrays(step, num_actions: int):
@@ -220,7 +267,7 @@ def _step_arrays(step, num_actions: int):
 
 def _simulate_in_batches(model, tree: Tree, num_simulations: int, leaves_per_step: int,
                          root_prior, active, min_max_q: bool, pb_c_init: float,
-                         pb_c_base: float) -> None:
+                         pb_c_base: float, solver: bool, win_value: float) -> None:
     """PUCT simulations, up to ``leaves_per_step`` leaves per tree per model call (see
     ``search``): descend with virtual loss, reserve the leaves, evaluate the new ones in one
     batch, then remove the virtual loss and back every leaf up in the order it was found."""
@@ -241,11 +288,11 @@ def _simulate_in_batches(model, tree: Tree, num_simulations: int, leaves_per_ste
         leaves = []
         for _ in range(leaves_per_step):
             kernels.select(t.node_visits, t.node_value, t.raw_value, t.node_terminal,
-                           t.children_index, t.children_prior, t.children_reward,
+                           t.node_proven, t.children_index, t.children_prior, t.children_reward,
                            t.children_discount, t.legal, t.q_min_max, root_prior, no_gumbel,
                            no_schedule, open_rows, kernels.MODE_PUCT, min_max_q, pb_c_init,
-                           pb_c_base, 0.0, 0.0, out_node, out_action, True, pending,
-                           node_virtual, edge_virtual)
+                           pb_c_base, 0.0, 0.0, 0.0, 0.0, solver, win_value, out_node,
+                           out_action, True, pending, node_virtual, edge_virtual)
             leaf = np.empty(batch, np.int64)
             kernels.reserve_leaves(t.node_visits, t.node_value, t.parents, t.action_from_parent,
                                    t.children_index, t.children_reward, t.children_discount,
@@ -272,9 +319,7 @@ def _simulate_in_batches(model, tree: Tree, num_simulations: int, leaves_per_ste
         node_virtual[:] = 0
         edge_virtual[:] = 0
         for leaf in leaves:
-            kernels.backup(t.node_visits, t.node_value, t.raw_value, t.parents,
-                           t.action_from_parent, t.children_reward, t.children_discount,
-                           t.q_min_max, leaf)
+            _backup(t, leaf, solver, win_value)
 
 
 def _evaluate_roots(model: SearchModel, tree: Tree) -> None:
@@ -293,10 +338,15 @@ def _evaluate_roots(model: SearchModel, tree: Tree) -> None:
     tree.children_prior[rows, 0] = masked_softmax(np.asarray(out.prior_logits), legal)
 
 
-def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
-                 temperature, rng) -> SearchOutput:
+def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale, q_lo, q_hi,
+                 temperature, rng, solver, win_value) -> SearchOutput:
     batch, num_actions = tree.batch_size, tree.num_actions
     visits = tree.child_visits(0)
+    prior = tree.children_prior[:, 0, :]
+    # With the solver, the root edges a move may take (see ``search``); rows where some legal
+    # edge is ruled out keep their targets over the others, every other row is as without it.
+    allowed, narrowed = (_solver_allowed(tree, active, win_value) if solver
+                         else (None, np.zeros(batch, bool)))
     if gumbel:
         policy = np.zeros((batch, num_actions))
         action = np.empty(batch, np.int64)
@@ -304,14 +354,26 @@ def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scal
         kernels.gumbel_root_result(t.node_visits, t.node_value, t.raw_value, t.children_index,
                                    t.children_prior, t.children_reward, t.children_discount,
                                    t.legal, root_prior, gumbel_draws, active, c_visit, c_scale,
-                                   policy, action)
+                                   q_lo, q_hi, policy, action)
+        if narrowed.any():
+            rows = np.flatnonzero(narrowed)
+            kept = _kept_on(policy[rows], allowed[rows], prior[rows])
+            policy[rows] = kept / np.maximum(kept.sum(axis=1, keepdims=True), 1e-300)
+            off = rows[~allowed[rows, action[rows]]]
+            action[off] = np.argmax(policy[off], axis=1)
         action_policy = np.zeros((batch, num_actions))
         action_policy[np.flatnonzero(active), action[active]] = 1.0
     else:
-        total = visits.sum(axis=1, keepdims=True)
-        policy = visits / np.maximum(total, 1)
-        action, action_policy = _visit_action(visits, tree.children_prior[:, 0, :], active,
-                                              temperature, rng)
+        weights = visits  # integers: half a prior only breaks ties at temperature 0
+        if narrowed.any():
+            rows = np.flatnonzero(narrowed)
+            weights = visits.astype(np.float64)
+            weights[rows] = _kept_on(visits[rows], allowed[rows], prior[rows])
+            prior = np.where(narrowed[:, None], prior * allowed, prior)
+        total = weights.sum(axis=1, keepdims=True)
+        policy = weights / np.where(total > 0, total, 1)
+        action, action_policy = _visit_action(weights, prior, active, temperature, rng)
+    proven = np.where(tree.node_proven[:, 0] & active, tree.node_value[:, 0], np.nan)
     return SearchOutput(
         action=action,
         visit_counts=visits,
@@ -320,8 +382,34 @@ def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scal
         root_value=tree.node_value[:, 0].copy(),
         raw_root_value=tree.raw_value[:, 0].copy(),
         q_values=tree.child_q(0),
+        proven=proven,
         tree=tree,
     )
+
+
+def _solver_allowed(tree: Tree, active, win_value: float):
+    """The root edges the solver lets a move take, [B, A] bool, and the active rows where that
+    leaves out a legal edge, [B] bool: at a proven root the edges proven at its value, elsewhere
+    every legal edge but those proven lost."""
+    index = tree.children_index[:, 0, :]
+    child_proven = (index >= 0) & np.take_along_axis(tree.node_proven, np.maximum(index, 0),
+                                                     axis=1)
+    q = tree.child_q(0)
+    legal = tree.legal[:, 0, :]
+    root_proven = tree.node_proven[:, 0][:, None]
+    with np.errstate(invalid="ignore"):
+        at_value = child_proven & (q >= tree.node_value[:, 0][:, None])
+        lost = child_proven & (q <= -win_value)
+    allowed = legal & np.where(root_proven, at_value, ~lost)
+    narrowed = active & (allowed != legal).any(axis=1) & allowed.any(axis=1)
+    return allowed, narrowed
+
+
+def _kept_on(weights, allowed, prior):
+    """``weights`` [K, A] kept on the ``allowed`` edges; a row left with no weight takes the
+    allowed edges' priors instead."""
+    kept = weights * allowed
+    return np.where(kept.sum(axis=1, keepdims=True) > 0, kept, prior * allowed)
 
 
 def _visit_action(visits, prior, active, temperature, rng):

@@ -22,9 +22,10 @@ class Tree:
     """B search trees of capacity N nodes over A actions. Filled in place by search."""
 
     node_visits: np.ndarray  # [B, N] int32, 1 after expansion + one per simulation through it
-    node_value: np.ndarray  # [B, N] float64, mean backed-up value, for the player to move there
+    node_value: np.ndarray  # [B, N] float64, mean backed-up value (exact if proven), mover's view
     raw_value: np.ndarray  # [B, N] float64, the evaluator's value at expansion
     node_terminal: np.ndarray  # [B, N] bool, game over at this node (value 0, never expanded)
+    node_proven: np.ndarray  # [B, N] bool, MCTS-Solver: node_value is the node's exact value
     parents: np.ndarray  # [B, N] int32, -1 at the root
     action_from_parent: np.ndarray  # [B, N] int32, -1 at the root
     children_index: np.ndarray  # [B, N, A] int32, UNEXPANDED where no child yet
@@ -55,6 +56,7 @@ class Tree:
             node_value=np.zeros((b, n)),
             raw_value=np.zeros((b, n)),
             node_terminal=np.zeros((b, n), bool),
+            node_proven=np.zeros((b, n), bool),
             parents=np.full((b, n), -1, np.int32),
             action_from_parent=np.full((b, n), -1, np.int32),
             children_index=np.full((b, n, a), UNEXPANDED, np.int32),
@@ -88,6 +90,7 @@ class Tree:
         self.node_value[rows] = 0.0
         self.raw_value[rows] = 0.0
         self.node_terminal[rows] = False
+        self.node_proven[rows] = False
         self.parents[rows] = -1
         self.action_from_parent[rows] = -1
         self.children_index[rows] = UNEXPANDED
@@ -113,7 +116,7 @@ def keep_subtree(tree: Tree, actions: np.ndarray, model, *, max_kept_nodes: int)
     # Move the model's embeddings first: the tree's gather below does not need the model.
     model.reindex(rows, old_nodes, new_nodes)
     _gather_subtree(tree.node_visits, tree.node_value, tree.raw_value, tree.node_terminal,
-                    tree.parents, tree.action_from_parent, tree.children_index,
+                    tree.node_proven, tree.parents, tree.action_from_parent, tree.children_index,
                     tree.children_prior, tree.children_reward, tree.children_discount,
                     tree.legal, tree.num_nodes, rows, old_nodes, new_nodes, kept)
     tree.reset_rows(np.flatnonzero(kept == 0))
@@ -164,7 +167,7 @@ def _subtree_mapping(children_index, num_nodes, actions, max_kept):
 
 
 @numba.njit(cache=True)
-def _gather_subtree(node_visits, node_value, raw_value, node_terminal, parents,
+def _gather_subtree(node_visits, node_value, raw_value, node_terminal, node_proven, parents,
                     action_from_parent, children_index, children_prior, children_reward,
                     children_discount, legal, num_nodes, rows, old_nodes, new_nodes, kept):
     batch, capacity, num_actions = children_index.shape
@@ -186,6 +189,7 @@ def _gather_subtree(node_visits, node_value, raw_value, node_terminal, parents,
             node_value[b, n] = node_value[b, o]
             raw_value[b, n] = raw_value[b, o]
             node_terminal[b, n] = node_terminal[b, o]
+            node_proven[b, n] = node_proven[b, o]
             if n == 0:
                 parents[b, n] = -1
                 action_from_parent[b, n] = -1
@@ -205,6 +209,7 @@ def _gather_subtree(node_visits, node_value, raw_value, node_terminal, parents,
             node_value[b, n] = 0.0
             raw_value[b, n] = 0.0
             node_terminal[b, n] = False
+            node_proven[b, n] = False
             parents[b, n] = -1
             action_from_parent[b, n] = -1
             for a in range(num_actions):

@@ -49,6 +49,11 @@ class SearchModel(Protocol):
 
     Node indices are per row: node 0 of row b is row b's root. The model keeps the embedding of
     node (b, n) itself; ``step`` must store the child's embedding at (rows[k], children[k]).
+
+    Optional: ``exact_terminals`` (bool, False when absent): the terminal flags and rewards that
+    ``step`` reports are the game's own, so the search may prove values on them (MCTS-Solver,
+    ``engine.search(solver=...)``). Known rules of two-player games set it; a learned model has
+    no terminals inside its tree.
     """
 
     batch_size: int
