@@ -188,13 +188,14 @@ async def run_metrics(request: Request):
     offset = request.query_params.get("offset", "0")
     if not offset.isdigit():
         raise BadRequest(f"offset: expected a byte offset (an integer >= 0), got {offset!r}")
-    records, end = read_jsonl(path, int(offset))
-    return JSONResponse({"records": records, "offset": end})
+    records, start, end = read_jsonl(path, int(offset))
+    # "reset": the file was replaced and is read from its start; the page starts over
+    return JSONResponse({"records": records, "offset": end, "reset": start != int(offset)})
 
 
 async def run_games(request: Request):
     catalog = _server(request).catalog
-    records, _ = read_jsonl(catalog.run_file(request.path_params["run"], GAMES_FILE))
+    records, _, _ = read_jsonl(catalog.run_file(request.path_params["run"], GAMES_FILE))
     return JSONResponse({"games": records[-MAX_KEPT_GAMES:]})
 
 

@@ -5,6 +5,7 @@ anything not listed is refused."""
 from __future__ import annotations
 
 import json
+import os
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -132,15 +133,19 @@ def _make_game(name: str):
     return _GAMES[name]
 
 
-def read_jsonl(path: Path, offset: int = 0) -> tuple[list[dict], int]:
-    """The complete JSON lines of ``path`` from byte ``offset`` on, and the offset after the last
-    complete line (a line being written is left for the next read); a missing file is empty."""
+def read_jsonl(path: Path, offset: int = 0) -> tuple[list[dict], int, int]:
+    """The complete JSON lines of ``path`` from byte ``offset`` on, where they were read from,
+    and the offset after the last complete line (a line being written is left for the next
+    read). A missing file is empty; one shorter than ``offset`` (replaced meanwhile) is read
+    from its start."""
     try:
         with open(path, "rb") as f:
+            if offset > os.fstat(f.fileno()).st_size:
+                offset = 0
             f.seek(offset)
             data = f.read()
     except FileNotFoundError:
-        return [], 0
+        return [], 0, 0
     end = data.rfind(b"\n") + 1
     records = []
     for line in data[:end].splitlines():
@@ -150,4 +155,4 @@ def read_jsonl(path: Path, offset: int = 0) -> tuple[list[dict], int]:
             continue
         if isinstance(record, dict):
             records.append(record)
-    return records, offset + end
+    return records, offset, offset + end

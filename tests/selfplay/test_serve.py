@@ -100,6 +100,9 @@ def test_metrics_are_read_incrementally_and_a_half_written_line_waits(served):
         f.write('icy_loss": 1.25}\n')
     rest = client.get(f"/api/runs/run0/metrics?offset={more['offset']}").json()
     assert rest["records"] == [{"step": 14, "loss/policy_loss": 1.25}]
+    assert not (first["reset"] or more["reset"] or rest["reset"])
+    beyond = client.get(f"/api/runs/run0/metrics?offset={rest['offset'] + 1}").json()
+    assert beyond["reset"] and len(beyond["records"]) == len(lines) + 2  # a replaced file
     kept = client.get("/api/runs/run0/games").json()["games"]
     assert {g["kind"] for g in kept} == {"arena", "selfplay"}
 
@@ -144,24 +147,23 @@ def test_a_fixed_search_answers_what_zeroplay_analyze_prints(served, agent, game
     assert final["pv"][0] == final["best_action"]
 
 
-def test_a_search_until_stopped_updates_ten_times_a_second_and_stops(served):
-    client, _, _ = served
-    with client.websocket_connect("/ws") as ws:
-        # gomoku's rollouts are long: 20,000 simulations (the cap here) take several seconds
-        ws.send_json({"type": "analyse", "id": 1, "game": "gomoku", "actions": [],
+def test_a_search_until_stopped_updates_ten_times_a_second_and_stops():
+    cap = 400_000  # pure MCTS on connect4 takes tens of seconds to reach it
+    with TestClient(create_app(Server(Catalog([], [], max_simulations=cap)))) as client, \
+            client.websocket_connect("/ws") as ws:
+        ws.send_json({"type": "analyse", "id": 1, "game": "connect4", "actions": [],
                       "agent": "mcts", "sims": None, "seed": 0})
         started = time.monotonic()
         updates = []
-        while time.monotonic() - started < 1.5:
+        while time.monotonic() - started < 1.5 and not (updates and updates[-1]["done"]):
             updates.append(ws.receive_json())
+        assert all(m["type"] == "analysis" and not m["done"] for m in updates)
         ws.send_json({"type": "stop"})
         stopped = _receive_until(ws, lambda m: m["type"] == "stopped")[-1]
-    assert all(m["type"] == "analysis" and not m["done"] for m in updates)
     assert len(updates) / 1.5 >= 5
     simulations = [m["simulations"] for m in updates]
     assert simulations == sorted(simulations) and simulations[-1] > simulations[0]
-    assert stopped["simulations"] >= simulations[-1]
-    assert stopped["simulations"] < 20_000  # the cap was not reached: it stopped
+    assert simulations[-1] <= stopped["simulations"] < cap  # it stopped short of the cap
 
 
 def test_a_learned_model_search_stops_too(served):

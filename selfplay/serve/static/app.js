@@ -247,6 +247,7 @@ function humanToMove() {
 }
 
 async function playClick(action, cellEl) {
+  const clicked = performance.now();
   const message = $("play-message");
   if (play.thinking) return refuse(message, cellEl, "wait: the engine is thinking");
   if (play.position.terminal) return refuse(message, cellEl, "the game is over: start a new game");
@@ -257,7 +258,7 @@ async function playClick(action, cellEl) {
     return refuse(message, cellEl, `refused: ${error.message}`);
   }
   clearMessage(message);
-  zp.clickedAt = performance.now();
+  zp.clickedAt = clicked;
   page.play.actions = play.position.actions;
   persist();
   renderPlay();
@@ -634,11 +635,7 @@ async function pollTraining() {
   try {
     const data = await api(`/api/runs/${encodeURIComponent(run)}/metrics?offset=${training.offset}`);
     if (training.run !== run) return;
-    if (data.offset < training.offset) {  // the file was replaced: start over
-      training.offset = 0;
-      training.records = [];
-      return pollTraining();
-    }
+    if (data.reset) training.records = [];  // the file was replaced: start over
     training.offset = data.offset;
     if (data.records.length || !training.drawn) {
       training.records.push(...data.records);
