@@ -5,6 +5,8 @@ machine class (2 cores), from the issue: LightZero's C++/Cython MuZero tree ~150
 B = 64 with a tiny torch model (~240k with numpy); mctx on JAX CPU ~57k/s; OpenSpiel's C++
 MCTSBot with random rollouts on connect_four ~85k sims/s for one game, its Python MCTSBot ~5k/s.
 
+The connect4 figures are with MCTS-Solver on (the default for known rules), then off.
+
 Usage: python bench/mcts.py [--repeats 5] [--quick]
 """
 
@@ -71,14 +73,14 @@ def tree_rate(batch, sims, repeats):
     return median_rate(lambda: search(model, num_simulations=sims, rng=rng), batch * sims, repeats)
 
 
-def connect4_rate(num_games, sims, repeats):
+def connect4_rate(num_games, sims, repeats, **search_kwargs):
     import games
 
     game = games.make("connect4")
     states = [game.new_initial_state() for _ in range(num_games)]
     rng = np.random.default_rng(0)
     return median_rate(lambda: search_states(game, states, num_simulations=sims, rng=rng,
-                                             dirichlet_fraction=0.0),
+                                             dirichlet_fraction=0.0, **search_kwargs),
                        num_games * sims, repeats)
 
 
@@ -99,6 +101,13 @@ def main():
           f"{figures['c4_rollout_1game_sims_per_s']:>9,} sims/s")
     print(f"connect4 pure MCTS (random rollouts), 64 games at once, {sims // 5} sims each: "
           f"{figures['c4_rollout_64games_sims_per_s']:>9,} sims/s in total")
+    # The same two with MCTS-Solver off (it is on by default with known rules), for its cost.
+    figures["c4_rollout_1game_no_solver_sims_per_s"] = round(
+        connect4_rate(1, sims, args.repeats, solver=False))
+    figures["c4_rollout_64games_no_solver_sims_per_s"] = round(
+        connect4_rate(64, sims // 5, args.repeats, solver=False))
+    print(f"  the same, solver off: 1 game {figures['c4_rollout_1game_no_solver_sims_per_s']:,}"
+          f" sims/s; 64 games {figures['c4_rollout_64games_no_solver_sims_per_s']:,} sims/s")
     print("targets: tree B=64 >= 300,000; connect4 1 game >= 15,000; 64 games >= 85,000")
     print(json.dumps(figures))
 

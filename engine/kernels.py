@@ -57,17 +57,18 @@ that a node whose every edge is ruled out still picks one."""
 
 
 @numba.njit(cache=True, inline="always")
-def _ruled_out(node_value, node_proven, children_index, children_reward, children_discount, b,
-               node, a, node_is_proven, win_value):
-    """Whether the solver keeps selection off edge (node, a): an edge proven below the node's
-    exact value where the node is proven, an edge proven lost (worth -win_value) elsewhere."""
-    c = children_index[b, node, a]
-    if c < 0 or not node_proven[b, c]:
-        return False
-    q = children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
-    if node_is_proven:
-        return q < node_value[b, node]
-    return q <= -win_value
+def _solver_floor(node_value, node_proven, b, node, win_value):
+    """What the solver rules out below ``node``: a child edge proven below the node's exact
+    value where the node is proven (strict), an edge proven lost (-win_value) elsewhere."""
+    if node_proven[b, node]:
+        return node_value[b, node], True
+    return -win_value, False
+
+
+@numba.njit(cache=True, inline="always")
+def _ruled_out(q, floor, strict):
+    """Whether a proven child edge worth ``q`` is kept off by the solver (``_solver_floor``)."""
+    return q < floor or (q == floor and not strict)
 
 
 @numba.njit(cache=True)
@@ -76,7 +77,7 @@ def _puct_action(node_visits, node_value, node_proven, children_index, children_
                  prior_row, pb_c_init, pb_c_base, use_virtual, node_virtual, edge_virtual,
                  solver, win_value):
     num_actions = children_index.shape[2]
-    node_is_proven = solver and node_proven[b, node]
+    floor, strict = _solver_floor(node_value, node_proven, b, node, win_value)
     parent_visits = node_visits[b, node]
     if use_virtual:
         parent_visits += node_virtual[b, node]
@@ -96,6 +97,7 @@ def _puct_action(node_visits, node_value, node_proven, children_index, children_
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
         q = _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fpu)
+        ruled = solver and c >= 0 and node_proven[b, c] and _ruled_out(q, floor, strict)
         if use_virtual and edge_virtual[b, node, a] > 0:
             # Leaves in flight below this edge count as visits that lost (the lowest Q seen, or
             # -1 where values are bounded), so that the next descent of this step looks elsewhere.
@@ -104,8 +106,7 @@ def _puct_action(node_visits, node_value, node_proven, children_index, children_
             q = (q * visits + worst * vl) / (visits + vl)
             visits += vl
         score = _normalize(q, lo, hi, use_min_max) + explore * prior_row[a] / (1.0 + visits)
-        if solver and _ruled_out(node_value, node_proven, children_index, children_reward,
-                                 children_discount, b, node, a, node_is_proven, win_value):
+        if ruled:
             score = NOT_CHOSEN
         if score > best:
             best = score
@@ -217,8 +218,9 @@ def _gumbel_interior_action(node_visits, node_value, raw_value, node_proven, chi
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
         score = scratch[a] - visits / (1.0 + sum_visits)
-        if solver and _ruled_out(node_value, node_proven, children_index, children_reward,
-                                 children_discount, b, node, a, False, win_value):
+        if solver and c >= 0 and node_proven[b, c] and _ruled_out(
+                children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c],
+                -win_value, False):
             score = NOT_CHOSEN
         if score > best:
             best = score
