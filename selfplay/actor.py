@@ -54,6 +54,18 @@ def resignation_values(out, gumbel: bool) -> np.ndarray:
     return np.where(np.isfinite(chosen_q) & (out.action >= 0), chosen_q, out.root_value)
 
 
+def gumbel_q_bounds(game, search_config) -> tuple[float, float] | None:
+    """The fixed bounds for Gumbel's Q rescaling, or None (per node), from
+    ``search.gumbel_q_bounds``; fixed bounds need a two-player game's values in [-1, 1]."""
+    if search_config.gumbel_q_bounds == "per_node":
+        return None
+    if game.num_players != 2:
+        raise ValueError(f"search.gumbel_q_bounds = fixed needs values bounded in [-1, 1] "
+                         f"(two-player games); {game.name} has {game.num_players} player, "
+                         f"with unbounded returns: use per_node")
+    return (-1.0, 1.0)
+
+
 class Actor:
     """Plays ``selfplay.num_parallel_games`` games at once, searching with its algorithm's model.
 
@@ -78,6 +90,7 @@ class Actor:
         self.roots = algorithm.search_roots(game, net, self.batch_size,
                                             search_config.num_simulations + 1, search_config, rng)
         self.model = self.roots.model
+        self.q_bounds = gumbel_q_bounds(game, search_config)
         self.frames = getattr(game, "frame_stack", 1) > 1
         self.states = [self._new_state() for _ in range(self.batch_size)]
         self.records = [self._new_record() for _ in range(self.batch_size)]
@@ -112,7 +125,7 @@ class Actor:
                      dirichlet_alpha=scfg.dirichlet_alpha,
                      # A fast search is for playing, as KataGo's: no root noise.
                      dirichlet_fraction=scfg.dirichlet_fraction if full else 0.0,
-                     temperature=1.0)
+                     temperature=1.0, solver=scfg.solver, q_bounds=self.q_bounds)
         finished = []
         resign_values = resignation_values(out, scfg.gumbel)
         for row, state in enumerate(self.states):
@@ -126,7 +139,11 @@ class Actor:
             if scfg.gumbel or move_number < cfg.temperature_moves:
                 action = int(out.action[row])
             else:
-                action = int(np.argmax(out.visit_counts[row] + 0.5 * out.policy[row]))
+                # The most visited of the edges the target keeps: at a root the solver proved,
+                # only the moves at its proven value (raw visits came before the proof).
+                action = int(np.argmax(np.where(out.policy[row] > 0,
+                                                out.visit_counts[row] + 0.5 * out.policy[row],
+                                                -1.0)))
             # Stacked-frame games keep only the newest frame: the buffer rebuilds the stack.
             record.observations.append(state.frame() if self.frames else state.observation(player))
             record.legal.append(state.legal_actions_mask())

@@ -84,17 +84,20 @@ def test_resignation_ends_games_and_check_games_measure_false_positives():
 def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     """X to move wins at once (0 3 1 4: X plays 2). Gumbel's root value averages sequential
     halving's forced visits to the losing moves, far below the win; a player resigning on it
-    would resign won games. The chosen move's Q is the win."""
+    would resign won games. The chosen move's Q is the win. (The solver, off here, would prove
+    this root and make its value exact; unproven positions keep the bias.)"""
     from engine import search
     from selfplay.actor import resignation_values
 
     game, config, net = _setup(overrides=["search.gumbel=true", "search.num_simulations=16",
                                           "selfplay.resign_threshold=0.5",
-                                          "selfplay.resign_check_fraction=0"])
+                                          "selfplay.resign_check_fraction=0",
+                                          "search.solver=false"])
     won = [0, 3, 1, 4]
     actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
     actor.roots.set_roots([game.state_from_actions(won) for _ in range(actor.batch_size)])
-    out = search(actor.model, num_simulations=16, rng=np.random.default_rng(1), gumbel=True)
+    out = search(actor.model, num_simulations=16, rng=np.random.default_rng(1), gumbel=True,
+                 solver=False)
     assert (out.root_value < 0.5).all()  # what resignation read before: every game resigned
     assert (out.action == 2).all()
     np.testing.assert_allclose(resignation_values(out, gumbel=True), 1.0)
@@ -173,6 +176,41 @@ def test_a_reply_head_trains_beside_the_policy_and_its_checkpoint_plays(tmp_path
     train("tictactoe", plain, tmp_path / "plain", steps=1, progress=False)
     with pytest.raises(ValueError, match="--resume keeps the run.s network.*reply_head"):
         train("tictactoe", config, tmp_path / "plain", steps=2, progress=False, resume=True)
+
+
+@pytest.mark.parametrize("solver,temperature_moves", [(None, 9), (None, 0), (False, 9)])
+def test_self_play_with_the_solver_always_plays_and_targets_a_proven_win(solver,
+                                                                        temperature_moves):
+    """X to move wins at once (0 3 1 4: X plays 2), PUCT, sampled by visits or the most visited
+    move: with the solver (on by default with known rules) every game plays the win and its
+    policy target is the win alone; without it the visits spread and the sampled moves too."""
+    overrides = ["search.num_simulations=16", f"selfplay.temperature_moves={temperature_moves}"]
+    if solver is False:
+        overrides.append("search.solver=false")
+    game, config, net = _setup(overrides=overrides)
+    actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
+    actor.states = [game.state_from_actions([0, 3, 1, 4]) for _ in range(actor.batch_size)]
+    finished = actor.play_move()
+    policies = np.array([t.policies[0] for t in finished] if finished else
+                        [r.policies[0] for r in actor.records])
+    if solver is None:
+        assert len(finished) == actor.batch_size
+        assert all(t.actions.tolist() == [2] for t in finished)
+        np.testing.assert_allclose(policies[:, 2], 1.0)
+    else:
+        assert len(finished) < actor.batch_size  # some games sampled another move
+        assert (policies[:, 2] < 1.0).all()
+
+
+def test_fixed_gumbel_q_bounds_are_for_two_player_games():
+    from selfplay.actor import gumbel_q_bounds
+    from selfplay.config import SearchConfig
+
+    fixed = SearchConfig(gumbel=True, gumbel_q_bounds="fixed")
+    assert gumbel_q_bounds(games.make("tictactoe"), fixed) == (-1.0, 1.0)
+    assert gumbel_q_bounds(games.make("tictactoe"), SearchConfig()) is None
+    with pytest.raises(ValueError, match="two-player"):
+        gumbel_q_bounds(games.make("gym:CartPole-v1"), fixed)
 
 
 def test_learner_reduces_loss_on_a_fixed_batch():

@@ -31,9 +31,11 @@ def runs(tmp_path_factory):
     """Tiny MuZero runs: {game: final checkpoint path}."""
     root = tmp_path_factory.mktemp("muzero")
     found = {}
+    # connect4's run also trains EfficientZero's consistency loss (no default config does now)
+    extra = {"connect4": ["muzero.consistency_weight=2"]}
     for game in ("tictactoe", "connect4", "gym:CartPole-v1"):
-        config = load_config(game, None, [*TINY, "muzero.reanalyze_fraction=0.25"],
-                             algorithm="muzero")
+        config = load_config(game, None, [*TINY, "muzero.reanalyze_fraction=0.25",
+                                          *extra.get(game, [])], algorithm="muzero")
         summary = train(game, config, root / game.replace(":", "_"), steps=6, progress=False)
         found[game] = Path(summary.checkpoint)
     return found
