@@ -164,6 +164,17 @@ def score(args, checkpoint: Path, sets: list[str]) -> dict:
     return result
 
 
+def log_score(run_dir: Path, path: Path, scored: dict) -> None:
+    """The checkpoint's mistake rates as a line of the run's metrics.jsonl (``step``, ``time``
+    of the checkpoint file, ``eval/pons_<set>_mistake_rate``), where `zeroplay serve`'s
+    Training view plots them beside the run's own curves."""
+    line = {"step": scored["step"], "time": path.stat().st_mtime,
+            **{f"eval/pons_{key}_mistake_rate": m / t
+               for key, (m, t) in scored["sets"].items() if t}}
+    with open(run_dir / "metrics.jsonl", "a") as f:
+        f.write(json.dumps(line) + "\n")
+
+
 # --- report ---------------------------------------------------------------------------------
 
 def final_scores(state: dict, name: str) -> list[dict]:
@@ -289,6 +300,11 @@ def main(argv=None) -> int:
                 if path.name not in run["scores"]:
                     run["scores"][path.name] = {"step": step, "seconds": seconds,
                                                 "sets": score(args, path, sets)}
+                    save_state(state_path, state)
+                logged = run.setdefault("logged", [])
+                if path.name not in logged:
+                    log_score(run_dir, path, run["scores"][path.name])
+                    logged.append(path.name)
                     save_state(state_path, state)
     report(args, state, args.out)
     return 0
