@@ -5,7 +5,6 @@ the caps, a Gymnasium episode's frames, and the verb's one-line errors."""
 import base64
 import json
 import socket
-import time
 
 import numpy as np
 import pytest
@@ -147,20 +146,19 @@ def test_a_fixed_search_answers_what_zeroplay_analyze_prints(served, agent, game
     assert final["pv"][0] == final["best_action"]
 
 
-def test_a_search_until_stopped_updates_ten_times_a_second_and_stops():
+def test_a_search_until_stopped_keeps_updating_and_stops():
+    """Updates keep coming while the search runs, and stop ends it short of the cap. (The rate,
+    >= 5 a second, is a timing: the browser test measures it, and a unit test on a shared CI
+    machine would be flaky: the first update also waits for the kernels' compilation.)"""
     cap = 400_000  # pure MCTS on connect4 takes tens of seconds to reach it
     with TestClient(create_app(Server(Catalog([], [], max_simulations=cap)))) as client, \
             client.websocket_connect("/ws") as ws:
         ws.send_json({"type": "analyse", "id": 1, "game": "connect4", "actions": [],
                       "agent": "mcts", "sims": None, "seed": 0})
-        started = time.monotonic()
-        updates = []
-        while time.monotonic() - started < 1.5 and not (updates and updates[-1]["done"]):
-            updates.append(ws.receive_json())
+        updates = [ws.receive_json() for _ in range(8)]
         assert all(m["type"] == "analysis" and not m["done"] for m in updates)
         ws.send_json({"type": "stop"})
         stopped = _receive_until(ws, lambda m: m["type"] == "stopped")[-1]
-    assert len(updates) / 1.5 >= 5
     simulations = [m["simulations"] for m in updates]
     assert simulations == sorted(simulations) and simulations[-1] > simulations[0]
     assert simulations[-1] <= stopped["simulations"] < cap  # it stopped short of the cap
