@@ -42,6 +42,11 @@ class Symmetry:
         """Applies the symmetry to policies or masks ``[..., A]``."""
         return policy[..., self.action_permutation]
 
+    def transform_actions(self, actions: np.ndarray) -> np.ndarray:
+        """Action ids (any shape) to their images: old action ``a`` is new action ``i`` where
+        ``action_permutation[i] == a`` (the inverse of the permutation that moves policies)."""
+        return np.argsort(self.action_permutation)[actions]
+
 
 @runtime_checkable
 class State(Protocol):

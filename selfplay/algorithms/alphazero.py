@@ -89,10 +89,9 @@ def augment(batch: TrainingBatch, symmetries, rng: np.random.Generator) -> Train
             obs[idx] = symmetry.transform_observation(batch.observations[idx])
             legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
             policy[idx] = symmetry.transform_policy(batch.policies[idx])
-            if replies is not None:  # an action id through the symmetry, as a one-hot policy
+            if replies is not None:
                 moved = idx[batch.replies[idx] >= 0]
-                one_hot = np.eye(batch.policies.shape[1], dtype=np.float32)[batch.replies[moved]]
-                replies[moved] = symmetry.transform_policy(one_hot).argmax(axis=1)
+                replies[moved] = symmetry.transform_actions(batch.replies[moved])
     return TrainingBatch(obs, legal, policy, batch.values, batch.weights, batch.full_search,
                          replies)
 

@@ -184,7 +184,7 @@ def augment(batch: UnrollBatch, symmetries, rng: np.random.Generator) -> UnrollB
         obs[idx] = symmetry.transform_observation(batch.observations[idx])
         legal[idx] = symmetry.transform_policy(batch.legal_masks[idx])
         policies[idx] = symmetry.transform_policy(batch.policies[idx])
-        actions[idx] = np.argsort(symmetry.action_permutation)[batch.actions[idx]]
+        actions[idx] = symmetry.transform_actions(batch.actions[idx])
         if following is not None:
             following[idx] = symmetry.transform_observation(batch.next_observations[idx])
     return dataclasses.replace(batch, observations=obs, legal_masks=legal, actions=actions,
