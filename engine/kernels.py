@@ -51,6 +51,9 @@ def _edge_q(node_value, children_index, children_reward, children_discount, b, n
     return children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
 
 
+FORCED = 1e200
+"""Score base of a root edge owed forced playouts: above every real PUCT score."""
+
 NOT_CHOSEN = -1e300
 """Score of an edge the solver rules out: below every real score, above the starting -inf, so
 that a node whose every edge is ruled out still picks one."""
@@ -75,7 +78,10 @@ def _ruled_out(q, floor, strict):
 def _puct_action(node_visits, node_value, node_proven, children_index, children_prior,
                  children_reward, children_discount, legal, q_min_max, use_min_max, b, node,
                  prior_row, pb_c_init, pb_c_base, use_virtual, node_virtual, edge_virtual,
-                 solver, win_value):
+                 solver, win_value, forced_k):
+    """The PUCT edge of ``node``; with ``forced_k > 0`` (the root, KataGo's forced playouts) an
+    open edge with fewer than sqrt(forced_k * P * N) visits, N the node's visits below it, comes
+    first (the one with the highest prior among such edges)."""
     num_actions = children_index.shape[2]
     floor, strict = _solver_floor(node_value, node_proven, b, node, win_value)
     parent_visits = node_visits[b, node]
@@ -85,6 +91,7 @@ def _puct_action(node_visits, node_value, node_proven, children_index, children_
     if pb_c_base > 0.0:
         pb_c += math.log((parent_visits + pb_c_base + 1.0) / pb_c_base)
     explore = pb_c * math.sqrt(parent_visits)
+    forced_scale = forced_k * max(parent_visits - 1, 0)
     # First-play urgency: an unvisited edge is worth the node's current mean value.
     fpu = node_value[b, node]
     lo = q_min_max[b, 0]
@@ -108,6 +115,8 @@ def _puct_action(node_visits, node_value, node_proven, children_index, children_
         score = _normalize(q, lo, hi, use_min_max) + explore * prior_row[a] / (1.0 + visits)
         if ruled:
             score = NOT_CHOSEN
+        elif forced_scale > 0.0 and visits * visits < forced_scale * prior_row[a]:
+            score = FORCED + prior_row[a]
         if score > best:
             best = score
             best_a = a
@@ -247,7 +256,7 @@ def select(node_visits, node_value, raw_value, node_terminal, node_proven, child
            children_prior, children_reward, children_discount, legal, q_min_max, root_prior,
            gumbel, considered_visit, active, mode, use_min_max, pb_c_init, pb_c_base, c_visit,
            c_scale, q_lo, q_hi, solver, win_value, out_node, out_action, use_virtual, pending,
-           node_virtual, edge_virtual):
+           node_virtual, edge_virtual, forced_k):
     """One simulation's descent in each active row.
 
     Writes, per row, the node where the descent stopped and the action to expand from it
@@ -257,7 +266,8 @@ def select(node_visits, node_value, raw_value, node_terminal, node_proven, child
     bounds for Gumbel's rescaling of Q where q_hi > q_lo. With ``use_virtual`` (leaf batching,
     PUCT), the leaves in flight count as lost visits (``node_virtual``, ``edge_virtual``) and a
     descent that reaches a child still ``pending`` evaluation stops there with
-    ``out_action = COLLISION``.
+    ``out_action = COLLISION``. ``forced_k > 0``: KataGo's forced playouts at a PUCT root
+    (``_puct_action``).
     """
     batch, capacity, num_actions = children_index.shape
     scratch = np.empty(num_actions)
@@ -306,7 +316,7 @@ def select(node_visits, node_value, raw_value, node_terminal, node_proven, child
                                  children_prior, children_reward, children_discount, legal,
                                  q_min_max, use_min_max, b, node, prior_row, pb_c_init,
                                  pb_c_base, use_virtual, node_virtual, edge_virtual, solver,
-                                 win_value)
+                                 win_value, forced_k if node == 0 else 0.0)
             if a < 0:  # no legal action at a non-terminal node: treat it as terminal
                 node_terminal[b, node] = True
                 out_node[b] = node

@@ -88,6 +88,7 @@ def search(
     leaves_per_step: int = 1,
     solver: bool | None = None,
     q_bounds: tuple[float, float] | None = None,
+    forced_playouts: float = 0.0,
 ) -> SearchOutput:
     """Searches the model's B roots with ``num_simulations`` simulations each.
 
@@ -136,6 +137,13 @@ def search(
         [0, 1] at the root and inside the tree, e.g. (-1, 1) for board games; None rescales
         over each node's own Q values (mctx), which turns a tiny gap between noisy Q values
         into a full unit.
+      forced_playouts: PUCT only: k of KataGo's forced playouts with policy target pruning
+        (Wu 2019; KataGo: 2), 0 = off. A root edge with prior P (the noised prior) and fewer
+        than sqrt(k * P * N) visits, N the root's visits so far, is visited next, so that noise
+        gets its exploration; the policy target (and the move drawn from it) then prunes those
+        forced visits again: every edge but the most visited loses up to sqrt(k * P * N) of
+        its visits, as many as it can while its PUCT score stays below the best edge's, and an
+        edge left with one visit or less gets none. ``visit_counts`` stays the raw counts.
 
     Returns:
       A SearchOutput; row i depends only on row i of the model and of the random draws.
@@ -145,6 +153,12 @@ def search(
     if isinstance(leaves_per_step, bool) or not isinstance(leaves_per_step, (int, np.integer)) \
             or leaves_per_step < 1:
         raise ValueError(f"leaves_per_step must be a positive int, got {leaves_per_step!r}")
+    forced_playouts = float(forced_playouts)
+    if not (math.isfinite(forced_playouts) and forced_playouts >= 0):
+        raise ValueError(f"forced_playouts must be a finite number >= 0, got {forced_playouts!r}")
+    if forced_playouts > 0 and gumbel:
+        raise ValueError("forced_playouts needs PUCT: Gumbel's sequential halving already "
+                         "sets the root's visits (and its target is the improved policy)")
     if leaves_per_step > 1 and gumbel:
         raise ValueError("leaves_per_step > 1 needs PUCT: Gumbel's sequential halving visits "
                          "the root's actions in a set order")
@@ -195,11 +209,13 @@ def search(
                               root_prior)
 
     c_base = 0.0 if pb_c_base is None else float(pb_c_base)
+    forced = (forced_playouts, pb_c_init, c_base, min_max_q) if forced_playouts > 0 else None
     if leaves_per_step > 1:
         _simulate_in_batches(model, tree, num_simulations, int(leaves_per_step), root_prior,
-                             active, min_max_q, pb_c_init, c_base, solver, win_value)
+                             active, min_max_q, pb_c_init, c_base, solver, win_value,
+                             forced_playouts)
         return _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
-                            q_lo, q_hi, temperature, rng, solver, win_value)
+                            q_lo, q_hi, temperature, rng, solver, win_value, forced)
     mode = kernels.MODE_GUMBEL if gumbel else kernels.MODE_PUCT
     out_node = np.empty(batch, np.int64)
     out_action = np.empty(batch, np.int64)
@@ -213,7 +229,7 @@ def search(
                        t.children_discount, t.legal, t.q_min_max, root_prior, gumbel_draws,
                        considered_visit, active, mode, min_max_q, pb_c_init, c_base, c_visit,
                        c_scale, q_lo, q_hi, solver, win_value, out_node, out_action, False,
-                       *no_virtual)
+                       *no_virtual, forced_playouts)
         leaves = out_node.copy()
         rows = np.flatnonzero(out_action >= 0)
         if len(rows):
@@ -230,7 +246,7 @@ def search(
         _backup(t, leaves, solver, win_value)
 
     return _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale,
-                        q_lo, q_hi, temperature, rng, solver, win_value)
+                        q_lo, q_hi, temperature, rng, solver, win_value, forced)
 
 
 def _check_q_bounds(q_bounds) -> tuple[float, float]:
@@ -267,7 +283,8 @@ def _step_arrays(step, num_actions: int):
 
 def _simulate_in_batches(model, tree: Tree, num_simulations: int, leaves_per_step: int,
                          root_prior, active, min_max_q: bool, pb_c_init: float,
-                         pb_c_base: float, solver: bool, win_value: float) -> None:
+                         pb_c_base: float, solver: bool, win_value: float,
+                         forced_playouts: float) -> None:
     """PUCT simulations, up to ``leaves_per_step`` leaves per tree per model call (see
     ``search``): descend with virtual loss, reserve the leaves, evaluate the new ones in one
     batch, then remove the virtual loss and back every leaf up in the order it was found."""
@@ -292,7 +309,8 @@ def _simulate_in_batches(model, tree: Tree, num_simulations: int, leaves_per_ste
                            t.children_discount, t.legal, t.q_min_max, root_prior, no_gumbel,
                            no_schedule, open_rows, kernels.MODE_PUCT, min_max_q, pb_c_init,
                            pb_c_base, 0.0, 0.0, 0.0, 0.0, solver, win_value, out_node,
-                           out_action, True, pending, node_virtual, edge_virtual)
+                           out_action, True, pending, node_virtual, edge_virtual,
+                           forced_playouts)
             leaf = np.empty(batch, np.int64)
             kernels.reserve_leaves(t.node_visits, t.node_value, t.parents, t.action_from_parent,
                                    t.children_index, t.children_reward, t.children_discount,
@@ -339,7 +357,7 @@ def _evaluate_roots(model: SearchModel, tree: Tree) -> None:
 
 
 def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scale, q_lo, q_hi,
-                 temperature, rng, solver, win_value) -> SearchOutput:
+                 temperature, rng, solver, win_value, forced=None) -> SearchOutput:
     batch, num_actions = tree.batch_size, tree.num_actions
     visits = tree.child_visits(0)
     prior = tree.children_prior[:, 0, :]
@@ -365,6 +383,8 @@ def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scal
         action_policy[np.flatnonzero(active), action[active]] = 1.0
     else:
         weights = visits  # integers: half a prior only breaks ties at temperature 0
+        if forced is not None:
+            weights = pruned_visits(tree, root_prior, active, *forced)
         if narrowed.any():
             rows = np.flatnonzero(narrowed)
             weights = visits.astype(np.float64)
@@ -385,6 +405,38 @@ def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scal
         proven=proven,
         tree=tree,
     )
+
+
+def pruned_visits(tree: Tree, root_prior, active, forced_k: float, pb_c_init: float,
+                  pb_c_base: float, min_max_q: bool) -> np.ndarray:
+    """KataGo's policy target pruning of the root visits, [B, A] float64 (see ``search``'s
+    ``forced_playouts``): each edge but the most visited keeps the fewest visits n', no fewer
+    than its count less sqrt(k * P * N), at which its PUCT score Q + explore * P / (1 + n')
+    stays below the most visited edge's; one visit or less becomes none."""
+    visits = tree.child_visits(0).astype(np.float64)
+    parent = tree.node_visits[:, 0].astype(np.float64)[:, None]
+    explore = pb_c_init * np.sqrt(parent)
+    if pb_c_base > 0:
+        explore = (pb_c_init + np.log((parent + pb_c_base + 1.0) / pb_c_base)) * np.sqrt(parent)
+    q = np.nan_to_num(tree.child_q(0))
+    if min_max_q:  # as selection saw them
+        lo, hi = tree.q_min_max[:, 0][:, None], tree.q_min_max[:, 1][:, None]
+        span = hi - lo
+        q = np.where(span > 0, (q - lo) / np.where(span > 0, span, 1.0), q)
+    rows = np.arange(tree.batch_size)
+    best = np.argmax(visits + 0.5 * root_prior, axis=1)
+    best_score = (q[rows, best] + explore[:, 0] * root_prior[rows, best]
+                  / (1.0 + visits[rows, best]))[:, None]
+    gap = best_score - q
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # the fewest visits n' with Q + explore * P / (1 + n') < the best edge's score
+        needed = np.where(gap > 0, np.floor(explore * root_prior / np.where(gap > 0, gap, 1.0)),
+                          np.inf)
+    floor = visits - np.sqrt(forced_k * root_prior * np.maximum(parent - 1.0, 0.0))
+    pruned = np.minimum(visits, np.maximum(needed, floor))
+    pruned = np.where(pruned <= 1.0, 0.0, pruned)
+    pruned[rows, best] = visits[rows, best]
+    return np.where(active[:, None], pruned, visits)
 
 
 def _solver_allowed(tree: Tree, active, win_value: float):

@@ -125,7 +125,9 @@ class Actor:
                      dirichlet_alpha=scfg.dirichlet_alpha,
                      # A fast search is for playing, as KataGo's: no root noise.
                      dirichlet_fraction=scfg.dirichlet_fraction if full else 0.0,
-                     temperature=1.0, solver=scfg.solver, q_bounds=self.q_bounds)
+                     temperature=1.0, solver=scfg.solver, q_bounds=self.q_bounds,
+                     # Forced playouts explore the noise, so they go with it: full searches.
+                     forced_playouts=scfg.forced_playouts if full else 0.0)
         finished = []
         resign_values = resignation_values(out, scfg.gumbel)
         for row, state in enumerate(self.states):

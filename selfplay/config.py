@@ -104,7 +104,16 @@ class SearchConfig(_Section):
     inference_backend: Literal["torch", "openvino", "auto"] = "torch"  # known rules on the CPU: who runs self-play's forward passes; "openvino" (pip install 'zeroplay[openvino]') compiles the net with bf16 where the CPU has it (connect4 5x64 at batch 128: 2.2x torch's bf16, bench/networks.py) and compiles again (~0.9 s) when the actor takes new weights, so pair it with selfplay.weights_refresh_steps of ~100; "auto": openvino where installed, else torch. The inference verbs (analyze, arena, play, eval) use "auto"
     solver: bool | None = None  # MCTS-Solver: proven wins, losses and draws back up as exact values, a proven-winning move is always played and proven-lost moves get no policy mass; None = on where the tree's terminals are exact (known rules of two-player games), off in a learned model; Winands et al. 2008
     gumbel_q_bounds: Literal["per_node", "fixed"] = "per_node"  # Gumbel only: rescale the completed Q by the min and max of each node's children ("per_node", as mctx), or by the fixed value bounds [-1, 1] of a two-player game ("fixed": a 1e-5 gap between noisy leaf values no longer becomes a full unit)
+    forced_playouts: float = _f(0.0, ge=0)  # PUCT only: k of forced playouts with policy target pruning (KataGo, Wu 2019): a root move with noised prior P gets at least sqrt(k P N) of the N visits, and the policy target prunes those visits again where they were not earned; full searches only; 0 = off; KataGo: 2
     eval_cache_entries: int = _f(1 << 16, ge=0)  # known rules: network evaluations kept per actor, keyed by the observation (LRU; emptied when the weights change); 0 = no cache
+
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.forced_playouts > 0 and self.gumbel:
+            raise ConfigError(f"search.forced_playouts = {self.forced_playouts:g} needs PUCT "
+                              f"(search.gumbel = false); Gumbel's sequential halving sets the "
+                              f"root's visits itself")
 
 
 @dataclass(frozen=True)

@@ -153,6 +153,29 @@ def test_playout_cap_randomization_flags_each_move_and_searches_fast_ones_briefl
     assert all(t.full_search.all() for t in _play_games(off, 8))
 
 
+def test_forced_playouts_go_to_full_searches_and_need_puct(monkeypatch):
+    """search.forced_playouts reaches the engine on full searches (the ones with root noise and
+    a policy target), not on fast ones; with Gumbel the config is refused on one line."""
+    import selfplay.actor as actor_module
+    from selfplay.errors import ConfigError
+
+    game, config, net = _setup(overrides=["search.gumbel=false", "search.forced_playouts=2",
+                                          "selfplay.full_search_fraction=0.5",
+                                          "selfplay.fast_simulations=2"])
+    calls = []
+    real = actor_module.search
+
+    def spy(model, **kwargs):
+        calls.append((kwargs["num_simulations"], kwargs["forced_playouts"]))
+        return real(model, **kwargs)
+
+    monkeypatch.setattr(actor_module, "search", spy)
+    _play_games(Actor(game, net, config.search, config.selfplay, np.random.default_rng(0)), 4)
+    assert {8: 2.0, 2: 0.0} == dict(calls) and len(set(calls)) == 2
+    with pytest.raises(ConfigError, match="forced_playouts = 2 needs PUCT"):
+        load_config("tictactoe", None, ["search.gumbel=true", "search.forced_playouts=2"])
+
+
 def test_a_reply_head_trains_beside_the_policy_and_its_checkpoint_plays(tmp_path):
     """learner.reply_loss_weight > 0: the new net has the head, the loss logs its part, and the
     checkpoint loads through the verbs (the search never reads the head)."""
