@@ -1,0 +1,115 @@
+"""bench/sweep.py's bookkeeping, with a stand-in for `zeroplay`: a run cut short resumes for the
+minutes it still owes, checkpoints are scored once at the marks, and the table pools seeds."""
+
+import importlib.util
+import json
+import subprocess
+from pathlib import Path
+
+import pytest
+import torch
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def sweep():
+    spec = importlib.util.spec_from_file_location("sweep", ROOT / "bench" / "sweep.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+class FakeZeroplay:
+    """`zeroplay` in the sweep's subprocess calls: ``train`` writes a checkpoint a minute of the
+    minutes asked, after those the run dir has (``--set fake.stop_at=M`` stops the first call
+    at M minutes, as a session's end would); ``eval`` reads the mistakes per set off the
+    checkpoint's step. Every call is kept."""
+
+    STDOUT = subprocess.STDOUT
+    CompletedProcess = subprocess.CompletedProcess
+
+    def __init__(self):
+        self.calls = []
+
+    def call(self, command, **_):
+        args = command[1:]
+        self.calls.append(args)
+        run_dir = Path(args[args.index("--run-dir") + 1])
+        minutes = float(args[args.index("--minutes") + 1])
+        sets = dict(a.split("=", 1) for a in args if "=" in a)
+        done = sorted(run_dir.glob("ckpt_*.pt"))
+        start = len(done) - 1 if done else 0
+        if not done:
+            torch.save({"step": 0, "extra": {"elapsed_seconds": 0.0}}, run_dir / "ckpt_000000.pt")
+        stop = float(sets.get("fake.stop_at", 1e9)) if "--resume" not in args else 1e9
+        for m in range(start + 1, start + int(round(minutes)) + 1):
+            if m > stop:
+                break
+            torch.save({"step": 100 * m, "extra": {"elapsed_seconds": 60.0 * m}},
+                       run_dir / f"ckpt_{100 * m:06d}.pt")
+        return 0
+
+    def run(self, command, **_):
+        args = command[1:]
+        self.calls.append(args)
+        step = torch.load(args[args.index("--checkpoint") + 1], weights_only=True)["step"]
+        files = args[args.index("--benchmark") + 1:]
+        rows = [{"file": f, "positions": 100, "mistakes": max(0, 50 - step // 20)} for f in files]
+        return subprocess.CompletedProcess(command, 0, stdout=json.dumps(rows), stderr="")
+
+
+def test_a_sweep_resumes_scores_each_mark_once_and_pools_seeds(sweep, tmp_path, monkeypatch):
+    fake = FakeZeroplay()
+    monkeypatch.setattr(sweep, "ZEROPLAY", ["zeroplay"])
+    monkeypatch.setattr(sweep, "subprocess", fake)
+    sets = []
+    for name in ("pons_begin_easy", "pons_begin_hard"):
+        path = tmp_path / f"{name}.jsonl"
+        path.write_text("\n".join(json.dumps({"i": i}) for i in range(10)) + "\n")
+        sets.append(str(path))
+    out = tmp_path / "out"
+    base = ["--out", str(out), "--minutes", "4", "--score-every", "2", "--positions", "5",
+            "--benchmark", *sets, "--seeds", "0", "1"]
+    # First call: run a stops at 3 of its 4 minutes (cut short), then a's seed 1 and b run.
+    assert sweep.main([*base, "--config", "a=fake.stop_at=3", "--config", "b="]) == 0
+    calls = list(fake.calls)
+    trains = [c for c in calls if c[0] == "train"]
+    run_a0 = [c for c in trains if c[c.index("--run-dir") + 1].endswith("a_s0")]
+    # a_s0: the first call reached 3 minutes, so the sweep resumed it for the 1 it still owed.
+    assert len(run_a0) == 2 and "--resume" in run_a0[1]
+    assert float(run_a0[1][run_a0[1].index("--minutes") + 1]) == pytest.approx(1.0)
+    state = json.loads((out / "sweep.json").read_text())
+    # Marks at 2 and 4 minutes: two checkpoints scored per run, on the cut sets of 5 positions.
+    assert sorted(state["runs"]["a_s0"]["scores"]) == ["ckpt_000200.pt", "ckpt_000400.pt"]
+    assert all(len(Path(s).read_text().split("\n")) == 6 for s in
+               (out / "sets_5").glob("*.jsonl"))
+    evals = sum(c[0] == "eval" for c in calls)
+    assert evals == 8
+    # A second call with the same arguments trains and scores nothing again.
+    assert sweep.main([*base, "--config", "a=fake.stop_at=3", "--config", "b="]) == 0
+    calls = fake.calls
+    assert sum(c[0] == "eval" for c in calls) == evals and len(calls) == len(trains) + evals
+    # The table: each config's last checkpoint (step 400: 50 - 20 = 30 of 100), seeds pooled.
+    table = json.loads((out / "table.json").read_text())
+    assert table["a"]["pooled"]["BE"] == [60, 200] and table["b"]["mean"] == pytest.approx(30.0)
+    assert "| **a (`fake.stop_at=3`)** | all 2 | 4 | 400 |" in (out / "table.md").read_text()
+    # Scores also land in each run's metrics.jsonl, once per checkpoint.
+    logged = [json.loads(line) for line in (out / "runs" / "b_s1" / "metrics.jsonl").open()]
+    assert [row["step"] for row in logged] == [200, 400]
+    assert logged[-1]["eval/pons_BH_mistake_rate"] == pytest.approx(0.3)
+    # The same name with other overrides is refused rather than mixed into the old runs.
+    with pytest.raises(SystemExit, match="a_s0 was run with"):
+        sweep.main([*base, "--config", "a=fake.stop_at=2"])
+
+
+def test_wilson_interval_and_config_parsing(sweep):
+    lo, hi = sweep.wilson(0, 500)
+    assert lo == 0.0 and 0.007 < hi < 0.008  # a rate of 0 still has an upper bound
+    lo, hi = sweep.wilson(50, 500)
+    assert lo < 0.1 < hi and hi - lo == pytest.approx(0.0535, abs=0.002)
+    assert sweep.parse_config("mix=learner.value_target_mix=0.5,run.seed=1") == (
+        "mix", ["learner.value_target_mix=0.5", "run.seed=1"])
+    assert sweep.parse_config("base=") == ("base", [])
+    with pytest.raises(SystemExit, match="NAME=KEY=VALUE"):
+        sweep.parse_config("=a=1")
