@@ -17,3 +17,9 @@ class CheckpointError(ValueError):
 
 class ReplayError(ValueError):
     """A replay buffer file that cannot be used, or positions that do not fit the buffer."""
+
+
+def missing_package(error: ImportError, package: str) -> bool:
+    """Whether ``error`` says the optional ``package`` (a top-level name: "ray", "openvino") is
+    not installed, rather than something inside it or inside us failing to import."""
+    return error.name is not None and error.name.split(".")[0] == package

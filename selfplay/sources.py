@@ -22,6 +22,7 @@ import torch
 
 from selfplay import algorithms
 from selfplay.actor import Actor, ResignStats
+from selfplay.errors import missing_package
 from selfplay.trajectory import Trajectory
 
 
@@ -181,7 +182,7 @@ def make_source(backend: str, game_name: str, game_options: dict, game, net, con
         try:
             from selfplay.ray_source import RaySelfPlay
         except ImportError as error:
-            if error.name is not None and error.name.split(".")[0] == "ray":
+            if missing_package(error, "ray"):
                 raise ValueError(RAY_MISSING) from None
             raise
         return RaySelfPlay(game_name, game_options, net, network_spec(net), config, seed=seed,

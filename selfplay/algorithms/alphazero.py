@@ -13,6 +13,7 @@ from engine import ILLEGAL_LOGIT, KnownRulesModel, MixedEvaluator, RolloutEvalua
 from networks import AlphaZeroNet, CachedEvaluator, NetworkEvaluator
 from networks.evaluator import cpu_has_fast_bf16
 from selfplay.config import SearchConfig
+from selfplay.errors import missing_package
 
 NETWORK_KIND = "alphazero"
 NETWORK_CLASS = AlphaZeroNet
@@ -212,7 +213,7 @@ def evaluator_for(net, cache_entries: int, backend: str = "torch"):
         try:
             from networks.openvino_evaluator import OpenVINOEvaluator
         except ImportError as error:
-            if error.name is None or error.name.split(".")[0] != "openvino":
+            if not missing_package(error, "openvino"):
                 raise
             if backend == "openvino":
                 raise ValueError("search.inference_backend = openvino needs OpenVINO, which is "

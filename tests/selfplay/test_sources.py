@@ -76,3 +76,13 @@ def test_an_actor_takes_weights_only_when_they_are_refresh_steps_newer():
     assert metrics["cache/misses"] > 0
     assert metrics["cache/hit_rate"] == metrics["cache/hits"] / (
         metrics["cache/hits"] + metrics["cache/misses"])
+
+
+def test_missing_package_tells_a_missing_extra_from_a_broken_import():
+    from selfplay.errors import missing_package
+
+    assert missing_package(ImportError("x", name="ray"), "ray")
+    assert missing_package(ImportError("x", name="ray.util.queue"), "ray")
+    assert not missing_package(ImportError("x", name="rayon"), "ray")
+    assert not missing_package(ImportError("x", name="selfplay.ray_source"), "ray")
+    assert not missing_package(ImportError("cannot import name"), "ray")  # name is None
