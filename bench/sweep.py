@@ -187,14 +187,24 @@ def final_scores(state: dict, name: str) -> list[dict]:
     return sorted(finals, key=lambda s: s["seed"])
 
 
+def seed_mean(final: dict) -> float:
+    """One run's mean mistake rate (%) over the sets it was scored on."""
+    rates = [100 * m / t for m, t in final["sets"].values() if t]
+    return sum(rates) / max(len(rates), 1)
+
+
 def report(args, state: dict, out: Path) -> None:
     configs = {run["config"]: run["overrides"] for run in state["runs"].values()}
     lines = [f"# Sweep: {args.game}, {args.minutes:g} min per run, {args.sims} simulations, "
              f"{args.positions or 'all'} positions per set", "",
              "Mistake rates (%) of each run's last checkpoint; a config's first line is the mean over "
              "its seeds (the 95% interval of the pooled counts), then one line per seed.", "",
-             "| config | seed | minutes | steps | " + " | ".join(ORDER) + " | mean |",
-             "|---|---|---|---|" + "---|" * (len(ORDER) + 1)]
+             f"The last column is the mean's difference from `{args.baseline}` on the same seed "
+             "(negative: fewer mistakes); seed-to-seed spread, not the intervals, is what decides.",
+             "",
+             "| config | seed | minutes | steps | " + " | ".join(ORDER) + " | mean | vs base |",
+             "|---|---|---|---|" + "---|" * (len(ORDER) + 2)]
+    base_means = {f["seed"]: seed_mean(f) for f in final_scores(state, args.baseline)}
     table = {}
     for name, overrides in configs.items():
         finals = final_scores(state, name)
@@ -210,18 +220,22 @@ def report(args, state: dict, out: Path) -> None:
                  f"{100 * wilson(*pooled[k])[1]:.1f}]" if k in rates else "-" for k in ORDER]
         mean = sum(rates.values()) / max(len(rates), 1)
         label = f"{name} (`{', '.join(overrides) or 'default'}`)"
+        deltas = {f["seed"]: seed_mean(f) - base_means[f["seed"]] for f in finals
+                  if f["seed"] in base_means and name != args.baseline}
+        overall = (f"{sum(deltas.values()) / len(deltas):+.2f}" if deltas else "")
         lines.append(f"| **{label}** | all {len(finals)} | "
                      f"{sum(f['seconds'] for f in finals) / 60 / len(finals):.0f} | "
                      f"{sum(f['step'] for f in finals) // len(finals)} | " + " | ".join(cells)
-                     + f" | **{mean:.2f}** |")
+                     + f" | **{mean:.2f}** | {overall} |")
         for f in finals:
             seed_rates = [100 * f["sets"][k][0] / f["sets"][k][1] if k in f["sets"] else float("nan")
                           for k in ORDER]
+            delta = f"{deltas[f['seed']]:+.2f}" if f["seed"] in deltas else ""
             lines.append(f"| | {f['seed']} | {f['seconds'] / 60:.0f} | {f['step']} | "
                          + " | ".join(f"{r:.1f}" for r in seed_rates)
-                         + f" | {sum(seed_rates) / len(seed_rates):.2f} |")
+                         + f" | {seed_mean(f):.2f} | {delta} |")
         table[name] = {"overrides": overrides, "pooled": pooled, "rates": rates, "mean": mean,
-                       "seeds": finals}
+                       "seeds": finals, "vs_baseline": deltas}
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "table.json").write_text(json.dumps(table, indent=1))
     print("\n".join(lines))
@@ -275,6 +289,8 @@ def main(argv=None) -> int:
     parser.add_argument("--score-untrained", action="store_true")
     parser.add_argument("--benchmark", nargs="+", default=PONS)
     parser.add_argument("--report-only", action="store_true")
+    parser.add_argument("--baseline", default="base",
+                        help="the config others are compared with, seed by seed")
     args = parser.parse_args(argv)
     configs = [parse_config(c) for c in args.config] or [("base", [])]
     args.out.mkdir(parents=True, exist_ok=True)

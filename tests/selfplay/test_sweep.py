@@ -24,7 +24,7 @@ class FakeZeroplay:
     """`zeroplay` in the sweep's subprocess calls: ``train`` writes a checkpoint a minute of the
     minutes asked, after those the run dir has (``--set fake.stop_at=M`` stops the first call
     at M minutes, as a session's end would); ``eval`` reads the mistakes per set off the
-    checkpoint's step. Every call is kept."""
+    checkpoint's step (10 more for config a's runs). Every call is kept."""
 
     STDOUT = subprocess.STDOUT
     CompletedProcess = subprocess.CompletedProcess
@@ -53,9 +53,12 @@ class FakeZeroplay:
     def run(self, command, **_):
         args = command[1:]
         self.calls.append(args)
-        step = torch.load(args[args.index("--checkpoint") + 1], weights_only=True)["step"]
+        checkpoint = Path(args[args.index("--checkpoint") + 1])
+        step = torch.load(checkpoint, weights_only=True)["step"]
+        worse = 10 if checkpoint.parent.name.startswith("a_") else 0  # config a: 10 more
         files = args[args.index("--benchmark") + 1:]
-        rows = [{"file": f, "positions": 100, "mistakes": max(0, 50 - step // 20)} for f in files]
+        rows = [{"file": f, "positions": 100, "mistakes": max(0, 50 - step // 20) + worse}
+                for f in files]
         return subprocess.CompletedProcess(command, 0, stdout=json.dumps(rows), stderr="")
 
 
@@ -90,10 +93,17 @@ def test_a_sweep_resumes_scores_each_mark_once_and_pools_seeds(sweep, tmp_path, 
     assert sweep.main([*base, "--config", "a=fake.stop_at=3", "--config", "b="]) == 0
     calls = fake.calls
     assert sum(c[0] == "eval" for c in calls) == evals and len(calls) == len(trains) + evals
-    # The table: each config's last checkpoint (step 400: 50 - 20 = 30 of 100), seeds pooled.
+    # The table: each config's last checkpoint (step 400: 50 - 20 = 30 of 100, a 40), seeds
+    # pooled, and each seed against the baseline ("base" by default: none here).
     table = json.loads((out / "table.json").read_text())
-    assert table["a"]["pooled"]["BE"] == [60, 200] and table["b"]["mean"] == pytest.approx(30.0)
+    assert table["a"]["pooled"]["BE"] == [80, 200] and table["b"]["mean"] == pytest.approx(30.0)
+    assert table["a"]["vs_baseline"] == {}
     assert "| **a (`fake.stop_at=3`)** | all 2 | 4 | 400 |" in (out / "table.md").read_text()
+    assert sweep.main([*base, "--config", "a=fake.stop_at=3", "--config", "b=",
+                       "--baseline", "b", "--report-only"]) == 0
+    table = json.loads((out / "table.json").read_text())
+    assert table["a"]["vs_baseline"] == {"0": 10.0, "1": 10.0} and not table["b"]["vs_baseline"]
+    assert "| 40.00 | +10.00 |" in (out / "table.md").read_text()
     # Scores also land in each run's metrics.jsonl, once per checkpoint.
     logged = [json.loads(line) for line in (out / "runs" / "b_s1" / "metrics.jsonl").open()]
     assert [row["step"] for row in logged] == [200, 400]
