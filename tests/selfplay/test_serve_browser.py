@@ -164,8 +164,11 @@ def _new_play_game(driver, game, agent, sims):
     _set(driver, "play-sims", sims)
     _select(driver, "play-side", "0")
     driver.find_element(By.ID, "play-new").click()
+    # The first game of a kind loads its agent (a checkpoint: torch, OpenVINO's compile, numba's
+    # kernels on a cold cache): on a busy CI machine that once took over 15 s. The engine's
+    # move is what the timing tests measure, from the click after this.
     _wait(driver, lambda d: _moves(d, "play-board") == 0
-          and _js(d, "return zp.positions.play.game") == game)
+          and _js(d, "return zp.positions.play.game") == game, timeout=60)
 
 
 def test_a_connect4_click_gets_a_legal_engine_move_within_a_second(setup):
