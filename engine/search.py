@@ -387,8 +387,8 @@ def _root_output(tree, root_prior, gumbel_draws, active, gumbel, c_visit, c_scal
             weights = pruned_visits(tree, root_prior, active, *forced)
         if narrowed.any():
             rows = np.flatnonzero(narrowed)
-            weights = visits.astype(np.float64)
-            weights[rows] = _kept_on(visits[rows], allowed[rows], prior[rows])
+            weights = weights.astype(np.float64)  # the pruned visits where forced playouts ran
+            weights[rows] = _kept_on(weights[rows], allowed[rows], prior[rows])
             prior = np.where(narrowed[:, None], prior * allowed, prior)
         total = weights.sum(axis=1, keepdims=True)
         policy = weights / np.where(total > 0, total, 1)
@@ -415,9 +415,8 @@ def pruned_visits(tree: Tree, root_prior, active, forced_k: float, pb_c_init: fl
     stays below the most visited edge's; one visit or less becomes none."""
     visits = tree.child_visits(0).astype(np.float64)
     parent = tree.node_visits[:, 0].astype(np.float64)[:, None]
-    explore = pb_c_init * np.sqrt(parent)
-    if pb_c_base > 0:
-        explore = (pb_c_init + np.log((parent + pb_c_base + 1.0) / pb_c_base)) * np.sqrt(parent)
+    pb_c = pb_c_init + (np.log((parent + pb_c_base + 1.0) / pb_c_base) if pb_c_base > 0 else 0.0)
+    explore = pb_c * np.sqrt(parent)
     q = np.nan_to_num(tree.child_q(0))
     if min_max_q:  # as selection saw them
         lo, hi = tree.q_min_max[:, 0][:, None], tree.q_min_max[:, 1][:, None]

@@ -98,3 +98,20 @@ def test_a_proven_win_is_still_the_whole_target():
     assert out.proven[0] == 1.0
     assert out.action[0] == 2
     assert out.policy[0, 2] == 1.0
+
+
+def test_a_row_the_solver_narrows_leaves_the_other_rows_pruned():
+    # Row 0 is proven won (its target keeps the winning edge), row 1 the empty board: row 1's
+    # target is still its pruned visits, not its raw ones.
+    game = games.make("tictactoe")
+    won = game.new_initial_state()
+    for a in (0, 3, 1, 4):
+        won.apply_action(a)
+    out = search_states(game, [won, game.new_initial_state()], num_simulations=200,
+                        rng=np.random.default_rng(0), forced_playouts=2.0,
+                        dirichlet_fraction=0.0)
+    assert out.proven[0] == 1.0 and out.policy[0, 2] == 1.0
+    prior = out.tree.children_prior[:, 0, :]
+    pruned = pruned_visits(out.tree, prior, np.array([True, True]), 2.0, 1.25, 19652.0, False)[1]
+    assert not np.array_equal(pruned, out.visit_counts[1])  # some visits were pruned
+    np.testing.assert_allclose(out.policy[1], pruned / pruned.sum())
