@@ -202,7 +202,7 @@ def report(args, state: dict, out: Path) -> None:
              f"The last column is the mean's difference from `{args.baseline}` on the same seed "
              "(negative: fewer mistakes); seed-to-seed spread, not the intervals, is what decides.",
              "",
-             "| config | seed | minutes | steps | " + " | ".join(ORDER) + " | mean | vs base |",
+             "| config | seed | minutes | steps | " + " | ".join(ORDER) + f" | mean | vs {args.baseline} |",
              "|---|---|---|---|" + "---|" * (len(ORDER) + 2)]
     base_means = {f["seed"]: seed_mean(f) for f in final_scores(state, args.baseline)}
     table = {}

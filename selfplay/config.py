@@ -107,7 +107,6 @@ class SearchConfig(_Section):
     forced_playouts: float = _f(0.0, ge=0)  # PUCT only: k of forced playouts with policy target pruning (KataGo, Wu 2019): a root move with noised prior P gets at least sqrt(k P N) of the N visits, and the policy target prunes those visits again where they were not earned; full searches only; 0 = off; KataGo: 2
     eval_cache_entries: int = _f(1 << 16, ge=0)  # known rules: network evaluations kept per actor, keyed by the observation (LRU; emptied when the weights change); 0 = no cache
 
-
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.forced_playouts > 0 and self.gumbel:
