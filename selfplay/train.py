@@ -1,5 +1,5 @@
-"""The training loop: self-play, learning, checkpoints with the replay buffer, arena Elo for each
-checkpoint, within a time or step budget.
+"""The training loop: self-play, learning, checkpoints with the replay buffer, arena Elo for the
+checkpoints (every one, or every ``run.arena_every_steps``), within a time or step budget.
 
 Nothing to start by hand: ``train(...)`` (or ``zeroplay train GAME``) runs everything here. The
 loop is a :class:`Trainer` whose parts read top to bottom in :meth:`Trainer.run`: resume, then
@@ -205,6 +205,7 @@ class Trainer:
         self.rated_steps: set[int] = set()
         self.seconds_per_match: float | None = None  # measured by this run's arenas
         self.last_save_seconds = 1.0
+        self.results_saved = 0  # arena results in the newest checkpoint file
         self.seconds_per_arena_move: float | None = None  # one arena search, timed once
         self.recent_returns: collections.deque = collections.deque(maxlen=RECENT_EPISODES)
         self.kept_selfplay_games = 0  # kept since the last checkpoint (SELFPLAY_GAMES_KEPT)
@@ -276,6 +277,7 @@ class Trainer:
             self.buffer = ReplayBuffer.load(buffer_path)
         extra = checkpoint.extra or {}
         self.results = [PairResult(**r) for r in extra.get("arena_results", [])]
+        self.results_saved = len(self.results)
         # Pruned checkpoints are gone from the disk; their results stay in self.results.
         self.history = [(s, self.run_dir / name) for s, name in extra.get("checkpoints", [])
                         if (self.run_dir / name).exists()]
@@ -363,7 +365,9 @@ class Trainer:
     def _checkpoint(self) -> None:
         """Save, rate the new checkpoint in the arena, then drop what retention lets go."""
         path = self._save()
-        self._rate(path)
+        every = self.config.run.arena_every_steps
+        if not every or self.learner.step % every == 0:
+            self._rate(path)
         self._prune()
         self.kept_selfplay_games = 0
 
@@ -372,15 +376,18 @@ class Trainer:
             self._save()
         if self.learner.step not in self.rated_steps:
             self._rate(self.history[-1][1])
+        if len(self.results) > self.results_saved:  # the newest file holds them all, for --resume
+            self._save(buffer=False)
         self._prune()
 
     # --- the parts -----------------------------------------------------------------------
 
-    def _save(self) -> Path:
+    def _save(self, buffer: bool = True) -> Path:
         with self.clock("checkpoints"):
             started = time.monotonic()
             path = checkpoint_path(self.run_dir, self.learner.step)
-            self.buffer.save(self.run_dir / BUFFER_FILE)
+            if buffer:
+                self.buffer.save(self.run_dir / BUFFER_FILE)
             if not self.history or self.history[-1][0] != self.learner.step:
                 self.history.append((self.learner.step, path))
             save_checkpoint(
@@ -393,16 +400,19 @@ class Trainer:
                        "positions": self.positions_before + self.positions,
                        "arena_results": [r.__dict__ for r in self.results],
                        "checkpoints": [[s, p.name] for s, p in self.history]})  # names in run_dir
+            self.results_saved = len(self.results)
             self.last_save_seconds = time.monotonic() - started
         return path
 
     def _rate(self, new_path: Path) -> None:
-        """Rates the new checkpoint against the previous and the first, if the budget allows."""
+        """Rates the new checkpoint against the last one rated and the first, if the budget
+        allows."""
         config = self.config
         self.rated_steps.add(self.learner.step)
         if config.run.arena_games == 0 or len(self.history) < 2 or self.game.num_players != 2:
             return  # matches need two players; single-player runs log their episode returns
-        opponents = sorted({self.history[-2][1], self.history[0][1]})
+        previous = self._last_rated(self.history[:-1])
+        opponents = sorted({previous, self.history[0][1]})
         needed = self._arena_estimate(len(opponents))
         left = self._seconds_left()
         if left is not None and needed is not None and needed > left:
@@ -429,7 +439,7 @@ class Trainer:
             self.logger.keep_game(self.learner.step, "arena", self.game.name, record)
         for opponent_path, result in zip(opponents, played):
             self.results.append(result)
-            if opponent_path == self.history[-2][1]:
+            if opponent_path == previous:
                 new_score = result.score
         names = [self.history[0][1].name] + [p.name for _, p in self.history[1:]]
         logged = {"arena/score_vs_previous": new_score}
@@ -446,6 +456,13 @@ class Trainer:
         if config.run.gating and new_score is not None and new_score >= config.run.gating_threshold:
             self.gate_net.load_state_dict(self.net.state_dict())
 
+    def _last_rated(self, history: list[tuple[int, Path]]) -> Path:
+        """The newest checkpoint of ``history`` that played an arena match, else the first (the
+        arena's anchor). From the results, so a resumed run finds it too."""
+        played = {r.first for r in self.results} | {r.second for r in self.results}
+        return next((path for _, path in reversed(history) if path.name in played),
+                    self.history[0][1])
+
     def _skip_arena(self, path: Path, why: str) -> None:
         note = f"arena for {path.name} skipped: {why}"
         self.notes.append(note)
@@ -454,9 +471,11 @@ class Trainer:
 
     def _prune(self) -> None:
         run = self.config.run
-        first = (self.history[0][0],) if self.history else ()  # the arena's anchor
+        # The arena's anchor and the checkpoint the next arena plays (the last one rated).
+        opponents = ({self.history[0][1], self._last_rated(self.history)} if self.history
+                     else set())
         prune_checkpoints(self.run_dir, keep_last=run.keep_checkpoints, keep_every=run.keep_every,
-                          keep_steps=first)
+                          keep_steps=tuple(step for step, path in self.history if path in opponents))
 
     # --- the budget ----------------------------------------------------------------------
 
@@ -477,7 +496,7 @@ class Trainer:
         new_weights = self.learner.step not in self.rated_steps
         two_players = self.game.num_players == 2
         if self.config.run.arena_games and self.history and new_weights and two_players:
-            opponents = len({self.history[-1][1], self.history[0][1]})
+            opponents = len({self._last_rated(self.history), self.history[0][1]})
             reserve += self._arena_estimate(opponents) or 0.0
         return reserve
 

@@ -65,6 +65,34 @@ def test_a_run_keeps_exactly_the_promised_checkpoints_and_resumes_after_pruning(
     assert "ckpt_000005.pt" in {r["second"] for r in last.extra["arena_results"]}
 
 
+def test_arenas_every_n_steps_play_the_last_rated_checkpoint_which_retention_keeps(tmp_path):
+    """Checkpoints every 5 steps, arenas every 15: each arena plays the last rated checkpoint
+    (kept though older than keep_checkpoints=1) and the anchor; the run's end always rates."""
+    config = load_config("tictactoe", None, [
+        *TINY, "run.checkpoint_every_steps=5", "run.arena_every_steps=15",
+        "run.keep_checkpoints=1", "run.arena_games=2", "run.arena_simulations=2"])
+    train("tictactoe", config, tmp_path, steps=35, progress=False)
+    results = load_checkpoint(tmp_path / "ckpt_000035.pt").extra["arena_results"]
+    pairs = sorted({(r["first"], r["second"]) for r in results})
+    assert pairs == [("ckpt_000015.pt", "ckpt_000000.pt"), ("ckpt_000030.pt", "ckpt_000000.pt"),
+                     ("ckpt_000030.pt", "ckpt_000015.pt"), ("ckpt_000035.pt", "ckpt_000000.pt"),
+                     ("ckpt_000035.pt", "ckpt_000030.pt")]
+    assert _steps(tmp_path) == [0, 35]  # the anchor, the newest (also the last rated)
+
+    # Resumed: the next arena (step 45) finds the last rated checkpoint from the results.
+    train("tictactoe", config, tmp_path, steps=10, resume=True, progress=False)
+    results = load_checkpoint(tmp_path / "ckpt_000045.pt").extra["arena_results"]
+    assert {r["second"] for r in results if r["first"] == "ckpt_000045.pt"} == {
+        "ckpt_000000.pt", "ckpt_000035.pt"}
+
+
+def test_arena_every_steps_must_be_a_multiple_of_the_checkpoint_interval():
+    with pytest.raises(ValueError, match=r"run.arena_every_steps must be 0 or a multiple of "
+                                         r"run.checkpoint_every_steps \(5\), got 12"):
+        load_config("tictactoe", None, ["run.checkpoint_every_steps=5",
+                                        "run.arena_every_steps=12"])
+
+
 # --- the time budget -------------------------------------------------------------------------
 
 def test_minutes_bound_the_whole_run_final_arena_included(tmp_path):
