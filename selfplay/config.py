@@ -187,7 +187,7 @@ class RunConfig(_Section):
     section: ClassVar[str] = "run"
 
     checkpoint_every_steps: int = _f(1000, ge=1)  # training steps between checkpoints; AlphaGo Zero: 1000
-    arena_every_steps: int = _f(0, ge=0)  # training steps between arenas (0: at every checkpoint), a multiple of checkpoint_every_steps; the run's last checkpoint always plays one. Self-play may not run far ahead of the learner, so an arena stalls both: connect4's 40-game arenas at every 500-step checkpoint took 20% of a 2-hour run
+    arena_every_steps: int = _f(0, ge=0)  # training steps between arenas (0: at every checkpoint), a multiple of checkpoint_every_steps; the run's last checkpoint always plays one. Self-play may not run far ahead of the learner, so an arena stalls both: connect4's 40-game arenas at every 500-step checkpoint took 20-41% of a 2-hour run
     arena_games: int = _f(400, ge=0)  # games of each new checkpoint against the previous one (0 = no arena); AlphaGo Zero: 400
     arena_simulations: int = _f(800, ge=1)  # simulations per move in arena games, without noise; AlphaGo Zero evaluated with 1600 (its self-play count), this default matches search.num_simulations
     gating: bool = False  # actors switch to a new checkpoint only if it wins the arena; AlphaGo Zero: True, AlphaZero: False (always the latest)

@@ -411,7 +411,7 @@ class Trainer:
         self.rated_steps.add(self.learner.step)
         if config.run.arena_games == 0 or len(self.history) < 2 or self.game.num_players != 2:
             return  # matches need two players; single-player runs log their episode returns
-        previous = self._last_rated(self.history[:-1])
+        previous = self._last_rated(self.history[:-1])[1]
         opponents = sorted({previous, self.history[0][1]})
         needed = self._arena_estimate(len(opponents))
         left = self._seconds_left()
@@ -456,12 +456,12 @@ class Trainer:
         if config.run.gating and new_score is not None and new_score >= config.run.gating_threshold:
             self.gate_net.load_state_dict(self.net.state_dict())
 
-    def _last_rated(self, history: list[tuple[int, Path]]) -> Path:
-        """The newest checkpoint of ``history`` that played an arena match, else the first (the
+    def _last_rated(self, history: list[tuple[int, Path]]) -> tuple[int, Path]:
+        """The newest (step, path) of ``history`` that played an arena match, else the first (the
         arena's anchor). From the results, so a resumed run finds it too."""
         played = {r.first for r in self.results} | {r.second for r in self.results}
-        return next((path for _, path in reversed(history) if path.name in played),
-                    self.history[0][1])
+        return next((entry for entry in reversed(history) if entry[1].name in played),
+                    self.history[0])
 
     def _skip_arena(self, path: Path, why: str) -> None:
         note = f"arena for {path.name} skipped: {why}"
@@ -472,10 +472,9 @@ class Trainer:
     def _prune(self) -> None:
         run = self.config.run
         # The arena's anchor and the checkpoint the next arena plays (the last one rated).
-        opponents = ({self.history[0][1], self._last_rated(self.history)} if self.history
-                     else set())
+        opponents = (self.history[0][0], self._last_rated(self.history)[0]) if self.history else ()
         prune_checkpoints(self.run_dir, keep_last=run.keep_checkpoints, keep_every=run.keep_every,
-                          keep_steps=tuple(step for step, path in self.history if path in opponents))
+                          keep_steps=opponents)
 
     # --- the budget ----------------------------------------------------------------------
 
@@ -496,7 +495,7 @@ class Trainer:
         new_weights = self.learner.step not in self.rated_steps
         two_players = self.game.num_players == 2
         if self.config.run.arena_games and self.history and new_weights and two_players:
-            opponents = len({self._last_rated(self.history), self.history[0][1]})
+            opponents = len({self._last_rated(self.history), self.history[0]})
             reserve += self._arena_estimate(opponents) or 0.0
         return reserve
 
