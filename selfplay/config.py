@@ -140,9 +140,10 @@ class LearnerConfig(_Section):
     batch_size: int = _f(4096, ge=1)  # positions per training step; AlphaZero: 4096
     optimizer: Literal["adam", "sgd"] = "sgd"  # "sgd" (with momentum) or "adam"; AlphaZero: sgd
     lr: float = _f(0.2, gt=0)  # initial learning rate; AlphaZero pseudocode: 0.2, then 0.02, 0.002, 0.0002
-    lr_schedule: Literal["constant", "cosine", "step"] = "step"  # "constant"; "cosine": half cosine from lr to 0 over lr_decay_steps, 0 after; "step": times lr_decay_factor every lr_decay_steps; AlphaZero: step
+    lr_schedule: Literal["constant", "cosine", "cosine_budget", "step"] = "step"  # "constant"; "cosine": half cosine from lr to lr * lr_final_factor over lr_decay_steps, that after; "cosine_budget": the same half cosine over the run's budget (train --minutes, or --steps; a resumed run's earlier time counts), over lr_decay_steps when it has none; "step": times lr_decay_factor every lr_decay_steps; AlphaZero: step
     lr_decay_steps: int = _f(100_000, ge=1)  # training steps: cosine horizon, or the period of "step" decays; AlphaZero: x0.1 at 100k, 300k and 500k steps
     lr_decay_factor: float = _f(0.1, gt=0, le=1)  # "step" only: multiplier applied every lr_decay_steps; AlphaZero: 0.1
+    lr_final_factor: float = _f(0.0, ge=0, le=1)  # "cosine" and "cosine_budget": the learning rate at the end of the cosine, as a share of lr; no paper value
     momentum: float = _f(0.9, ge=0, lt=1)  # SGD momentum (ignored by adam); AlphaZero: 0.9
     weight_decay: float = _f(1e-4, ge=0)  # L2 regularisation coefficient c; AlphaZero: 1e-4
     samples_per_position: float = _f(1.0, gt=0)  # training samples drawn per new position generated (throttles the learner against the actors); AlphaZero chess: of order 1 (700k steps x 4096 over 44M games), not stated as such

@@ -16,11 +16,16 @@ import torch
 from networks.evaluator import cpu_has_fast_bf16
 
 
-def learning_rate(config, step: int) -> float:
-    """The schedule's learning rate at training step ``step``."""
-    if config.lr_schedule == "cosine":
-        progress = min(step / config.lr_decay_steps, 1.0)
-        return config.lr * 0.5 * (1.0 + math.cos(math.pi * progress))
+def learning_rate(config, step: int, budget_spent: float | None = None) -> float:
+    """The schedule's learning rate at training step ``step``; ``budget_spent`` is the share of
+    the run's budget gone (0 to 1, None when it has none), which "cosine_budget" follows."""
+    if config.lr_schedule in ("cosine", "cosine_budget"):
+        if config.lr_schedule == "cosine_budget" and budget_spent is not None:
+            progress = min(max(budget_spent, 0.0), 1.0)
+        else:
+            progress = min(step / config.lr_decay_steps, 1.0)
+        final = config.lr * config.lr_final_factor
+        return final + (config.lr - final) * 0.5 * (1.0 + math.cos(math.pi * progress))
     if config.lr_schedule == "step":
         return config.lr * config.lr_decay_factor ** (step // config.lr_decay_steps)
     return config.lr
@@ -57,12 +62,13 @@ class Learner:
         self.samples_seen = 0
         self.train_seconds = 0.0
 
-    def train_step(self, batch) -> dict:
+    def train_step(self, batch, budget_spent: float | None = None) -> dict:
         """One optimiser step on ``batch`` (the algorithm's batch type, built by its
-        ``make_batch``); returns the loss, its parts and diagnostics as floats."""
+        ``make_batch``); returns the loss, its parts and diagnostics as floats.
+        ``budget_spent``: the share of the run's budget gone, for the "cosine_budget" schedule."""
         start = time.perf_counter()
         for group in self.optimizer.param_groups:
-            group["lr"] = learning_rate(self.config, self.step)
+            group["lr"] = learning_rate(self.config, self.step, budget_spent)
         self.net.train()
         loss, metrics, value_errors = self.algorithm.loss(self.net, batch, self)
         self.optimizer.zero_grad(set_to_none=True)

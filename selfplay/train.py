@@ -339,7 +339,7 @@ class Trainer:
         sample = self.buffer.sample(config.learner.batch_size, learner.rng)
         batch = self.algorithm.make_batch(self.buffer, sample, learner.rng, game=self.game,
                                           config=config, net=self.net)
-        self.last_metrics = learner.train_step(batch)
+        self.last_metrics = learner.train_step(batch, self._budget_spent_share())
         if config.buffer.prioritized:
             self.buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)
         self.owed_samples -= config.learner.batch_size
@@ -480,6 +480,17 @@ class Trainer:
 
     def _seconds_left(self) -> float | None:
         return None if self.deadline is None else self.deadline - time.monotonic()
+
+    def _budget_spent_share(self) -> float | None:
+        """How much of the run's budget is gone, 0 to 1 (the further of wall time and steps),
+        counting a resumed run's earlier time and steps; None without a budget."""
+        shares = []
+        if self.deadline is not None:
+            total = self.elapsed_before + (self.deadline - self.start)
+            shares.append((self.elapsed_before + time.monotonic() - self.start) / total)
+        if self.max_steps is not None:
+            shares.append(self.learner.step / max(self.start_step + self.max_steps, 1))
+        return min(max(shares), 1.0) if shares else None
 
     def _budget_spent(self) -> bool:
         if self.max_steps is not None and self.learner.step - self.start_step >= self.max_steps:

@@ -292,6 +292,16 @@ def test_learning_rate_schedules():
     cosine = dataclasses.replace(step, lr_schedule="cosine")
     assert learning_rate(cosine, 0) == 1.0 and learning_rate(cosine, 10) == pytest.approx(0.0)
     assert learning_rate(cosine, 5) == pytest.approx(0.5)
+    floor = dataclasses.replace(cosine, lr_final_factor=0.1)
+    assert learning_rate(floor, 10) == pytest.approx(0.1)
+    assert learning_rate(floor, 5) == pytest.approx(0.55)
+    budget = dataclasses.replace(floor, lr_schedule="cosine_budget")
+    # follows the budget's share, not the step; without a budget it falls back to the steps
+    assert learning_rate(budget, 9, budget_spent=0.0) == 1.0
+    assert learning_rate(budget, 0, budget_spent=0.5) == pytest.approx(0.55)
+    assert learning_rate(budget, 0, budget_spent=1.3) == pytest.approx(0.1)
+    assert learning_rate(budget, 5) == pytest.approx(0.55)
+    assert learning_rate(cosine, 0, budget_spent=0.5) == 1.0  # plain cosine ignores the budget
 
 
 def test_importance_weights_scale_the_loss():

@@ -2,6 +2,8 @@
 retention keeps exactly what it promises and `--resume` works after a prune, and every CLI verb
 sets torch's thread count in its one set-up place."""
 
+import json
+import math
 import os
 import subprocess
 import sys
@@ -94,6 +96,43 @@ def test_arena_every_steps_must_be_a_multiple_of_the_checkpoint_interval():
 
 
 # --- the time budget -------------------------------------------------------------------------
+
+def _logged_learning_rates(run_dir) -> dict[int, float]:
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()]
+    return {row["step"]: row["loss/lr"] for row in rows if "loss/lr" in row}
+
+
+def test_cosine_budget_anneals_over_the_steps_budget_across_a_resume(tmp_path):
+    config = load_config("tictactoe", None, [
+        *TINY, "run.log_every=1", "run.arena_games=0", "learner.lr=0.01",
+        "learner.lr_schedule=cosine_budget", "learner.lr_final_factor=0.1"])
+    train("tictactoe", config, tmp_path, steps=10, progress=False)
+    first = _logged_learning_rates(tmp_path)
+    assert first[1] == pytest.approx(0.001 + 0.009 * 0.5 * (1 + math.cos(math.pi * 0 / 10)))
+    assert first[10] == pytest.approx(0.001 + 0.009 * 0.5 * (1 + math.cos(math.pi * 9 / 10)))
+    # resumed for 30 more: the cosine now spans all 40 steps, the first run's 10 included
+    train("tictactoe", config, tmp_path, steps=30, resume=True, progress=False)
+    rates = _logged_learning_rates(tmp_path)
+    assert rates[11] == pytest.approx(0.001 + 0.009 * 0.5 * (1 + math.cos(math.pi * 10 / 40)))
+    assert rates[40] == pytest.approx(0.001 + 0.009 * 0.5 * (1 + math.cos(math.pi * 39 / 40)))
+    assert all(rates[s + 1] < rates[s] for s in range(11, 40))
+
+
+def test_the_budget_share_counts_a_resumed_runs_earlier_time(monkeypatch):
+    from types import SimpleNamespace
+
+    from selfplay.train import Trainer
+    monkeypatch.setattr(time, "monotonic", lambda: 1_000.0 + 600.0)  # 10 minutes in
+    # resumed after 30 minutes for 60 more: 40 of the 90 minutes gone
+    run = SimpleNamespace(start=1_000.0, deadline=1_000.0 + 3_600.0, elapsed_before=1_800.0,
+                          max_steps=None)
+    assert Trainer._budget_spent_share(run) == pytest.approx(40 / 90)
+    # with a step budget too, the further of the two
+    run.max_steps, run.start_step, run.learner = 100, 50, SimpleNamespace(step=120)
+    assert Trainer._budget_spent_share(run) == pytest.approx(120 / 150)
+    run.deadline, run.learner.step = None, 0
+    assert Trainer._budget_spent_share(run) == 0.0
+
 
 def test_minutes_bound_the_whole_run_final_arena_included(tmp_path):
     # An arena worth several seconds: the loop must stop early enough to fit it, or skip it.
