@@ -1,5 +1,5 @@
 """Learner throughput: training samples per second of a training step, fp32 vs bf16 autocast,
-with and without channels-last (the choice behind learner.mixed_precision="auto").
+with and without channels-last, and what learner.mixed_precision="auto" picks on this CPU.
 
 Usage: python bench/learner.py [--blocks 5] [--channels 64] [--batch 256]
 """
@@ -53,11 +53,16 @@ def main():
     parser.add_argument("--repeats", type=int, default=9)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    figures = {mode: round(rate(mode, args)) for mode in ("off", "bf16")}
+    figures = {mode: round(rate(mode, args)) for mode in ("off", "bf16", "auto")}
+    learner = Learner(AlphaZeroNet((2, 6, 7), 7, blocks=1, channels=8, hidden=8),
+                      LearnerConfig(mixed_precision="auto"), rng=np.random.default_rng(0))
+    auto = f"bf16 {learner.bf16}, channels-last {learner.channels_last}"
     print(f"connect4 {args.blocks}x{args.channels}, batch {args.batch}: fp32 {figures['off']} "
           f"samples/s, bf16 autocast + channels-last {figures['bf16']} samples/s "
-          f"({figures['bf16'] / figures['off']:.2f}x)")
-    print(json.dumps({"fp32_samples_per_s": figures["off"], "bf16_samples_per_s": figures["bf16"]}))
+          f"({figures['bf16'] / figures['off']:.2f}x), auto ({auto}) {figures['auto']} samples/s "
+          f"({figures['auto'] / figures['off']:.2f}x)")
+    print(json.dumps({"fp32_samples_per_s": figures["off"], "bf16_samples_per_s": figures["bf16"],
+                      "auto_samples_per_s": figures["auto"]}))
 
 
 if __name__ == "__main__":

@@ -54,7 +54,9 @@ class Learner:
         conv = len(getattr(net, "observation_shape", ())) == 3
         mode = getattr(config, "mixed_precision", "off")
         self.bf16 = mode == "bf16" or (mode == "auto" and conv and cpu_has_fast_bf16())
-        self.channels_last = self.bf16 and conv  # what makes bf16 convolutions fast on CPU
+        # What makes bf16 convolutions fast on CPU; in fp32 too it pays (1.13x on an AVX2-only
+        # core, bench/learner.py), so "auto" takes it for conv nets either way.
+        self.channels_last = conv and (self.bf16 or mode == "auto")
         if self.channels_last:
             net.to(memory_format=torch.channels_last)
         self.step = 0

@@ -353,3 +353,17 @@ def test_the_evaluator_backend_is_chosen_by_name_and_auto_falls_back_to_torch(mo
     assert isinstance(evaluator_for(net, 0, "auto"), NetworkEvaluator)
     with pytest.raises(ValueError, match=r"pip install 'zeroplay\[openvino\]'"):
         evaluator_for(net, 0, "openvino")
+
+
+@pytest.mark.parametrize("mode, conv, channels_last", [
+    ("auto", True, True), ("off", True, False), ("auto", False, False), ("bf16", True, True)])
+def test_the_training_steps_memory_format_follows_the_precision_mode(mode, conv, channels_last):
+    from networks import AlphaZeroNet
+    shape = (2, 6, 7) if conv else (42,)
+    net = AlphaZeroNet(shape, 7, blocks=1, channels=8, hidden=8)
+    config = dataclasses.replace(_setup()[1].learner, mixed_precision=mode)
+    learner = Learner(net, config, rng=np.random.default_rng(0))
+    assert learner.channels_last == channels_last
+    if conv and channels_last:
+        weight = next(p for p in net.parameters() if p.dim() == 4)
+        assert weight.is_contiguous(memory_format=torch.channels_last)
