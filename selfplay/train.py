@@ -526,16 +526,19 @@ class Trainer:
 
     def _time_arena_search(self) -> float:
         """Seconds of one arena search: half the arena's games (one side's) at its simulations,
-        with the current network (best of two, the first may warm up)."""
+        with the current network (best of two, the first may warm up). Each is a new player on
+        new openings: a second search of the same positions would be answered from the first
+        one's evaluation cache, and time a fraction of what a match's searches take."""
         run = self.config.run
-        player = self.algorithm.player(self.game, copy.deepcopy(self.gate_net),
-                                       run.arena_simulations, name="probe",
-                                       backend=self.config.search.inference_backend)
         rng = np.random.default_rng([run.seed, 4, self.learner.step])  # not the arena's stream
-        states = random_openings(self.game, max(run.arena_games // 2, 1), ARENA_OPENING_PLIES, rng)
         times = []
         with self.clock("arena"):
             for _ in range(2):
+                player = self.algorithm.player(self.game, copy.deepcopy(self.gate_net),
+                                               run.arena_simulations, name="probe",
+                                               backend=self.config.search.inference_backend)
+                states = random_openings(self.game, max(run.arena_games // 2, 1),
+                                         ARENA_OPENING_PLIES, rng)
                 started = time.monotonic()
                 player.choose(states, rng)
                 times.append(time.monotonic() - started)

@@ -2,6 +2,7 @@
 retention keeps exactly what it promises and `--resume` works after a prune, and every CLI verb
 sets torch's thread count in its one set-up place."""
 
+import contextlib
 import json
 import math
 import os
@@ -132,6 +133,30 @@ def test_the_budget_share_counts_a_resumed_runs_earlier_time(monkeypatch):
     assert Trainer._budget_spent_share(run) == pytest.approx(120 / 150)
     run.deadline, run.learner.step = None, 0
     assert Trainer._budget_spent_share(run) == 0.0
+
+
+def test_the_arena_estimate_times_searches_no_cache_has_answered_before(tmp_path, monkeypatch):
+    # A player whose search costs 10 ms per position its own cache has not seen: timing the same
+    # positions twice with one player would read ~0 s the second time.
+    from selfplay.train import Trainer
+
+    class CachingPlayer:
+        def __init__(self, *args, **kwargs):
+            self.seen = set()
+
+        def choose(self, states, rng):
+            new = {s.observation(s.current_player()).tobytes() for s in states} - self.seen
+            self.seen |= new
+            time.sleep(0.01 * len(new))
+            return [0] * len(states)
+
+    config = load_config("tictactoe", None, [*TINY, "run.arena_games=20"])
+    trainer = Trainer("tictactoe", config, tmp_path, progress=False)
+    trainer.gate_net = trainer.net
+    trainer.clock = lambda phase: contextlib.nullcontext()
+    monkeypatch.setattr(trainer.algorithm, "player", CachingPlayer)
+    # 10 openings of 2 random plies (72 such positions): most of them distinct
+    assert trainer._time_arena_search() >= 0.01 * 6
 
 
 def test_minutes_bound_the_whole_run_final_arena_included(tmp_path):
