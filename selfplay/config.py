@@ -198,6 +198,7 @@ class RunConfig(_Section):
     device: str = "cpu"  # where the networks, the latents kept during search and the learner's batches live: "cpu", "cuda" or "cuda:N"
     algorithm: Literal["alphazero", "muzero"] = "alphazero"  # "alphazero": search with the game's rules; "muzero": search inside a learned model (representation, dynamics, prediction); the checkpoint's network says which
     backend: Literal["local", "process", "ray"] = "local"  # where self-play runs: "local" interleaves it with learning in one process (bit-reproducible for a seed); "process" runs it in a second process beside the learner (both cores; not bit-reproducible, as it depends on timing); "ray": ray.actors actors on a Ray cluster (the ray section). The old key run.processes=1|2 is read as local|process
+    selfplay_processes: int = _f(1, ge=1)  # backend "process" only: self-play processes beside the learner, each with selfplay.num_parallel_games games and its own evaluation cache, sharing one allowance of positions (samples_per_position holds over their sum); more than one keeps both cores busy while the learner waits for games
     keep_checkpoints: int = _f(5, ge=0)  # the newest checkpoints kept in the run directory (0 = keep all); the run's first checkpoint (the arena's anchor) is always kept
     keep_every: int = _f(10_000, ge=0)  # also keep every checkpoint whose step is a multiple of this, for the history (0 = none); connect4 at ~20k steps/h and 4.5 MB a file: ~0.2 GB a day
 

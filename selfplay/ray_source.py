@@ -41,6 +41,7 @@ import ray
 import torch
 
 from selfplay.actor import ResignStats
+from selfplay.sources import merge_cache_metrics
 from selfplay.trajectory import Trajectory
 
 
@@ -215,10 +216,7 @@ class RaySelfPlay:
             out["ray/weight_lag_mean"] = float(np.mean(self.lags))
             out["ray/weight_lag_max"] = float(max(self.lags))
             self.lags = []
-        hits = sum(a.metrics.get("cache/hits", 0.0) for a in self.actors)
-        misses = sum(a.metrics.get("cache/misses", 0.0) for a in self.actors)
-        if hits + misses:
-            out["cache/hit_rate"] = hits / (hits + misses)
+        out.update(merge_cache_metrics([a.metrics for a in self.actors]))
         if self.store_bytes is not None:
             out["ray/object_store_bytes"] = float(self.store_bytes)
         return out

@@ -1,6 +1,6 @@
 """Where the learner's games come from, by backend name (``run.backend``): ``local``, an actor in
-the same process (interleaved), ``process``, an actor in a second process (self-play on one
-core, learning on the other), or ``ray``, actors on a Ray cluster (``selfplay.ray_source``,
+the same process (interleaved), ``process``, actors in child processes (one by default:
+self-play on one core, learning on the other), or ``ray``, actors on a Ray cluster (``selfplay.ray_source``,
 imported only then).
 
 Both have one face: ``collect()`` returns finished trajectories, ``publish(weights, version)``
@@ -59,9 +59,10 @@ class LocalSelfPlay:
         pass
 
 
-def _actor_process(game_name, game_options, config, network_spec, weights, seed, threads,
-                   trajectories, weight_updates, allowed, stop):
-    """Body of the self-play process: plays moves while allowed, ships finished games."""
+def _actor_process(game_name, game_options, config, network_spec, weights, seed, threads, index,
+                   trajectories, weight_updates, produced, allowed, stop):
+    """Body of a self-play process: plays moves while the positions all the processes have
+    shipped (``produced``) are fewer than ``allowed``; ships finished games tagged ``index``."""
     import games
     from selfplay.model_io import network_from_spec
 
@@ -73,7 +74,6 @@ def _actor_process(game_name, game_options, config, network_spec, weights, seed,
     net.load_state_dict(weights)
     net.to(config.run.device)
     source = LocalSelfPlay(game, net, config, np.random.default_rng(seed))
-    positions = 0
     while not stop.is_set():
         latest = None
         while True:  # keep only the newest weights
@@ -83,73 +83,92 @@ def _actor_process(game_name, game_options, config, network_spec, weights, seed,
                 break
         if latest is not None:
             source.publish(*latest)
-        if positions >= allowed.value:
+        if produced.value >= allowed.value:
             time.sleep(0.01)
             continue
         finished = source.collect()
         if finished:
-            positions += sum(len(t) for t in finished)
+            with produced.get_lock():
+                produced.value += sum(len(t) for t in finished)
             stats = source.resign_stats
-            trajectories.put((finished, stats.would_resign, stats.false_positives,
+            trajectories.put((index, finished, stats.would_resign, stats.false_positives,
                               source.metrics()))
 
 
 class ProcessSelfPlay:
-    """An actor in a child process (spawned: a clean interpreter, its own numba and torch).
+    """Actors in ``processes`` child processes (spawned: clean interpreters, each with its own
+    numba, torch, games and evaluation cache), sharing one allowance of positions.
 
-    The child runs torch with ``threads`` intra-op threads (default: the creating process's
-    count, which the CLI sets once)."""
+    On two cores the learner waits for self-play much of the time (connect4: 38% of its
+    training time), so a second actor process plays on while the learner waits; they then share
+    the cores with it. Each child runs torch with ``threads`` intra-op threads (default: the
+    creating process's count, which the CLI sets once)."""
 
     def __init__(self, game_name, game_options, net, network_spec, config, seed,
-                 threads: int | None = None):
+                 threads: int | None = None, processes: int = 1):
         context = mp.get_context("spawn")
         self.trajectories = context.Queue()
-        self.weight_updates = context.Queue()
+        self.weight_updates = [context.Queue() for _ in range(processes)]
+        self.produced = context.Value("q", 0)
         self.allowed = context.Value("q", 0)
         self.stop = context.Event()
-        self.resign_stats = ResignStats()
-        self._metrics: dict[str, float] = {}  # the child's, as of its last shipment
+        self._stats = [ResignStats()] * processes  # each child's, as of its last shipment
+        self._metrics: list[dict[str, float]] = [{} for _ in range(processes)]
         weights = {k: v.detach().cpu().clone() for k, v in net.state_dict().items()}
-        self.process = context.Process(
-            target=_actor_process, daemon=True,
-            args=(game_name, game_options, config, network_spec, weights, seed,
-                  threads or torch.get_num_threads(), self.trajectories, self.weight_updates,
-                  self.allowed, self.stop))
-        self.process.start()
+        seeds = list(np.atleast_1d(seed))
+        self.processes = [
+            context.Process(
+                target=_actor_process, daemon=True,
+                args=(game_name, game_options, config, network_spec, weights,
+                      seed if index == 0 else [*seeds, index],
+                      threads or torch.get_num_threads(), index, self.trajectories,
+                      self.weight_updates[index], self.produced, self.allowed, self.stop))
+            for index in range(processes)]
+        for process in self.processes:
+            process.start()
+
+    @property
+    def resign_stats(self) -> ResignStats:
+        return ResignStats(sum(s.would_resign for s in self._stats),
+                           sum(s.false_positives for s in self._stats))
 
     def collect(self) -> list[Trajectory]:
         finished: list[Trajectory] = []
         timeout = 0.05
         while True:
             try:
-                batch, would_resign, false_positives, metrics = self.trajectories.get(
+                index, batch, would_resign, false_positives, metrics = self.trajectories.get(
                     timeout=timeout)
             except queue.Empty:
                 break
-            self._metrics = metrics
+            self._metrics[index] = metrics
+            self._stats[index] = ResignStats(would_resign, false_positives)
             finished.extend(batch)
-            self.resign_stats = ResignStats(would_resign, false_positives)
             timeout = 0.0 if finished else timeout
-        if not finished and not self.process.is_alive():
-            raise RuntimeError(f"the self-play process died (exit code {self.process.exitcode})")
+        if not finished:
+            for process in self.processes:
+                if not process.is_alive():
+                    raise RuntimeError(f"a self-play process died (exit code {process.exitcode})")
         return finished
 
     def publish(self, weights: dict, version: int) -> None:
-        self.weight_updates.put(({k: v.detach().cpu().clone() for k, v in weights.items()},
-                                 version))
+        weights = {k: v.detach().cpu().clone() for k, v in weights.items()}
+        for updates in self.weight_updates:
+            updates.put((weights, version))
 
     def allow(self, positions: int) -> None:
         self.allowed.value = int(positions)
 
     def metrics(self) -> dict[str, float]:
-        return dict(self._metrics)
+        return merge_cache_metrics(self._metrics)
 
     def close(self) -> None:
         self.stop.set()
-        self.process.join(timeout=10)
-        if self.process.is_alive():
-            self.process.terminate()
-            self.process.join(timeout=5)
+        for process in self.processes:
+            process.join(timeout=10)
+            if process.is_alive():
+                process.terminate()
+                process.join(timeout=5)
 
 
 def cache_metrics(actor) -> dict[str, float]:
@@ -159,6 +178,16 @@ def cache_metrics(actor) -> dict[str, float]:
         return {}
     return {"cache/hits": float(evaluator.hits), "cache/misses": float(evaluator.misses),
             "cache/hit_rate": evaluator.hit_rate}
+
+
+def merge_cache_metrics(parts: list[dict[str, float]]) -> dict[str, float]:
+    """Several actors' ``cache_metrics`` as one: hits and misses summed, the hit rate of the sums."""
+    if not any(parts):
+        return {}
+    hits = sum(p.get("cache/hits", 0.0) for p in parts)
+    misses = sum(p.get("cache/misses", 0.0) for p in parts)
+    return {"cache/hits": hits, "cache/misses": misses,
+            "cache/hit_rate": hits / (hits + misses) if hits + misses else 0.0}
 
 
 BACKENDS = ("local", "process", "ray")
@@ -175,7 +204,8 @@ def make_source(backend: str, game_name: str, game_options: dict, game, net, con
     if backend == "process":
         from selfplay.model_io import network_spec
 
-        return ProcessSelfPlay(game_name, game_options, net, network_spec(net), config, seed=seed)
+        return ProcessSelfPlay(game_name, game_options, net, network_spec(net), config, seed=seed,
+                               processes=config.run.selfplay_processes)
     if backend == "ray":
         from selfplay.model_io import network_spec
 

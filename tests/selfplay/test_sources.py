@@ -54,7 +54,39 @@ def test_process_source_waits_for_allowance_then_ships_games():
         source.publish(net.state_dict(), 1)
     finally:
         source.close()
-    assert not source.process.is_alive()
+    assert not any(process.is_alive() for process in source.processes)
+
+
+def test_two_process_source_shares_one_allowance_and_merges_what_they_report():
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, TINY)
+    net = build_network(game, config, seed=0)
+    source = ProcessSelfPlay("tictactoe", {}, net, network_spec(net), config, seed=[0, 2, 0],
+                             processes=2)
+    try:
+        source.allow(40)
+        finished = []
+        deadline = time.monotonic() + 60
+        while sum(len(t) for t in finished) < 40 and time.monotonic() < deadline:
+            finished += source.collect()
+        time.sleep(0.5)
+        finished += source.collect()
+        shipped = sum(len(t) for t in finished)
+        # one allowance over both: each child stops within one move of its games past it
+        overshoot = 2 * config.selfplay.num_parallel_games * game.max_game_length
+        assert 40 <= shipped < 40 + overshoot
+        assert source.produced.value == shipped
+        source.allow(shipped + 400)  # until both children have shipped games
+        while not all(source._metrics) and time.monotonic() < deadline + 60:
+            finished += source.collect()
+        assert all(source._metrics)
+        metrics = source.metrics()
+        assert metrics["cache/misses"] == sum(m["cache/misses"] for m in source._metrics)
+        assert metrics["cache/hit_rate"] == metrics["cache/hits"] / (
+            metrics["cache/hits"] + metrics["cache/misses"])
+    finally:
+        source.close()
+    assert not any(process.is_alive() for process in source.processes)
 
 
 def test_an_actor_takes_weights_only_when_they_are_refresh_steps_newer():

@@ -69,11 +69,12 @@ def tiny_run(tmp_path_factory):
     return run_dir, config, summary
 
 
-def test_a_process_backend_fills_a_buffer_larger_than_its_lead_and_trains(tmp_path):
-    """Self-play in a second process must not stall short of min_buffer_positions (here 300,
+@pytest.mark.parametrize("processes", [1, 2])
+def test_a_process_backend_fills_a_buffer_larger_than_its_lead_and_trains(tmp_path, processes):
+    """Self-play in child processes must not stall short of min_buffer_positions (here 300,
     well past the 16 * B = 64 positions of slack), where the learner waits for it."""
     config = _tiny_config("run.backend=process", "learner.min_buffer_positions=300",
-                          "run.arena_games=0")
+                          "run.arena_games=0", f"run.selfplay_processes={processes}")
     summary = train("tictactoe", config, tmp_path, minutes=1.5, steps=3, progress=False)
     assert summary.steps == 3 and summary.positions >= 300
 
