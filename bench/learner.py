@@ -1,7 +1,7 @@
 """Learner throughput: training samples per second of a training step, fp32 vs bf16 autocast,
 with and without channels-last, and what learner.mixed_precision="auto" picks on this CPU.
 
-Usage: python bench/learner.py [--blocks 5] [--channels 64] [--batch 256]
+Usage: python bench/learner.py [--blocks 5] [--channels 64] [--batch 256] [--threads 1]
 """
 
 from __future__ import annotations
@@ -51,13 +51,15 @@ def main():
     parser.add_argument("--channels", type=int, default=64)
     parser.add_argument("--batch", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = parser.parse_args()
-    torch.set_num_threads(1)
+    torch.set_num_threads(args.threads)
     figures = {mode: round(rate(mode, args)) for mode in ("off", "bf16", "auto")}
     learner = Learner(AlphaZeroNet((2, 6, 7), 7, blocks=1, channels=8, hidden=8),
                       LearnerConfig(mixed_precision="auto"), rng=np.random.default_rng(0))
     auto = f"bf16 {learner.bf16}, channels-last {learner.channels_last}"
-    print(f"connect4 {args.blocks}x{args.channels}, batch {args.batch}: fp32 {figures['off']} "
+    print(f"connect4 {args.blocks}x{args.channels}, batch {args.batch}, {args.threads} "
+          f"thread(s): fp32 {figures['off']} "
           f"samples/s, bf16 autocast + channels-last {figures['bf16']} samples/s "
           f"({figures['bf16'] / figures['off']:.2f}x), auto ({auto}) {figures['auto']} samples/s "
           f"({figures['auto'] / figures['off']:.2f}x)")

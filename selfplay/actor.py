@@ -26,6 +26,12 @@ class ResignStats:
     def false_positive_rate(self) -> float:
         return self.false_positives / self.would_resign if self.would_resign else 0.0
 
+    @classmethod
+    def total(cls, parts) -> "ResignStats":
+        """Several actors' checks together (process children, Ray actors)."""
+        parts = list(parts)
+        return cls(sum(s.would_resign for s in parts), sum(s.false_positives for s in parts))
+
 
 class _GameRecord:
     __slots__ = ("observations", "legal", "actions", "policies", "values", "players", "rewards",

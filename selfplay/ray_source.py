@@ -170,8 +170,7 @@ class RaySelfPlay:
     @property
     def resign_stats(self) -> ResignStats:
         """All actors' resignation checks together (each actor counts its own since its start)."""
-        return ResignStats(sum(a.resign_stats.would_resign for a in self.actors),
-                           sum(a.resign_stats.false_positives for a in self.actors))
+        return ResignStats.total(a.resign_stats for a in self.actors)
 
     def allow(self, positions: int) -> None:
         self.allowed = int(positions)

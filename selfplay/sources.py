@@ -99,9 +99,10 @@ class ProcessSelfPlay:
     """Actors in ``processes`` child processes (spawned: clean interpreters, each with its own
     numba, torch, games and evaluation cache), sharing one allowance of positions.
 
-    On two cores the learner waits for self-play much of the time (connect4: 38% of its
-    training time), so a second actor process plays on while the learner waits; they then share
-    the cores with it. Each child runs torch with ``threads`` intra-op threads (default: the
+    On two cores the learner can wait for self-play much of the time (connect4 at 32
+    simulations a move: 38% of its training time; at its config's 16, about 6%), so a second
+    actor process plays on while the learner waits; they then share the cores with it. Each
+    child runs torch with ``threads`` intra-op threads (default: the
     creating process's count, which the CLI sets once)."""
 
     def __init__(self, game_name, game_options, net, network_spec, config, seed,
@@ -129,8 +130,7 @@ class ProcessSelfPlay:
 
     @property
     def resign_stats(self) -> ResignStats:
-        return ResignStats(sum(s.would_resign for s in self._stats),
-                           sum(s.false_positives for s in self._stats))
+        return ResignStats.total(self._stats)
 
     def collect(self) -> list[Trajectory]:
         finished: list[Trajectory] = []
