@@ -11,7 +11,8 @@ list is the game's default config). Runs go to ``OUT/runs/NAME_sSEED`` with ever
 kept (``run.keep_checkpoints=0``); the sweep's state is ``OUT/sweep.json``, written after every
 step, so a sweep stopped anywhere (a session's end) continues where it was when started again
 with the same arguments: a run cut short resumes from its newest checkpoint (``--resume``) for
-the minutes it still owes, and checkpoints already scored are not scored again.
+the minutes it still owes, and checkpoints already scored are not scored again. One sweep at a time holds a folder
+(``OUT/sweep.lock``); ``--report-only`` only reads it, so it can run beside a sweep.
 
 Scores: checkpoint by checkpoint at the wall-time marks ``--score-every`` apart (the first
 checkpoint at or after each mark, and the last one), ``zeroplay eval`` at ``--sims`` simulations
@@ -23,6 +24,8 @@ compared on seeds, not on one run's noise.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import fcntl
 import glob
 import json
 import math
@@ -72,6 +75,20 @@ def parse_config(text: str) -> tuple[str, list[str]]:
 
 def load_state(path: Path) -> dict:
     return json.loads(path.read_text()) if path.exists() else {"runs": {}}
+
+
+@contextlib.contextmanager
+def sweep_lock(out: Path):
+    """Holds ``OUT/sweep.lock`` for a sweep's whole run: its state is one file that each sweep
+    rewrites from its own copy, so a second sweep on the same folder would undo the first's
+    scores. The lock goes with the process, however it ends."""
+    with open(out / "sweep.lock", "w") as handle:
+        try:
+            fcntl.flock(handle, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            raise SystemExit(f"another sweep is running on {out} (it holds {out / 'sweep.lock'});"
+                             f" wait for it, or use --report-only, or another --out") from None
+        yield
 
 
 def save_state(path: Path, state: dict) -> None:
@@ -294,6 +311,13 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     configs = [parse_config(c) for c in args.config] or [("base", [])]
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.report_only:  # reads the state, never writes it: safe beside a running sweep
+        return sweep(args, configs)
+    with sweep_lock(args.out):
+        return sweep(args, configs)
+
+
+def sweep(args, configs: list[tuple[str, list[str]]]) -> int:
     state_path = args.out / "sweep.json"
     state = load_state(state_path)
     sets = subset(args, args.out)
@@ -305,9 +329,9 @@ def main(argv=None) -> int:
             if run["overrides"] != overrides:
                 raise SystemExit(f"{key} was run with {run['overrides']}, now {overrides}: "
                                  f"use another name or another --out")
-            save_state(state_path, state)
             if args.report_only:
                 continue
+            save_state(state_path, state)
             run_dir = args.out / "runs" / key
             run_dir.mkdir(parents=True, exist_ok=True)
             print(f"{key}: {', '.join(overrides) or 'default config'}", flush=True)

@@ -113,6 +113,27 @@ def test_a_sweep_resumes_scores_each_mark_once_and_pools_seeds(sweep, tmp_path, 
         sweep.main([*base, "--config", "a=fake.stop_at=2"])
 
 
+def test_a_second_sweep_on_the_same_folder_is_refused_while_reports_still_read(
+        sweep, tmp_path, monkeypatch):
+    fake = FakeZeroplay()
+    monkeypatch.setattr(sweep, "ZEROPLAY", ["zeroplay"])
+    monkeypatch.setattr(sweep, "subprocess", fake)
+    sets = [tmp_path / "pons_begin_easy.jsonl"]
+    sets[0].write_text(json.dumps({"i": 0}) + "\n")
+    out = tmp_path / "out"
+    args = ["--out", str(out), "--minutes", "2", "--score-every", "2", "--seeds", "0",
+            "--benchmark", *map(str, sets), "--config", "a="]
+    out.mkdir()
+    with sweep.sweep_lock(out):  # another sweep's hold on the folder
+        with pytest.raises(SystemExit, match="another sweep is running on"):
+            sweep.main(args)
+        assert fake.calls == []  # refused before training anything
+        assert sweep.main([*args, "--report-only"]) == 0  # reading beside it is fine
+        assert not (out / "sweep.json").exists()  # ... and writes no state
+    assert sweep.main(args) == 0  # the lock went with its holder
+    assert json.loads((out / "sweep.json").read_text())["runs"]["a_s0"]["scores"]
+
+
 def test_wilson_interval_and_config_parsing(sweep):
     lo, hi = sweep.wilson(0, 500)
     assert lo == 0.0 and 0.007 < hi < 0.008  # a rate of 0 still has an upper bound
