@@ -11,8 +11,9 @@ list is the game's default config). Runs go to ``OUT/runs/NAME_sSEED`` with ever
 kept (``run.keep_checkpoints=0``); the sweep's state is ``OUT/sweep.json``, written after every
 step, so a sweep stopped anywhere (a session's end) continues where it was when started again
 with the same arguments: a run cut short resumes from its newest checkpoint (``--resume``) for
-the minutes it still owes, and checkpoints already scored are not scored again. One sweep at a time holds a folder
-(``OUT/sweep.lock``); ``--report-only`` only reads it, so it can run beside a sweep.
+the minutes it still owes, and checkpoints already scored are not scored again. One sweep at a
+time holds a folder (``OUT/sweep.lock``); ``--report-only`` only reads it, so it can run beside
+a sweep.
 
 Scores: checkpoint by checkpoint at the wall-time marks ``--score-every`` apart (the first
 checkpoint at or after each mark, and the last one), ``zeroplay eval`` at ``--sims`` simulations

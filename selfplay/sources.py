@@ -102,8 +102,8 @@ class ProcessSelfPlay:
     On two cores the learner can wait for self-play much of the time (connect4 at 32
     simulations a move: 38% of its training time; at its config's 16, about 6%), so a second
     actor process plays on while the learner waits; they then share the cores with it. Each
-    child runs torch with ``threads`` intra-op threads (default: the
-    creating process's count, which the CLI sets once)."""
+    child runs torch with ``threads`` intra-op threads (default: the creating process's count,
+    which the CLI sets once)."""
 
     def __init__(self, game_name, game_options, net, network_spec, config, seed,
                  threads: int | None = None, processes: int = 1):

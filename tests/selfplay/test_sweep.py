@@ -118,11 +118,11 @@ def test_a_second_sweep_on_the_same_folder_is_refused_while_reports_still_read(
     fake = FakeZeroplay()
     monkeypatch.setattr(sweep, "ZEROPLAY", ["zeroplay"])
     monkeypatch.setattr(sweep, "subprocess", fake)
-    sets = [tmp_path / "pons_begin_easy.jsonl"]
-    sets[0].write_text(json.dumps({"i": 0}) + "\n")
+    pons = tmp_path / "pons_begin_easy.jsonl"
+    pons.write_text(json.dumps({"i": 0}) + "\n")
     out = tmp_path / "out"
     args = ["--out", str(out), "--minutes", "2", "--score-every", "2", "--seeds", "0",
-            "--benchmark", *map(str, sets), "--config", "a="]
+            "--benchmark", str(pons), "--config", "a="]
     out.mkdir()
     with sweep.sweep_lock(out):  # another sweep's hold on the folder
         with pytest.raises(SystemExit, match="another sweep is running on"):
