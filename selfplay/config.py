@@ -151,6 +151,7 @@ class LearnerConfig(_Section):
     max_grad_norm: float | None = _f(None, gt=0)  # clip the gradient's global L2 norm to this before each step; None = no clipping; EfficientZero: 5
     reply_loss_weight: float = _f(0.0, ge=0)  # AlphaZero: weight of an auxiliary head's cross-entropy on the opponent's reply (the next move played); > 0 adds the head to a new network; 0 = no head; KataGo: 0.15
     value_target_mix: float = _f(0.0, ge=0, le=1)  # AlphaZero: the value target (1 - m) z + m root value, the game's outcome mixed with the search's value of the position (for the player to move); 0 = z alone; AlphaZero: 0, Oracle's connect4 AlphaZero (Prasad et al. 2019): 0.5
+    ema_decay: float = _f(0.0, ge=0, lt=1)  # > 0: self-play, checkpoints and so every match and evaluation use an exponential moving average of the weights, this much of the old average kept per step (at most (1 + t) / (10 + t) at step t, so early averages follow the net); the learner trains its own weights; 0 = off; KataGo and Leela Chess Zero play with averaged weights
     mixed_precision: Literal["auto", "bf16", "off"] = "auto"  # bf16 autocast (+ channels-last) for the training step; "auto": on for conv nets on a CPU with native bf16 (5x64 connect4 net, batch 256: 1810 vs 705 samples/s fp32, bench/learner.py), off for MLP nets, and channels-last fp32 for conv nets on other CPUs (540 vs 480 on an AVX2-only core); "off": plain fp32; weights stay fp32
 
 

@@ -1,5 +1,6 @@
 """The learner: one optimiser step at a time on the algorithm's loss (selfplay.algorithms), with
-the learning-rate schedule, bf16 autocast where it pays, and versioned weights for the actors.
+the learning-rate schedule, bf16 autocast where it pays, and versioned weights for the actors
+(the net's own, or their moving average under learner.ema_decay).
 
 The loss itself belongs to the algorithm (AlphaZero's policy + value, MuZero's unrolled
 policy + value + reward); the learner owns everything around it."""
@@ -59,6 +60,8 @@ class Learner:
         self.channels_last = conv and (self.bf16 or mode == "auto")
         if self.channels_last:
             net.to(memory_format=torch.channels_last)
+        # The averaged weights, which play; None when learner.ema_decay is 0 (the net plays).
+        self.average = (self._copy_state() if getattr(config, "ema_decay", 0.0) > 0 else None)
         self.step = 0
         self.version = 0
         self.samples_seen = 0
@@ -78,6 +81,8 @@ class Learner:
         if self.config.max_grad_norm is not None:
             torch.nn.utils.clip_grad_norm_(self.net.parameters(), self.config.max_grad_norm)
         self.optimizer.step()
+        if self.average is not None:
+            self._update_average()
         self.step += 1
         self.version += 1
         self.samples_seen += len(value_errors)
@@ -112,9 +117,35 @@ class Learner:
     def samples_per_second(self) -> float:
         return self.samples_seen / self.train_seconds if self.train_seconds else 0.0
 
-    def weights(self) -> dict:
-        """A copy of the current weights for the actors."""
+    def play_state(self) -> dict:
+        """The weights that play, as a state_dict: the moving average where learner.ema_decay is
+        on (not a copy: it changes with every step), else the net's own."""
+        return self.average if self.average is not None else self.net.state_dict()
+
+    def load_average(self, state: dict | None) -> None:
+        """Restores the average from ``state`` (a checkpoint's weights that play); None starts it
+        again from the net's weights. Nothing where the average is off."""
+        if self.average is None:
+            return
+        self.average = self._copy_state() if state is None else {
+            k: v.detach().to(self.average[k].device).clone() for k, v in state.items()}
+
+    def _copy_state(self) -> dict:
         return {k: v.detach().clone() for k, v in self.net.state_dict().items()}
+
+    def _update_average(self) -> None:
+        """average <- d average + (1 - d) weights, with d = min(ema_decay, (1 + t) / (10 + t)):
+        the warm-up keeps the first averages from clinging to the random initial weights.
+        Batch-norm statistics are averaged too; integer buffers (batch counts) are copied."""
+        t = self.step
+        decay = min(self.config.ema_decay, (1.0 + t) / (10.0 + t))
+        with torch.no_grad():
+            for name, value in self.net.state_dict().items():
+                kept = self.average[name]
+                if kept.is_floating_point():
+                    kept.lerp_(value, 1.0 - decay)
+                else:
+                    kept.copy_(value)
 
     def optimizer_state(self) -> dict:
         return self.optimizer.state_dict()

@@ -42,6 +42,7 @@ METRICS_FILE = "metrics.jsonl"  # one JSON object per logged step (``step``, ``t
 GAMES_FILE = "games.jsonl"  # the arena's games and sampled self-play games, for replay
 SELFPLAY_GAMES_KEPT = 2  # self-play games kept in GAMES_FILE per checkpoint interval
 ARENA_OPENING_PLIES = 2  # random opening moves per arena game pair, so deterministic nets differ
+TRAINED_WEIGHTS_KEY = "trained_model_state"  # checkpoint extra: the net's own weights where model_state holds their average (learner.ema_decay)
 CLOSE_RESERVE_SECONDS = {"local": 0.0, "process": 2.0, "ray": 5.0}  # stopping the source (joining its process, or the actors and a local Ray)
 
 
@@ -230,13 +231,16 @@ class Trainer:
         self.clock = _PhaseClock((self.selfplay_phase, "learning", "arena", "checkpoints"))
         self.logger = _Logger(self.run_dir, self.progress,
                               None if minutes is None else minutes * 60, steps)
+        # The weights the actors start from: the ones that play (and, when gating, the last
+        # that passed its gate).
         self.gate_net = copy.deepcopy(self.net).eval()
+        self.gate_net.load_state_dict(self.learner.play_state())
         seed, step = self.config.run.seed, self.learner.step
         self.arena_rng = np.random.default_rng([seed, 3, step])
         self.selfplay_lead = (max(self.config.learner.min_buffer_positions - len(self.buffer), 0)
                               + 16 * self.config.selfplay.num_parallel_games)
         self.source = make_source(self.config.run.backend, self.game_name, self.game_options,
-                                  self.game, self.net, self.config, seed=[seed, 2, step],
+                                  self.game, self.gate_net, self.config, seed=[seed, 2, step],
                                   version=self.learner.version)
         try:
             if not self.history:
@@ -267,7 +271,12 @@ class Trainer:
             raise ValueError(f"--resume keeps the run's network "
                              f"({checkpoint.network_spec['kwargs']}); the config asks for "
                              f"{network_spec(self.net)['kwargs']}")
-        self.net.load_state_dict(checkpoint.model_state)
+        extra = checkpoint.extra or {}
+        # Under learner.ema_decay the checkpoint's weights are the average, which plays; the
+        # net's own are kept beside them. A run that had no average starts one from its net.
+        trained = extra.get(TRAINED_WEIGHTS_KEY)
+        self.net.load_state_dict(checkpoint.model_state if trained is None else trained)
+        self.learner.load_average(None if trained is None else checkpoint.model_state)
         if checkpoint.optimizer_state is not None:
             self.learner.load_optimizer_state(checkpoint.optimizer_state)
         self.learner.step = checkpoint.step
@@ -275,7 +284,6 @@ class Trainer:
         buffer_path = self.run_dir / BUFFER_FILE
         if buffer_path.exists():
             self.buffer = ReplayBuffer.load(buffer_path)
-        extra = checkpoint.extra or {}
         self.results = [PairResult(**r) for r in extra.get("arena_results", [])]
         self.results_saved = len(self.results)
         # Pruned checkpoints are gone from the disk; their results stay in self.results.
@@ -331,8 +339,9 @@ class Trainer:
             if self.learner.step % config.run.checkpoint_every_steps == 0:
                 self._checkpoint()
         if trained:
-            weights = self.gate_net if config.run.gating else self.net
-            self.source.publish(weights.state_dict(), self.learner.version)
+            weights = (self.gate_net.state_dict() if config.run.gating
+                       else self.learner.play_state())
+            self.source.publish(weights, self.learner.version)
 
     def _train_step(self) -> None:
         config, learner = self.config, self.learner
@@ -390,8 +399,10 @@ class Trainer:
                 self.buffer.save(self.run_dir / BUFFER_FILE)
             if not self.history or self.history[-1][0] != self.learner.step:
                 self.history.append((self.learner.step, path))
+            trained = ({} if self.learner.average is None
+                       else {TRAINED_WEIGHTS_KEY: self.net.state_dict()})
             save_checkpoint(
-                path, model_state=self.net.state_dict(),
+                path, model_state=self.learner.play_state(),
                 optimizer_state=self.learner.optimizer_state(),
                 config=config_to_dict(self.config), game=self.game.name,
                 game_options=self.game_options, step=self.learner.step,
@@ -399,7 +410,8 @@ class Trainer:
                 extra={"elapsed_seconds": self.elapsed_before + time.monotonic() - self.start,
                        "positions": self.positions_before + self.positions,
                        "arena_results": [r.__dict__ for r in self.results],
-                       "checkpoints": [[s, p.name] for s, p in self.history]})  # names in run_dir
+                       "checkpoints": [[s, p.name] for s, p in self.history],  # names in run_dir
+                       **trained})
             self.results_saved = len(self.results)
             self.last_save_seconds = time.monotonic() - started
         return path
@@ -454,7 +466,7 @@ class Trainer:
         self.last_elo = elo
         self.logger.scalars(self.learner.step, logged)
         if config.run.gating and new_score is not None and new_score >= config.run.gating_threshold:
-            self.gate_net.load_state_dict(self.net.state_dict())
+            self.gate_net.load_state_dict(self.learner.play_state())
 
     def _last_rated(self, history: list[tuple[int, Path]]) -> tuple[int, Path]:
         """The newest (step, path) of ``history`` that played an arena match, else the first (the

@@ -239,18 +239,8 @@ def test_fixed_gumbel_q_bounds_are_for_two_player_games():
 def test_learner_reduces_loss_on_a_fixed_batch():
     game, config, net = _setup()
     rng = np.random.default_rng(0)
-    # Distinct positions (batch norm needs variety); target: the first legal move, value 0.5.
-    states = []
-    while len(states) < 64:
-        state = game.new_initial_state()
-        for _ in range(rng.integers(0, 5)):
-            state.apply_action(int(rng.choice(state.legal_actions())))
-        states.append(state)
-    obs = np.stack([s.observation(s.current_player()) for s in states])
-    legal = np.stack([s.legal_actions_mask() for s in states])
-    policy = np.zeros((64, 9), np.float32)
-    policy[np.arange(64), legal.argmax(axis=1)] = 1.0
-    batch = TrainingBatch(obs, legal, policy, np.full(64, 0.5, np.float32))
+    batch = _varied_batch(game, rng)
+    obs, legal = batch.observations, batch.legal_masks
     learner = Learner(net, dataclasses.replace(config.learner, lr=1e-2), rng=rng)
     first = learner.train_step(batch)["loss"]
     for _ in range(30):
@@ -262,6 +252,53 @@ def test_learner_reduces_loss_on_a_fixed_batch():
     masked = logits.masked_fill(~torch.from_numpy(legal), -1e9)
     assert (masked.argmax(dim=1).numpy() == legal.argmax(axis=1)).mean() > 0.9
     assert abs(float(value.mean()) - 0.5) < 0.2
+
+
+def _varied_batch(game, rng, size=64):
+    """``size`` distinct early positions (batch norm needs variety); target: the first legal
+    move, value 0.5."""
+    states = []
+    while len(states) < size:
+        state = game.new_initial_state()
+        for _ in range(rng.integers(0, 5)):
+            state.apply_action(int(rng.choice(state.legal_actions())))
+        states.append(state)
+    obs = np.stack([s.observation(s.current_player()) for s in states])
+    legal = np.stack([s.legal_actions_mask() for s in states])
+    policy = np.zeros((size, game.num_actions), np.float32)
+    policy[np.arange(size), legal.argmax(axis=1)] = 1.0
+    return TrainingBatch(obs, legal, policy, np.full(size, 0.5, np.float32))
+
+
+def test_under_ema_decay_the_weights_that_play_are_the_moving_average():
+    game, config, net = _setup()
+    batch = _varied_batch(game, np.random.default_rng(0))
+    learner = Learner(net, dataclasses.replace(config.learner, lr=1e-2, ema_decay=0.15),
+                      rng=np.random.default_rng(0))
+    expected = {k: v.detach().clone() for k, v in net.state_dict().items()}
+    for t in range(4):
+        learner.train_step(batch)
+        decay = min(0.15, (1 + t) / (10 + t))  # 0.1 at the first step (warm-up), then 0.15
+        for name, value in net.state_dict().items():
+            expected[name] = (decay * expected[name] + (1 - decay) * value
+                              if value.is_floating_point() else value.clone())
+    playing, own = learner.play_state(), net.state_dict()
+    assert playing.keys() == own.keys()
+    for name in own:
+        torch.testing.assert_close(playing[name], expected[name], rtol=1e-5, atol=1e-6)
+    moved = [n for n in own if own[n].is_floating_point() and not torch.equal(playing[n], own[n])]
+    assert len(moved) > len(own) // 2  # the average is not the net's own weights
+    counts = [n for n in own if not own[n].is_floating_point()]
+    assert counts and all(torch.equal(playing[n], own[n]) for n in counts)  # copied, not averaged
+    # restored from a checkpoint's weights, or started again from the net's
+    learner.load_average(expected)
+    assert all(torch.equal(learner.play_state()[k], expected[k]) for k in own)
+    learner.load_average(None)
+    assert all(torch.equal(learner.play_state()[k], own[k]) for k in own)
+    # off (the default): the net's own weights play
+    plain = Learner(net, config.learner, rng=np.random.default_rng(0))
+    assert plain.average is None and plain.play_state().keys() == own.keys()
+    assert all(torch.equal(plain.play_state()[k], own[k]) for k in own)
 
 
 def test_augmentation_keeps_observation_policy_and_mask_consistent():

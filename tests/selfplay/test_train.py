@@ -219,6 +219,40 @@ def test_same_seed_same_weights(tmp_path):
                                   buffers[1].sample(64, np.random.default_rng(0)).policies)
 
 
+def test_under_ema_decay_checkpoints_and_actors_play_the_average_and_a_resume_goes_on(
+        tmp_path, monkeypatch):
+    from selfplay.sources import LocalSelfPlay
+    from selfplay.train import TRAINED_WEIGHTS_KEY, Trainer
+
+    published = []
+    original = LocalSelfPlay.publish
+
+    def recording(self, weights, version):
+        published.append((version, {k: v.clone() for k, v in weights.items()}))
+        original(self, weights, version)
+
+    monkeypatch.setattr(LocalSelfPlay, "publish", recording)
+    run = tmp_path / "run"
+    config = _tiny_config("run.arena_games=0", "learner.ema_decay=0.9")
+    train("tictactoe", config, run, steps=6, progress=False)
+    last = load_checkpoint(list_checkpoints(run)[-1][1])
+    trained = last.extra[TRAINED_WEIGHTS_KEY]
+    assert last.step == 6 and not _states_equal(last.model_state, trained)
+    assert published[-1][0] == 6 and _states_equal(published[-1][1], last.model_state)
+
+    resumed = Trainer("tictactoe", config, run, progress=False)
+    resumed._resume_or_refuse(True)
+    assert _states_equal(resumed.net.state_dict(), trained)  # trains on from its own weights
+    assert _states_equal(resumed.learner.play_state(), last.model_state)  # averages on
+    again = train("tictactoe", config, run, steps=2, resume=True, progress=False)
+    after = load_checkpoint(again.checkpoint)
+    assert again.steps == 8 and not _states_equal(after.model_state, last.model_state)
+
+    plain = train("tictactoe", _tiny_config("run.arena_games=0"), tmp_path / "plain", steps=1,
+                  progress=False)
+    assert TRAINED_WEIGHTS_KEY not in load_checkpoint(plain.checkpoint).extra
+
+
 def test_different_seeds_give_different_weights(tmp_path):
     a = train("tictactoe", _tiny_config("run.arena_games=0"), tmp_path / "a", steps=1,
               progress=False)
