@@ -127,8 +127,10 @@ class Learner:
         again from the net's weights. Nothing where the average is off."""
         if self.average is None:
             return
-        self.average = self._copy_state() if state is None else {
-            k: v.detach().to(self.average[k].device).clone() for k, v in state.items()}
+        source = self.net.state_dict() if state is None else state
+        with torch.no_grad():  # in place: the average keeps its device and memory format
+            for name, kept in self.average.items():
+                kept.copy_(source[name])
 
     def _copy_state(self) -> dict:
         return {k: v.detach().clone() for k, v in self.net.state_dict().items()}

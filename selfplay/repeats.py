@@ -35,14 +35,17 @@ class RepeatIndex:
 
     def __init__(self, capacity: int, num_actions: int) -> None:
         self._group_of_key: dict[bytes, int] = {}
-        self._key_of_group: list[bytes | None] = [None] * capacity
-        self._free: list[int] = list(range(capacity - 1, -1, -1))  # pop() gives 0, 1, ...
+        self._key_of_group: list[bytes | None] = []
+        self._free: list[int] = []  # groups freed for reuse; new ones are numbered on
+        self._capacity = capacity
         self.slot_group = np.full(capacity, -1, dtype=np.int64)  # -1: the slot holds nothing
-        self.count = np.zeros(capacity, dtype=np.int64)  # slots per group
-        self.full_count = np.zeros(capacity, dtype=np.int64)  # of which full searches
-        self.value_sum = np.zeros(capacity, dtype=np.float64)
-        self.root_value_sum = np.zeros(capacity, dtype=np.float64)
-        self.policy_sum = np.zeros((capacity, num_actions), dtype=np.float64)
+        # Per group, grown on demand (doubling): memory follows the distinct positions held,
+        # not the slots (a wide game's policy sums at a million slots would be gigabytes).
+        self.count = np.zeros(0, dtype=np.int64)  # slots per group
+        self.full_count = np.zeros(0, dtype=np.int64)  # of which full searches
+        self.value_sum = np.zeros(0, dtype=np.float64)
+        self.root_value_sum = np.zeros(0, dtype=np.float64)
+        self.policy_sum = np.zeros((0, num_actions), dtype=np.float64)
 
     def __len__(self) -> int:
         """Distinct positions held."""
@@ -65,12 +68,24 @@ class RepeatIndex:
         for i, key in enumerate(keys):
             group = self._group_of_key.get(key)
             if group is None:
-                group = self._free.pop()
+                group = self._free.pop() if self._free else self._new_group()
                 self._group_of_key[key] = group
                 self._key_of_group[group] = key
             groups[i] = group
         self.slot_group[slots] = groups
         self._accumulate(groups, 1, values, root_values, policies, full_search)
+
+    def _new_group(self) -> int:
+        group = len(self._key_of_group)
+        if group == len(self.count):
+            size = min(self._capacity, max(1024, 2 * group))
+            for name in ("count", "full_count", "value_sum", "root_value_sum", "policy_sum"):
+                old = getattr(self, name)
+                grown = np.zeros((size,) + old.shape[1:], dtype=old.dtype)
+                grown[:group] = old
+                setattr(self, name, grown)
+        self._key_of_group.append(None)
+        return group
 
     def remove(self, slots: np.ndarray, values: np.ndarray, root_values: np.ndarray,
                policies: np.ndarray, full_search: np.ndarray) -> None:

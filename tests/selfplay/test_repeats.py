@@ -9,6 +9,7 @@ import pytest
 
 from selfplay.config import ConfigError, load_config
 from selfplay.replay import ReplayBuffer
+from selfplay.repeats import RepeatIndex
 
 OBS = (2, 2)
 A = 3
@@ -136,6 +137,35 @@ def test_the_index_is_rebuilt_on_load_and_the_setting_is_the_runs(tmp_path):
     plain = ReplayBuffer.load(path)  # the same file read apart: each copy its own targets
     batch = plain.sample(20, rng)
     np.testing.assert_array_equal(batch.values, plain._values[batch.indices])
+
+
+def test_the_index_grows_with_the_distinct_positions_not_the_slots():
+    rng = np.random.default_rng(3)
+    index = RepeatIndex(capacity=1_000_000, num_actions=A)
+    keys = [bytes([k % 256, k // 256]) for k in range(3000)]
+
+    def write(slots, kinds):
+        values = kinds.astype(np.float64) / 3000
+        policies = rng.dirichlet(np.ones(A), size=len(slots))
+        index.insert(slots, [keys[k] for k in kinds], values, values, policies,
+                     np.ones(len(slots), dtype=bool))
+        return values, policies
+
+    # 5,000 slots over 3 positions: one small allocation, not a million rows.
+    v3, p3 = write(np.arange(5000), np.arange(5000) % 3)
+    assert len(index) == 3 and len(index.count) == 1024
+    # 2,500 more distinct positions: grown past the first allocation, sums carried over.
+    write(np.arange(5000, 7500), np.arange(3, 2503))
+    assert len(index) == 2503 and len(index.count) == 4096
+    means = index.means(np.arange(3), np.zeros((3, A)))
+    np.testing.assert_allclose(means[0], [v3[k::3].mean() for k in range(3)], rtol=1e-6)
+    np.testing.assert_allclose(means[2], [p3[k::3].mean(axis=0) for k in range(3)], rtol=1e-6)
+    # Freed groups are reused before new ones are numbered.
+    index.remove(np.arange(5000, 7500), np.zeros(2500), np.zeros(2500), np.zeros((2500, A)),
+                 np.ones(2500, dtype=bool))
+    write(np.arange(5000, 7000), np.arange(500, 2500))
+    assert len(index) == 2003 and len(index._key_of_group) == 2503
+    assert index.copies(np.array([0, 5000])).tolist() == [1667, 1]
 
 
 def test_bad_combinations_are_refused():
