@@ -15,6 +15,14 @@ the minutes it still owes, and checkpoints already scored are not scored again. 
 time holds a folder (``OUT/sweep.lock``); ``--report-only`` only reads it, so it can run beside
 a sweep.
 
+A budget of ``--steps`` instead of ``--minutes`` trains every run to the same number of
+training steps (the cosine learning rate anneals over them), with marks every
+``--score-every-steps`` and the plot against steps: the screen for a machine whose speed moves
+between runs (connect4's config for 1 hour on the same kind of AVX2 machine: 9,997 steps at 733
+samples/s one day, 4,333 at 326 another), where wall-time budgets compare machines more than
+configs. The table still gives
+each run's minutes, so a config's cost in wall time stays visible.
+
 Scores: checkpoint by checkpoint at the wall-time marks ``--score-every`` apart (the first
 checkpoint at or after each mark, and the last one), ``zeroplay eval`` at ``--sims`` simulations
 on the first ``--positions`` positions of every set. Each rate comes with its 95% Wilson
@@ -113,14 +121,21 @@ def checkpoints(run_dir: Path) -> list[tuple[Path, int, float]]:
 # --- training and scoring -------------------------------------------------------------------
 
 def train(args, run_dir: Path, overrides: list[str], seed: int) -> None:
-    """Trains until the run's newest checkpoint is ``args.minutes`` old (resuming if needed)."""
+    """Trains until the run's newest checkpoint is ``args.minutes`` old, or at ``args.steps``
+    steps (resuming if needed)."""
     while True:
         done = checkpoints(run_dir)
-        elapsed = done[-1][2] if done else 0.0
-        owed = args.minutes - elapsed / 60.0
-        if done and owed < 0.5:  # within the final checkpoint's reserve
-            return
-        command = [*ZEROPLAY, "train", args.game, "--minutes", f"{owed:.2f}", "--run-dir",
+        if args.steps is not None:
+            owed = args.steps - (done[-1][1] if done else 0)
+            if done and owed <= 0:
+                return
+            budget = ["--steps", str(owed)]
+        else:
+            owed = args.minutes - (done[-1][2] if done else 0.0) / 60.0
+            if done and owed < 0.5:  # within the final checkpoint's reserve
+                return
+            budget = ["--minutes", f"{owed:.2f}"]
+        command = [*ZEROPLAY, "train", args.game, *budget, "--run-dir",
                    str(run_dir), "--set", f"run.seed={seed}", "--set", "run.keep_checkpoints=0"]
         for override in overrides:
             command += ["--set", override]
@@ -132,19 +147,22 @@ def train(args, run_dir: Path, overrides: list[str], seed: int) -> None:
         if code != 0:
             raise SystemExit(f"training {run_dir} failed with exit code {code}; see its .log")
         if not done:
-            continue  # the first call made checkpoints: check the minutes it reached
+            continue  # the first call made checkpoints: check what it reached
         return
 
 
 def marks_to_score(args, done: list[tuple[Path, int, float]]) -> list[tuple[Path, int, float]]:
-    """The first checkpoint at or after each ``--score-every`` mark, and the last."""
+    """The first checkpoint at or after each ``--score-every`` mark (in steps under
+    ``--steps``), and the last."""
     chosen = []
-    mark = args.score_every * 60.0
+    axis, every = ((1, args.score_every_steps) if args.steps is not None
+                   else (2, args.score_every * 60.0))
+    mark = every
     for item in done[1:]:  # the first (step 0) is the untrained net
-        if item[2] >= mark:
+        if item[axis] >= mark:
             chosen.append(item)
-            while mark <= item[2]:
-                mark += args.score_every * 60.0
+            while mark <= item[axis]:
+                mark += every
     if done and (not chosen or chosen[-1] != done[-1]):
         chosen.append(done[-1])
     if args.score_untrained and done:
@@ -213,7 +231,8 @@ def seed_mean(final: dict) -> float:
 
 def report(args, state: dict, out: Path) -> None:
     configs = {run["config"]: run["overrides"] for run in state["runs"].values()}
-    lines = [f"# Sweep: {args.game}, {args.minutes:g} min per run, {args.sims} simulations, "
+    budget = f"{args.steps} steps" if args.steps is not None else f"{args.minutes:g} min"
+    lines = [f"# Sweep: {args.game}, {budget} per run, {args.sims} simulations, "
              f"{args.positions or 'all'} positions per set", "",
              "Mistake rates (%) of each run's last checkpoint; a config's first line is the mean over "
              "its seeds (the 95% interval of the pooled counts), then one line per seed.", "",
@@ -257,10 +276,10 @@ def report(args, state: dict, out: Path) -> None:
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "table.json").write_text(json.dumps(table, indent=1))
     print("\n".join(lines))
-    plot(state, out)
+    plot(state, out, by_steps=args.steps is not None)
 
 
-def plot(state: dict, out: Path) -> None:
+def plot(state: dict, out: Path, by_steps: bool = False) -> None:
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -274,7 +293,8 @@ def plot(state: dict, out: Path) -> None:
         colour = colours.setdefault(run["config"], f"C{len(colours)}")
         scores = sorted(run["scores"].values(), key=lambda s: s["seconds"])
         for ax, key in zip(axes.flat, ORDER):
-            points = [(s["seconds"] / 60, 100 * s["sets"][key][0] / s["sets"][key][1])
+            points = [(s["step"] if by_steps else s["seconds"] / 60,
+                       100 * s["sets"][key][0] / s["sets"][key][1])
                       for s in scores if key in s["sets"]]
             if points:
                 ax.plot(*zip(*points), "o-", color=colour, alpha=0.8, ms=3,
@@ -286,30 +306,42 @@ def plot(state: dict, out: Path) -> None:
         ax.set_ylabel("mistakes (%)")
         ax.grid(alpha=0.3)
     for ax in axes[1]:
-        ax.set_xlabel("wall minutes")
+        ax.set_xlabel("training steps" if by_steps else "wall minutes")
     axes.flat[0].legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "mistakes_vs_minutes.png", dpi=90)
-    print(f"plot: {out / 'mistakes_vs_minutes.png'}")
+    path = out / ("mistakes_vs_steps.png" if by_steps else "mistakes_vs_minutes.png")
+    fig.savefig(path, dpi=90)
+    print(f"plot: {path}")
 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--game", default="connect4")
-    parser.add_argument("--minutes", type=float, default=15.0)
+    budget = parser.add_mutually_exclusive_group()
+    budget.add_argument("--minutes", type=float, default=15.0, help="wall minutes per run")
+    budget.add_argument("--steps", type=int, default=None,
+                        help="training steps per run instead of minutes")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--config", action="append", default=[], metavar="NAME=OVERRIDES")
     parser.add_argument("--sims", type=int, default=600)
     parser.add_argument("--positions", type=int, default=None,
                         help="positions per set (the first N; default all)")
     parser.add_argument("--score-every", type=float, default=5.0, metavar="MINUTES")
+    parser.add_argument("--score-every-steps", type=int, default=None, metavar="STEPS",
+                        help="with --steps: the marks' spacing (default a quarter of --steps)")
     parser.add_argument("--score-untrained", action="store_true")
     parser.add_argument("--benchmark", nargs="+", default=PONS)
     parser.add_argument("--report-only", action="store_true")
     parser.add_argument("--baseline", default="base",
                         help="the config others are compared with, seed by seed")
     args = parser.parse_args(argv)
+    if args.steps is not None and args.steps < 1:
+        parser.error(f"--steps must be >= 1, got {args.steps}")
+    if args.score_every_steps is not None and args.steps is None:
+        parser.error("--score-every-steps needs --steps (wall-time marks: --score-every)")
+    if args.score_every_steps is None and args.steps is not None:
+        args.score_every_steps = max(args.steps // 4, 1)
     configs = [parse_config(c) for c in args.config] or [("base", [])]
     args.out.mkdir(parents=True, exist_ok=True)
     if args.report_only:  # reads the state, never writes it: safe beside a running sweep
@@ -321,6 +353,10 @@ def main(argv=None) -> int:
 def sweep(args, configs: list[tuple[str, list[str]]]) -> int:
     state_path = args.out / "sweep.json"
     state = load_state(state_path)
+    unit = "steps" if args.steps is not None else "minutes"
+    if state.setdefault("budget", unit) != unit and not args.report_only:
+        raise SystemExit(f"{args.out} holds a sweep budgeted in {state['budget']}, now {unit}: "
+                         f"use --{state['budget']} or another --out")
     sets = subset(args, args.out)
     for name, overrides in configs:
         for seed in args.seeds:

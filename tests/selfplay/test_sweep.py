@@ -21,8 +21,8 @@ def sweep():
 
 
 class FakeZeroplay:
-    """`zeroplay` in the sweep's subprocess calls: ``train`` writes a checkpoint a minute of the
-    minutes asked, after those the run dir has (``--set fake.stop_at=M`` stops the first call
+    """`zeroplay` in the sweep's subprocess calls: ``train`` writes a checkpoint a minute (100
+    steps) of the minutes (or steps) asked, after those the run dir has (``--set fake.stop_at=M`` stops the first call
     at M minutes, as a session's end would); ``eval`` reads the mistakes per set off the
     checkpoint's step (10 more for config a's runs). Every call is kept."""
 
@@ -36,7 +36,8 @@ class FakeZeroplay:
         args = command[1:]
         self.calls.append(args)
         run_dir = Path(args[args.index("--run-dir") + 1])
-        minutes = float(args[args.index("--minutes") + 1])
+        minutes = (float(args[args.index("--minutes") + 1]) if "--minutes" in args
+                   else int(args[args.index("--steps") + 1]) / 100)  # 100 steps a minute
         sets = dict(a.split("=", 1) for a in args if "=" in a)
         done = sorted(run_dir.glob("ckpt_*.pt"))
         start = len(done) - 1 if done else 0
@@ -111,6 +112,37 @@ def test_a_sweep_resumes_scores_each_mark_once_and_pools_seeds(sweep, tmp_path, 
     # The same name with other overrides is refused rather than mixed into the old runs.
     with pytest.raises(SystemExit, match="a_s0 was run with"):
         sweep.main([*base, "--config", "a=fake.stop_at=2"])
+
+
+def test_a_step_budget_resumes_for_the_steps_owed_and_marks_by_steps(sweep, tmp_path,
+                                                                       monkeypatch):
+    fake = FakeZeroplay()
+    monkeypatch.setattr(sweep, "ZEROPLAY", ["zeroplay"])
+    monkeypatch.setattr(sweep, "subprocess", fake)
+    pons = tmp_path / "pons_begin_easy.jsonl"
+    pons.write_text(json.dumps({"i": 0}) + "\n")
+    out = tmp_path / "out"
+    args = ["--out", str(out), "--steps", "500", "--score-every-steps", "200", "--seeds", "0",
+            "--benchmark", str(pons), "--config", "a=fake.stop_at=3"]
+    assert sweep.main(args) == 0
+    trains = [c for c in fake.calls if c[0] == "train"]
+    # Cut short at step 300 of 500: resumed for the 200 steps it still owed.
+    assert [c[c.index("--steps") + 1] for c in trains] == ["500", "200"]
+    assert "--resume" in trains[1] and not any("--minutes" in c for c in trains)
+    state = json.loads((out / "sweep.json").read_text())
+    # Marks at steps 200 and 400, and the last checkpoint, 500.
+    assert sorted(state["runs"]["a_s0"]["scores"]) == [
+        "ckpt_000200.pt", "ckpt_000400.pt", "ckpt_000500.pt"]
+    assert state["budget"] == "steps"
+    assert "500 steps per run" in (out / "table.md").read_text()
+    # Nothing is owed on a second call, and the folder's budget cannot change unit.
+    calls = len(fake.calls)
+    assert sweep.main(args) == 0 and len(fake.calls) == calls
+    with pytest.raises(SystemExit, match="budgeted in steps, now minutes"):
+        sweep.main(["--out", str(out), "--minutes", "5", "--seeds", "0", "--benchmark",
+                    str(pons), "--config", "a=fake.stop_at=3"])
+    with pytest.raises(SystemExit):  # marks in steps need a step budget
+        sweep.main(["--out", str(out), "--score-every-steps", "10", "--benchmark", str(pons)])
 
 
 def test_a_second_sweep_on_the_same_folder_is_refused_while_reports_still_read(
