@@ -63,10 +63,21 @@ class FakeZeroplay:
         return subprocess.CompletedProcess(command, 0, stdout=json.dumps(rows), stderr="")
 
 
-def test_a_sweep_resumes_scores_each_mark_once_and_pools_seeds(sweep, tmp_path, monkeypatch):
+def _install_fake(sweep, monkeypatch) -> FakeZeroplay:
     fake = FakeZeroplay()
     monkeypatch.setattr(sweep, "ZEROPLAY", ["zeroplay"])
     monkeypatch.setattr(sweep, "subprocess", fake)
+    return fake
+
+
+def _one_position_set(tmp_path: Path) -> Path:
+    pons = tmp_path / "pons_begin_easy.jsonl"
+    pons.write_text(json.dumps({"i": 0}) + "\n")
+    return pons
+
+
+def test_a_sweep_resumes_scores_each_mark_once_and_pools_seeds(sweep, tmp_path, monkeypatch):
+    fake = _install_fake(sweep, monkeypatch)
     sets = []
     for name in ("pons_begin_easy", "pons_begin_hard"):
         path = tmp_path / f"{name}.jsonl"
@@ -116,11 +127,8 @@ def test_a_sweep_resumes_scores_each_mark_once_and_pools_seeds(sweep, tmp_path, 
 
 def test_a_step_budget_resumes_for_the_steps_owed_and_marks_by_steps(sweep, tmp_path,
                                                                        monkeypatch):
-    fake = FakeZeroplay()
-    monkeypatch.setattr(sweep, "ZEROPLAY", ["zeroplay"])
-    monkeypatch.setattr(sweep, "subprocess", fake)
-    pons = tmp_path / "pons_begin_easy.jsonl"
-    pons.write_text(json.dumps({"i": 0}) + "\n")
+    fake = _install_fake(sweep, monkeypatch)
+    pons = _one_position_set(tmp_path)
     out = tmp_path / "out"
     args = ["--out", str(out), "--steps", "500", "--score-every-steps", "200", "--seeds", "0",
             "--benchmark", str(pons), "--config", "a=fake.stop_at=3"]
@@ -147,11 +155,8 @@ def test_a_step_budget_resumes_for_the_steps_owed_and_marks_by_steps(sweep, tmp_
 
 def test_a_second_sweep_on_the_same_folder_is_refused_while_reports_still_read(
         sweep, tmp_path, monkeypatch):
-    fake = FakeZeroplay()
-    monkeypatch.setattr(sweep, "ZEROPLAY", ["zeroplay"])
-    monkeypatch.setattr(sweep, "subprocess", fake)
-    pons = tmp_path / "pons_begin_easy.jsonl"
-    pons.write_text(json.dumps({"i": 0}) + "\n")
+    fake = _install_fake(sweep, monkeypatch)
+    pons = _one_position_set(tmp_path)
     out = tmp_path / "out"
     args = ["--out", str(out), "--minutes", "2", "--score-every", "2", "--seeds", "0",
             "--benchmark", str(pons), "--config", "a="]
