@@ -374,3 +374,47 @@ def test_after_a_server_restart_the_page_reconnects_and_keeps_its_position(setup
     _click(driver, "play-board", free)
     _wait(driver, lambda d: _moves(d, "play-board") >= 4 or
           _js(d, "return zp.positions.play.terminal"))
+
+
+def test_a_late_answer_for_an_earlier_game_does_not_replace_the_board(setup):
+    driver, *_ = setup
+    _new_play_game(driver, "connect4", "mcts", 50)
+    # The page's answers for tic-tac-toe positions are held back 1.5 s: switching to
+    # tic-tac-toe and straight back to connect4 gets connect4's answer first.
+    _js(driver, """
+        window.zpFetch = window.fetch;
+        window.fetch = (url, options) => String(url).includes('game=tictactoe')
+          ? new Promise((resolve) => setTimeout(() => resolve(window.zpFetch(url, options)), 1500))
+          : window.zpFetch(url, options);""")
+    try:
+        _select(driver, "play-game", "tictactoe")
+        _select(driver, "play-game", "connect4")
+        _wait(driver, lambda d: _js(d, "return zp.positions.play.game") == "connect4")
+        time.sleep(2.0)  # the held-back tic-tac-toe answer has arrived by now
+        assert _js(driver, "return zp.positions.play.game") == "connect4"
+        assert driver.find_element(By.ID, "play-board").get_attribute("data-game") == "connect4"
+        assert driver.find_element(By.ID, "play-game").get_attribute("value") == "connect4"
+    finally:
+        _js(driver, "window.fetch = window.zpFetch")
+
+
+def test_connected_shows_once_the_menus_are_filled(setup):
+    driver, server, *_ = setup
+    # The catalog's answer is held back 1.5 s on the next page load: "connected" must wait for
+    # it, since a choice made before the menus are filled names an option that is not there.
+    script = driver.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": """
+        const zpFetch = window.fetch;
+        window.fetch = (url, options) => String(url).includes('/api/catalog')
+          ? new Promise((resolve) => setTimeout(() => resolve(zpFetch(url, options)), 1500))
+          : zpFetch(url, options);"""})
+    try:
+        driver.get(server.url)
+        _wait(driver, lambda d: d.find_element(By.ID, "connection").get_attribute("data-state")
+              == "open")
+        options = _js(driver, "return [...document.getElementById('play-game').options]"
+                              ".map((o) => o.value)")
+        assert "connect4" in options and "tictactoe" in options
+    finally:
+        driver.execute_cdp_cmd("Page.removeScriptToEvaluateOnNewDocument",
+                               {"identifier": script["identifier"]})
+        driver.get(server.url)

@@ -52,7 +52,6 @@ const socket = {
     ws.onopen = () => {
       this.retry = 250;
       zp.connects += 1;
-      setConnection("open");
       onReconnect();
     };
     ws.onmessage = (event) => {
@@ -104,12 +103,15 @@ function setConnection(state) {
 async function onReconnect() {
   // The server may have restarted: reload what it serves and redraw the kept positions; a
   // request that was under way is sent again.
+  // "connected" is shown once the catalog has filled the menus: a choice made before that
+  // would name an option that does not exist yet.
   try {
     await loadCatalog();
     await Promise.all([showPlay(), showAnalyse()]);
   } catch (error) {
     zp.lastError = String(error);
   }
+  if (socket.ws && socket.ws.readyState === WebSocket.OPEN) setConnection("open");
   socket.sendPending();
 }
 
@@ -217,6 +219,16 @@ const play = { position: null, thinking: false };
 
 // The kept position of a view (`page.play`, `page.analyse`); the initial one where the server
 // no longer accepts it.
+// Requests for a board's position can overlap (a reconnect's redraw, a game changed quickly)
+// and their answers arrive in any order: a board draws only the answer to its latest request.
+const boardRequests = { play: 0, analyse: 0 };
+
+async function latestPosition(board, fetching) {
+  const ticket = ++boardRequests[board];
+  const position = await fetching;
+  return ticket === boardRequests[board] ? position : null;
+}
+
 async function keptPosition(state) {
   try {
     return await fetchPosition(state.game, state.actions);
@@ -227,7 +239,9 @@ async function keptPosition(state) {
 }
 
 async function showPlay() {
-  play.position = await keptPosition(page.play);
+  const position = await latestPosition("play", keptPosition(page.play));
+  if (!position) return;
+  play.position = position;
   renderPlay();
   maybeEngineMove();
 }
@@ -252,11 +266,14 @@ async function playClick(action, cellEl) {
   if (play.thinking) return refuse(message, cellEl, "wait: the engine is thinking");
   if (play.position.terminal) return refuse(message, cellEl, "the game is over: start a new game");
   if (!humanToMove()) return refuse(message, cellEl, "not your turn");
+  let position;
   try {
-    play.position = await fetchPosition(page.play.game, [...page.play.actions, action]);
+    position = await latestPosition("play", fetchPosition(page.play.game, [...page.play.actions, action]));
   } catch (error) {
     return refuse(message, cellEl, `refused: ${error.message}`);
   }
+  if (!position) return;
+  play.position = position;
   clearMessage(message);
   zp.clickedAt = clicked;
   page.play.actions = play.position.actions;
@@ -279,6 +296,7 @@ function maybeEngineMove() {
     if (message.type === "engine_move") {
       socket.done(message.id);
       play.thinking = false;
+      boardRequests.play += 1;  // a position fetched before the engine's move is out of date
       play.position = message.position;
       page.play.actions = message.position.actions;
       persist();
@@ -357,7 +375,9 @@ function newGame() {
 const analyse = { position: null, running: false, last: null };
 
 async function showAnalyse() {
-  analyse.position = await keptPosition(page.analyse);
+  const position = await latestPosition("analyse", keptPosition(page.analyse));
+  if (!position) return;
+  analyse.position = position;
   $("analyse-moves").value = analyse.position.actions.join(" ");
   renderAnalyse(null);
   if (analyse.running) startAnalysis();
@@ -435,11 +455,14 @@ function startAnalysis() {
 }
 
 async function setAnalysePosition(actions, cellEl) {
+  let position;
   try {
-    analyse.position = await fetchPosition(page.analyse.game, actions);
+    position = await latestPosition("analyse", fetchPosition(page.analyse.game, actions));
   } catch (error) {
     return refuse($("analyse-message"), cellEl, `refused: ${error.message}`);
   }
+  if (!position) return;
+  analyse.position = position;
   clearMessage($("analyse-message"));
   page.analyse.actions = analyse.position.actions;
   persist();
