@@ -22,9 +22,10 @@ def sweep():
 
 class FakeZeroplay:
     """`zeroplay` in the sweep's subprocess calls: ``train`` writes a checkpoint a minute (100
-    steps) of the minutes (or steps) asked, after those the run dir has (``--set fake.stop_at=M`` stops the first call
-    at M minutes, as a session's end would); ``eval`` reads the mistakes per set off the
-    checkpoint's step (10 more for config a's runs). Every call is kept."""
+    steps) of the minutes (or steps) asked, after those the run dir has (``--set
+    fake.stop_at=M`` stops the first call at M minutes, as a session's end would); ``eval``
+    reads the mistakes per set off the checkpoint's step (10 more for config a's runs). Every
+    call is kept."""
 
     STDOUT = subprocess.STDOUT
     CompletedProcess = subprocess.CompletedProcess

@@ -217,8 +217,6 @@ function describeResult(position, humanSide) {
 
 const play = { position: null, thinking: false };
 
-// The kept position of a view (`page.play`, `page.analyse`); the initial one where the server
-// no longer accepts it.
 // Requests for a board's position can overlap (a reconnect's redraw, a game changed quickly)
 // and their answers arrive in any order: a board draws only the answer to its latest request.
 const boardRequests = { play: 0, analyse: 0 };
@@ -229,6 +227,8 @@ async function latestPosition(board, fetching) {
   return ticket === boardRequests[board] ? position : null;
 }
 
+// The kept position of a view (`page.play`, `page.analyse`); the initial one where the server
+// no longer accepts it.
 async function keptPosition(state) {
   try {
     return await fetchPosition(state.game, state.actions);
