@@ -24,7 +24,8 @@ from selfplay.learner import Learner  # noqa: E402
 from networks import AlphaZeroNet  # noqa: E402
 
 
-def rate(mode: str, args) -> float:
+def make_learner(mode: str, args):
+    """A learner in ``mode`` and a fixed batch of random connect4-shaped samples for it."""
     torch.manual_seed(0)
     net = AlphaZeroNet((2, 6, 7), 7, blocks=args.blocks, channels=args.channels, hidden=64)
     learner = Learner(net, LearnerConfig(batch_size=args.batch, optimizer="adam", lr=1e-3,
@@ -36,13 +37,25 @@ def rate(mode: str, args) -> float:
                           np.ones((n, 7), bool),
                           rng.dirichlet(np.ones(7), size=n).astype(np.float32),
                           rng.uniform(-1, 1, n).astype(np.float32))
-    learner.train_step(batch)
-    times = []
-    for _ in range(args.repeats):
-        start = time.perf_counter()
-        learner.train_step(batch)
-        times.append(time.perf_counter() - start)
-    return n / statistics.median(times)
+    learner.train_step(batch)  # the first step allocates; not timed
+    return learner, batch
+
+
+def rates(modes, args) -> dict[str, float]:
+    """Samples/s per mode, the median over ``args.repeats`` steps. The modes take turns, one
+    step each in an order that rotates every round, so that a machine whose speed drifts during
+    the run (shared cores) moves every mode alike and the ratios stay fair; timed one mode after
+    the other, a 2-core VM once put channels-last at 0.70x fp32 that measured 1.05x in turns."""
+    learners = {mode: make_learner(mode, args) for mode in modes}
+    times = {mode: [] for mode in modes}
+    for round_ in range(args.repeats):
+        for k in range(len(modes)):
+            mode = modes[(round_ + k) % len(modes)]
+            learner, batch = learners[mode]
+            start = time.perf_counter()
+            learner.train_step(batch)
+            times[mode].append(time.perf_counter() - start)
+    return {mode: args.batch / statistics.median(times[mode]) for mode in modes}
 
 
 def main():
@@ -54,7 +67,7 @@ def main():
     parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    figures = {mode: round(rate(mode, args)) for mode in ("off", "bf16", "auto")}
+    figures = {mode: round(r) for mode, r in rates(("off", "bf16", "auto"), args).items()}
     learner = Learner(AlphaZeroNet((2, 6, 7), 7, blocks=1, channels=8, hidden=8),
                       LearnerConfig(mixed_precision="auto"), rng=np.random.default_rng(0))
     auto = f"bf16 {learner.bf16}, channels-last {learner.channels_last}"
