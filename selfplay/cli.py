@@ -4,9 +4,11 @@ and turns user mistakes into one-line errors with exit code 2."""
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import json
 import os
 import re
+import signal
 import sys
 
 import numpy as np
@@ -380,9 +382,21 @@ def _port(text: str) -> int:
     return value
 
 
+def _dump_stacks_on_sigusr1() -> None:
+    """``kill -USR1 PID`` prints every thread's stack to stderr, for a run that seems stuck
+    (the process goes on). Not where stderr has no file descriptor (an embedding host's)."""
+    if not hasattr(signal, "SIGUSR1"):
+        return
+    try:
+        faulthandler.register(signal.SIGUSR1, all_threads=True)
+    except (AttributeError, OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _dump_stacks_on_sigusr1()
     if getattr(args, "run_dir", "unset") is None:
         args.run_dir = "runs/" + re.sub(r"[:/]", "_", args.game)  # runs/gym_CartPole-v1
     configure_threads(args.threads)

@@ -4,6 +4,7 @@ one line on stderr with exit code 2 (DESIGN.md "Errors")."""
 import json
 import os
 import select
+import signal
 import subprocess
 import sys
 import warnings
@@ -104,6 +105,26 @@ def test_analyze_answers_a_client_line_by_line():
                 _check_analysis(answer, [int(m) for m in moves])
         process.stdin.close()
         assert process.wait(timeout=60) == 2  # one line was bad
+    finally:
+        process.kill()
+
+
+def test_sigusr1_prints_every_threads_stack_and_the_run_goes_on():
+    """`kill -USR1` on a zeroplay process that seems stuck: its stacks on stderr, and it
+    carries on (here: answers the line written after the signal)."""
+    process = subprocess.Popen([*ZEROPLAY, "analyze", "tictactoe", "--sims", "8"],
+                               stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True, bufsize=1)
+    try:
+        process.stdin.write("4\n")
+        process.stdin.flush()
+        assert select.select([process.stdout], [], [], 60)[0], "no answer to the first line"
+        process.stdout.readline()  # answered: past start-up, the handler is in place
+        process.send_signal(signal.SIGUSR1)
+        out, err = process.communicate("4 0\n", timeout=60)
+        assert process.returncode == 0 and len(out.splitlines()) == 1
+        _check_analysis(json.loads(out), [4, 0])
+        assert "most recent call first" in err and "selfplay/analyze.py" in err, err
     finally:
         process.kill()
 

@@ -198,7 +198,14 @@ def test_ctrl_c_stops_the_actors_and_writes_a_final_checkpoint(ray_cluster, tmp_
         assert metrics.exists()
         ours = set(_actor_processes()) - existing
         process.send_signal(signal.SIGINT)
-        assert process.wait(timeout=120) == 130, process.communicate(timeout=30)[1]
+        try:
+            returncode = process.wait(timeout=120)
+        except subprocess.TimeoutExpired:  # stuck: fail with every thread's stack (SIGUSR1)
+            process.send_signal(signal.SIGUSR1)
+            time.sleep(2)
+            process.kill()
+            pytest.fail("no exit 120 s after SIGINT; its stacks:\n" + process.communicate()[1])
+        assert returncode == 130, process.communicate(timeout=30)[1]
     finally:
         process.kill()
     steps = sorted(load_checkpoint(p).step for p in run_dir.glob("ckpt_*.pt"))
