@@ -16,7 +16,9 @@ from __future__ import annotations
 import collections
 import copy
 import json
+import signal
 import sys
+import threading
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -142,6 +144,28 @@ class _Logger:
         self.games.close()
 
 
+@contextmanager
+def _interrupt_flag():
+    """An event that SIGINT sets, besides raising KeyboardInterrupt as Python's own handler
+    does. A C extension can swallow the exception (under `zeroplay train --ray`, a run went on
+    training 120 s after Ctrl-C); the loop checks the event, so the run still stops. Off the
+    main thread, where handlers cannot be set, the event stays clear."""
+    interrupted = threading.Event()
+    if threading.current_thread() is not threading.main_thread():
+        yield interrupted
+        return
+
+    def on_sigint(signum, frame):
+        interrupted.set()
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGINT, on_sigint)
+    try:
+        yield interrupted
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
 class _PhaseClock:
     """Wall seconds spent in each phase of the loop, for the summary line."""
 
@@ -244,13 +268,16 @@ class Trainer:
                                   self.game, self.gate_net, self.config, seed=[seed, 2, step],
                                   version=self.learner.version)
         try:
-            if not self.history:
-                self._checkpoint()
-            while not self._budget_spent():
-                self._collect()
-                if len(self.buffer) >= max(self.config.learner.min_buffer_positions, 1):
-                    self._learn()
-                self._show_progress()
+            with _interrupt_flag() as interrupted:
+                if not self.history:
+                    self._checkpoint()
+                while not self._budget_spent():
+                    if interrupted.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed
+                        raise KeyboardInterrupt
+                    self._collect()
+                    if len(self.buffer) >= max(self.config.learner.min_buffer_positions, 1):
+                        self._learn()
+                    self._show_progress()
         finally:
             self.source.close()
             self._final_checkpoint()

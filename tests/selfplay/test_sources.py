@@ -76,8 +76,11 @@ def test_two_process_source_shares_one_allowance_and_merges_what_they_report():
         overshoot = 2 * config.selfplay.num_parallel_games * game.max_game_length
         assert 40 <= shipped < 40 + overshoot
         assert source.produced.value == shipped
-        source.allow(shipped + 400)  # until both children have shipped games
-        while not all(source._metrics) and time.monotonic() < deadline + 60:
+        # Until both children have shipped games; the allowance is topped up, since one child
+        # can take it all while the other is still starting (a slow CI machine's failure).
+        deadline = time.monotonic() + 120
+        while not all(source._metrics) and time.monotonic() < deadline:
+            source.allow(source.produced.value + 40)
             finished += source.collect()
         assert all(source._metrics)
         metrics = source.metrics()

@@ -184,6 +184,32 @@ def test_resumed_run_does_not_replay_the_first_runs_sampling(tmp_path, monkeypat
     assert seen and seen[0] != first_run[0]
 
 
+def test_a_ctrl_c_whose_exception_is_swallowed_still_stops_the_run(tmp_path, monkeypatch):
+    """SIGINT while a C extension swallows the KeyboardInterrupt (as a Ray call did): the loop
+    sees the signal's flag, stops with KeyboardInterrupt and writes its final checkpoint."""
+    from selfplay.learner import Learner
+
+    original = Learner.train_step
+    calls = []
+
+    def train_step_swallowing_a_ctrl_c(self, *args, **kwargs):
+        calls.append(self.step)
+        if len(calls) == 3:
+            try:
+                signal.raise_signal(signal.SIGINT)
+            except KeyboardInterrupt:
+                pass  # swallowed, as a C extension might
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(Learner, "train_step", train_step_swallowing_a_ctrl_c)
+    with pytest.raises(KeyboardInterrupt):
+        train("tictactoe", _tiny_config("run.arena_games=0"), tmp_path, steps=200,
+              progress=False)
+    assert len(calls) < 200
+    assert list_checkpoints(tmp_path)[-1][0] == len(calls)  # the final one: every step trained
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+
+
 def test_resume_without_a_checkpoint_is_a_one_line_error(tmp_path, capfd):
     missing = tmp_path / "missing"
     assert main(["train", "tictactoe", "--run-dir", str(missing), "--resume", "--steps", "1",
