@@ -202,12 +202,13 @@ def test_a_ctrl_c_whose_exception_is_swallowed_still_stops_the_run(tmp_path, mon
         return original(self, *args, **kwargs)
 
     monkeypatch.setattr(Learner, "train_step", train_step_swallowing_a_ctrl_c)
+    before = signal.getsignal(signal.SIGINT)  # SIG_IGN where pytest runs in the background
     with pytest.raises(KeyboardInterrupt):
         train("tictactoe", _tiny_config("run.arena_games=0"), tmp_path, steps=200,
               progress=False)
     assert len(calls) < 200
     assert list_checkpoints(tmp_path)[-1][0] == len(calls)  # the final one: every step trained
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # restored
+    assert signal.getsignal(signal.SIGINT) == before  # restored
 
 
 def test_resume_without_a_checkpoint_is_a_one_line_error(tmp_path, capfd):
