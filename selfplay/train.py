@@ -147,10 +147,11 @@ class _Logger:
 @contextmanager
 def _interrupt_flag():
     """An event that SIGINT sets, besides raising KeyboardInterrupt as Python's own handler
-    does. A C extension can swallow the exception (under `zeroplay train --ray`, a run went on
-    training 120 s after Ctrl-C); the loop checks the event, so the run still stops. It is set
-    over an inherited SIG_IGN too (a process started in the background): a `kill -INT` asks the
-    run to stop. Off the main thread, where handlers cannot be set, the event stays clear."""
+    does. A `zeroplay train --ray` run in CI went on training 120 s after SIGINT: it had been
+    started with SIGINT ignored (Python then sets no handler), or a C extension swallowed the
+    exception. The handler is set over an inherited SIG_IGN, and the loop checks the event, so
+    the run stops in both cases. Off the main thread, where handlers cannot be set, the event
+    stays clear."""
     interrupted = threading.Event()
     if threading.current_thread() is not threading.main_thread():
         yield interrupted

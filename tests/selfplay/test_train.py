@@ -185,7 +185,7 @@ def test_resumed_run_does_not_replay_the_first_runs_sampling(tmp_path, monkeypat
 
 
 def test_a_ctrl_c_whose_exception_is_swallowed_still_stops_the_run(tmp_path, monkeypatch):
-    """SIGINT while a C extension swallows the KeyboardInterrupt (as a Ray call did): the loop
+    """SIGINT while a C extension swallows the KeyboardInterrupt (as a Ray call may): the loop
     sees the signal's flag, stops with KeyboardInterrupt and writes its final checkpoint."""
     from selfplay.learner import Learner
 
