@@ -124,7 +124,8 @@ def test_sigusr1_prints_every_threads_stack_and_the_run_goes_on():
         out, err = process.communicate("4 0\n", timeout=60)
         assert process.returncode == 0 and len(out.splitlines()) == 1
         _check_analysis(json.loads(out), [4, 0])
-        assert "most recent call first" in err and "selfplay/analyze.py" in err, err
+        # where in analyze the signal lands varies; cli.main is on the stack whatever it is
+        assert "most recent call first" in err and "selfplay/cli.py\", line" in err and " in main" in err, err
     finally:
         process.kill()
 
