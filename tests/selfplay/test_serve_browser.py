@@ -270,8 +270,15 @@ def test_analysis_updates_while_a_search_runs(setup):
 
 def test_the_training_view_draws_the_runs_points_and_follows_the_run(setup):
     driver, server, run, *_ = setup
+    # two polls asked for at once (the tab and the timer's tick, on a busy machine) must not
+    # append the run's records twice: a CI run once drew every point doubled
+    _js(driver, "const b = document.querySelector('#tabs button[data-view=\"training\"]');"
+                "b.click(); b.click();")
     _view(driver, "training")
     records = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    _wait(driver, lambda d: _js(d, "return zp.training.records.length > 0 && "
+                                   "zp.training.polling === null"))
+    assert _js(driver, "return zp.training.records.length") == len(records)
 
     def points(name, label):
         return _js(driver, "const d = zp.charts[arguments[0]].data.datasets.find("

@@ -579,7 +579,8 @@ function replayControls() {
 
 // --- Training --------------------------------------------------------------------------
 
-const training = { run: null, offset: 0, records: [], timer: null };
+const training = (zp.training = { run: null, offset: 0, records: [], drawn: false, timer: null,
+                                 polling: null, again: false });
 const CHARTS = {
   elo: (r) => ({
     "Elo": r["arena/elo"], "95% lower": r["arena/elo_lower"], "95% upper": r["arena/elo_upper"],
@@ -644,7 +645,24 @@ function redrawCharts() {
   $("training-status").textContent = `${training.records.length} records`;
 }
 
-async function pollTraining() {
+// One poll at a time: two in flight (the view's tab and the timer's tick together, on a busy
+// machine) would both read from the same offset and append the same records twice. A poll asked
+// for meanwhile runs once the current one ends, so a change of run is never lost.
+function pollTraining() {
+  if (training.polling) {
+    training.again = true;
+    return training.polling;
+  }
+  training.polling = (async () => {
+    do {
+      training.again = false;
+      await pollTrainingOnce();
+    } while (training.again);
+  })().finally(() => { training.polling = null; });
+  return training.polling;
+}
+
+async function pollTrainingOnce() {
   const run = page.trainingRun;
   if (!run) {
     $("training-status").textContent = "no run directory is served (zeroplay serve --run-dir DIR)";
@@ -654,13 +672,13 @@ async function pollTraining() {
     training.run = run;
     training.offset = 0;
     training.records = [];
+    training.drawn = false;  // a run with no records yet still clears the last one's charts
   }
   try {
     const data = await api(`/api/runs/${encodeURIComponent(run)}/metrics?offset=${training.offset}`);
-    if (training.run !== run) return;
     if (data.reset) training.records = [];  // the file was replaced: start over
     training.offset = data.offset;
-    if (data.records.length || !training.drawn) {
+    if (data.records.length || data.reset || !training.drawn) {
       training.records.push(...data.records);
       training.drawn = true;
       redrawCharts();
