@@ -525,9 +525,10 @@ async function showReplay() {
   try {
     data = await api(`/api/runs/${encodeURIComponent(run)}/games`);
   } catch (error) {
-    $("replay-message").textContent = error.message;
+    if (page.replayRun === run) $("replay-message").textContent = error.message;
     return;
   }
+  if (page.replayRun !== run) return;  // another run was chosen meanwhile: its answer draws
   clearMessage($("replay-message"));
   replay.games = data.games.filter((g) => gameInfo(g.game) && gameInfo(g.game).board).reverse();
   if (!replay.games.length) $("replay-message").textContent = "this run has kept no games yet";
@@ -563,7 +564,7 @@ async function showReplayPly() {
   const actions = g.actions.slice(0, ply);
   const key = `${g.game}:${actions.join(",")}`;
   if (!replay.positions.has(key)) replay.positions.set(key, await fetchPosition(g.game, actions));
-  if (Number($("replay-slider").value) !== ply) return;  // moved on meanwhile
+  if (replay.selected !== g || Number($("replay-slider").value) !== ply) return;  // moved on meanwhile
   const position = replay.positions.get(key);
   drawBoard($("replay-board"), position, () => {}, null);
   $("replay-ply").textContent = `move ${ply} of ${g.actions.length}` + (ply === g.actions.length ? ` (${describeResult(position)})` : "");
