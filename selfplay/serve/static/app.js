@@ -219,7 +219,7 @@ const play = { position: null, thinking: false };
 
 // Requests for a board's position can overlap (a reconnect's redraw, a game changed quickly)
 // and their answers arrive in any order: a board draws only the answer to its latest request.
-const boardRequests = { play: 0, analyse: 0 };
+const boardRequests = { play: 0, analyse: 0, replay: 0 };
 
 async function latestPosition(board, fetching) {
   const ticket = ++boardRequests[board];
@@ -563,9 +563,10 @@ async function showReplayPly() {
   const ply = Number($("replay-slider").value);
   const actions = g.actions.slice(0, ply);
   const key = `${g.game}:${actions.join(",")}`;
-  if (!replay.positions.has(key)) replay.positions.set(key, await fetchPosition(g.game, actions));
-  if (replay.selected !== g || Number($("replay-slider").value) !== ply) return;  // moved on meanwhile
-  const position = replay.positions.get(key);
+  const fetching = replay.positions.has(key) ? Promise.resolve(replay.positions.get(key))
+    : fetchPosition(g.game, actions).then((p) => { replay.positions.set(key, p); return p; });
+  const position = await latestPosition("replay", fetching);
+  if (!position) return;  // moved on meanwhile (another ply or game): the latest request draws
   drawBoard($("replay-board"), position, () => {}, null);
   $("replay-ply").textContent = `move ${ply} of ${g.actions.length}` + (ply === g.actions.length ? ` (${describeResult(position)})` : "");
 }
