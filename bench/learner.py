@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from selfplay.config import LearnerConfig  # noqa: E402
 from selfplay.algorithms.alphazero import TrainingBatch  # noqa: E402
-from selfplay.learner import Learner  # noqa: E402
+from selfplay.training.learner import Learner  # noqa: E402
 from networks import AlphaZeroNet  # noqa: E402
 
 

@@ -3,7 +3,7 @@ checkpoint (the connect4 default's shape, untrained: a forward pass costs the sa
 weights) at --sims simulations, for each leaves_per_step L, side by side in one run (the values
 of L interleaved within each repeat; medians). Also pure MCTS with random rollouts.
 
-It searches through ``selfplay.agents.make_searcher``, as ``zeroplay analyze`` does, with the
+It searches through ``selfplay.arena.players.make_searcher``, as ``zeroplay analyze`` does, with the
 default inference backend and cache; each search starts from a fresh tree.
 
 Usage: python bench/leaves.py [--sims 800] [--repeats 5] [--leaves 1 2 4 8 16 32]
@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
 from bench.threads import make_checkpoint  # noqa: E402
-from selfplay.agents import make_searcher  # noqa: E402
+from selfplay.arena.players import make_searcher  # noqa: E402
 
 POSITION = [3, 4, 3]  # the position bench/threads.py analyses
 

@@ -35,8 +35,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from selfplay.checkpoint import latest_checkpoint  # noqa: E402
 from selfplay.config import apply_overrides, load_config  # noqa: E402
-from selfplay.replay import ReplayBuffer  # noqa: E402
-from selfplay.train import BUFFER_FILE, train  # noqa: E402
+from selfplay.replay.buffer import ReplayBuffer  # noqa: E402
+from selfplay.training.trainer import BUFFER_FILE, train  # noqa: E402
 
 ACTOR_COUNTS = (8, 64, 512)
 

@@ -22,11 +22,11 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
-from selfplay.agents import load_player  # noqa: E402
+from selfplay.arena.players import load_player  # noqa: E402
 from selfplay.checkpoint import latest_checkpoint  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
-from selfplay.evaluate import episode_returns  # noqa: E402
-from selfplay.train import train  # noqa: E402
+from selfplay.commands.evaluate import episode_returns  # noqa: E402
+from selfplay.training.trainer import train  # noqa: E402
 
 
 def curve(run_dir: Path) -> list[dict]:

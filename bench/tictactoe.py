@@ -28,11 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
 from games.minimax import Minimax, MinimaxPlayer, reachable_states  # noqa: E402
-from selfplay.agents import load_player  # noqa: E402
-from selfplay.arena import play_match  # noqa: E402
+from selfplay.arena.players import load_player  # noqa: E402
+from selfplay.arena.matches import play_match  # noqa: E402
 from selfplay.checkpoint import list_checkpoints, load_checkpoint  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
-from selfplay.train import train  # noqa: E402
+from selfplay.training.trainer import train  # noqa: E402
 
 
 def optimal_share(player, positions, oracle, rng) -> float:

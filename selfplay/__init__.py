@@ -7,14 +7,14 @@ do not pay for torch at start-up.
 import importlib
 
 _EXPORTS = {
-    "train": "selfplay.train", "Trainer": "selfplay.train", "TrainSummary": "selfplay.train",
+    "train": "selfplay.training.trainer", "Trainer": "selfplay.training.trainer", "TrainSummary": "selfplay.training.trainer",
     "TrainConfig": "selfplay.config", "load_config": "selfplay.config",
     "default_config": "selfplay.config", "ConfigError": "selfplay.errors",
-    "Actor": "selfplay.actor", "Trajectory": "selfplay.trajectory",
-    "Learner": "selfplay.learner", "ReplayBuffer": "selfplay.replay",
+    "Actor": "selfplay.training.actor", "Trajectory": "selfplay.training.trajectory",
+    "Learner": "selfplay.training.learner", "ReplayBuffer": "selfplay.replay.buffer",
     "save_checkpoint": "selfplay.checkpoint", "load_checkpoint": "selfplay.checkpoint",
     "CheckpointError": "selfplay.errors",
-    "play_match": "selfplay.arena", "round_robin": "selfplay.arena", "fit_elo": "selfplay.elo",
+    "play_match": "selfplay.arena.matches", "round_robin": "selfplay.arena.matches", "fit_elo": "selfplay.arena.elo",
 }
 
 __all__ = sorted(_EXPORTS)

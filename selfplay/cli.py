@@ -50,8 +50,8 @@ def _cmd_games(args) -> int:
 
 def _cmd_analyze(args) -> int:
     import games
-    from selfplay.analyze import analyze_lines, read_line_batches, split_lines
-    from selfplay.agents import make_searcher
+    from selfplay.commands.analyze import analyze_lines, read_line_batches, split_lines
+    from selfplay.arena.players import make_searcher
 
     game = games.make(args.game)
     rng = np.random.default_rng(args.seed)
@@ -84,7 +84,7 @@ _LOCAL_RAY = "local"  # what a bare --ray stands for: start a local cluster
 def _cmd_train(args) -> int:
     from selfplay.checkpoint import latest_checkpoint, load_checkpoint
     from selfplay.config import apply_overrides, config_from_dict, load_config
-    from selfplay.train import train
+    from selfplay.training.trainer import train
 
     if args.resume:
         last = latest_checkpoint(args.run_dir)
@@ -130,7 +130,7 @@ def _ray_overrides(args) -> list[str]:
 
 def _cmd_arena(args) -> int:
     import games
-    from selfplay.arena import parse_player, round_robin
+    from selfplay.arena.matches import parse_player, round_robin
 
     if len(args.players) < 2:
         raise ValueError(f"arena needs at least two players, got {len(args.players)}")
@@ -158,7 +158,7 @@ def _cmd_arena(args) -> int:
 
 def _cmd_play(args) -> int:
     import games
-    from selfplay.play import play_interactive
+    from selfplay.commands.play import play_interactive
 
     game = games.make(args.game)
     rng = np.random.default_rng(args.seed)
@@ -169,7 +169,7 @@ def _cmd_play(args) -> int:
 
 def _cmd_eval(args) -> int:
     import games
-    from selfplay.agents import load_player
+    from selfplay.arena.players import load_player
 
     game = games.make(args.game)
     if game.num_players == 1:
@@ -180,7 +180,7 @@ def _cmd_eval(args) -> int:
     if not args.benchmark:
         raise ValueError("eval connect4 needs --benchmark FILE ... (e.g. "
                          "../shared/data/connect4/pons_*.jsonl)")
-    from selfplay.evaluate import mistake_rate, read_benchmark
+    from selfplay.commands.evaluate import mistake_rate, read_benchmark
 
     benchmarks = [(path, read_benchmark(path)) for path in args.benchmark]
     player = load_player(args.checkpoint, game, args.sims or 600, name=args.checkpoint,
@@ -200,8 +200,8 @@ def _cmd_eval(args) -> int:
 
 
 def _eval_episodes(game, args) -> int:
-    from selfplay.agents import load_player
-    from selfplay.evaluate import episode_returns
+    from selfplay.arena.players import load_player
+    from selfplay.commands.evaluate import episode_returns
 
     if args.benchmark:
         raise ValueError(f"--benchmark is for connect4; {game.name} is evaluated by the return "

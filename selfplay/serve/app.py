@@ -44,7 +44,7 @@ from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
 import games
-from selfplay.analyze import parse_moves
+from selfplay.commands.analyze import parse_moves
 from selfplay.serve.boards import describe, png_data_url
 from selfplay.serve.catalog import (BOARD_GAMES, GAMES_FILE, MCTS, METRICS_FILE, Catalog,
                                     NotFound, read_jsonl)
@@ -94,7 +94,7 @@ class Server:
     def agent(self, agent_id, game) -> Agent:
         """The searcher ``agent_id`` names, for ``game`` (loaded once; what ``zeroplay analyze``
         builds from the same options)."""
-        from selfplay.agents import make_searcher
+        from selfplay.arena.players import make_searcher
 
         if not isinstance(agent_id, str):
             raise BadRequest(f"agent: expected an agent id, got {agent_id!r}")
@@ -347,7 +347,7 @@ class Session:
         loop = asyncio.get_running_loop()
 
         def load():
-            from selfplay.agents import load_player
+            from selfplay.arena.players import load_player
 
             return load_player(str(checkpoint.path), render_game, sims, name=checkpoint.label,
                                device=self.server.device,

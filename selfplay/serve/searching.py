@@ -1,7 +1,7 @@
 """Searches for the web page: one position at a time in a worker thread, watched while it runs.
 
-A search here is ``zeroplay analyze``'s: the searcher comes from ``selfplay.agents`` and the
-result from ``selfplay.analyze.analyze_lines``, so a fixed-simulation request answers exactly what
+A search here is ``zeroplay analyze``'s: the searcher comes from ``selfplay.arena.players`` and the
+result from ``selfplay.commands.analyze.analyze_lines``, so a fixed-simulation request answers exactly what
 ``zeroplay analyze`` prints for the same position, seed and simulations. What this module adds:
 
 - the search fills a tree made here (handed to ``engine.search`` through the searcher's search
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine.tree import Tree
-from selfplay.analyze import analyze_lines
+from selfplay.commands.analyze import analyze_lines
 
 PV_PLIES = 12  # moves of the principal variation shown
 
@@ -94,7 +94,7 @@ class SearchJob:
 
     Args:
       game: the game.
-      searcher: what ``selfplay.agents.make_searcher`` returns (``search(states, rng)``, a
+      searcher: what ``selfplay.arena.players.make_searcher`` returns (``search(states, rng)``, a
         ``num_simulations`` and ``search_kwargs``); not modified.
       moves: the position, as action ids from the initial state.
       num_simulations: simulations of this search.

@@ -9,10 +9,10 @@ import torch
 
 import games
 from networks import NetworkEvaluator
-from selfplay.actor import Actor
+from selfplay.training.actor import Actor
 from selfplay.config import load_config
 from selfplay.algorithms.alphazero import TrainingBatch, augment
-from selfplay.learner import Learner, learning_rate
+from selfplay.training.learner import Learner, learning_rate
 from selfplay.model_io import build_network
 
 
@@ -87,7 +87,7 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     would resign won games. The chosen move's Q is the win. (The solver, off here, would prove
     this root and make its value exact; unproven positions keep the bias.)"""
     from engine import search
-    from selfplay.actor import resignation_values
+    from selfplay.training.actor import resignation_values
 
     game, config, net = _setup(overrides=["search.gumbel=true", "search.num_simulations=16",
                                           "selfplay.resign_threshold=0.5",
@@ -112,8 +112,8 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
 def test_a_resignation_before_the_first_recorded_move_trains_on(tmp_path, monkeypatch):
     """A player resigning on its game's first position leaves an empty trajectory: training
     skips it (the buffer refuses empty games) but counts the game."""
-    from selfplay import actor as actor_module
-    from selfplay.train import train
+    import selfplay.training.actor as actor_module
+    from selfplay.training.trainer import train
 
     lengths = []
     finish = actor_module.Actor._finish
@@ -170,7 +170,7 @@ def test_a_larger_gumbel_scale_plays_more_varied_games():
 def test_forced_playouts_go_to_full_searches_and_need_puct(monkeypatch):
     """search.forced_playouts reaches the engine on full searches (the ones with root noise and
     a policy target), not on fast ones; with Gumbel the config is refused on one line."""
-    import selfplay.actor as actor_module
+    import selfplay.training.actor as actor_module
     from selfplay.errors import ConfigError
 
     game, config, net = _setup(overrides=["search.gumbel=false", "search.forced_playouts=2",
@@ -193,8 +193,8 @@ def test_forced_playouts_go_to_full_searches_and_need_puct(monkeypatch):
 def test_a_reply_head_trains_beside_the_policy_and_its_checkpoint_plays(tmp_path):
     """learner.reply_loss_weight > 0: the new net has the head, the loss logs its part, and the
     checkpoint loads through the verbs (the search never reads the head)."""
-    from selfplay.agents import load_player
-    from selfplay.train import train
+    from selfplay.arena.players import load_player
+    from selfplay.training.trainer import train
 
     config = load_config("tictactoe", None, [
         "selfplay.num_parallel_games=8", "search.num_simulations=4", "run.arena_games=0",
@@ -240,7 +240,7 @@ def test_self_play_with_the_solver_always_plays_and_targets_a_proven_win(solver,
 
 
 def test_fixed_gumbel_q_bounds_are_for_two_player_games():
-    from selfplay.actor import gumbel_q_bounds
+    from selfplay.training.actor import gumbel_q_bounds
     from selfplay.config import SearchConfig
 
     fixed = SearchConfig(gumbel=True, gumbel_q_bounds="fixed")
@@ -373,14 +373,14 @@ def test_importance_weights_scale_the_loss():
 
 
 def test_prioritised_training_run_updates_priorities(tmp_path):
-    from selfplay.train import train
+    from selfplay.training.trainer import train
 
     config = load_config("tictactoe", None, [
         "selfplay.num_parallel_games=4", "search.num_simulations=4", "buffer.prioritized=true",
         "learner.min_buffer_positions=40", "learner.batch_size=16", "run.arena_games=0",
         "run.checkpoint_every_steps=100"])
     train("tictactoe", config, tmp_path, steps=5, progress=False)
-    from selfplay.replay import ReplayBuffer
+    from selfplay.replay.buffer import ReplayBuffer
 
     buffer = ReplayBuffer.load(tmp_path / "buffer.npz")
     batch = buffer.sample(256, np.random.default_rng(0))

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 import games
-from selfplay.arena import (Player, RandomPlayer, SearchPlayer, parse_player, play_match,
+from selfplay.arena.matches import (Player, RandomPlayer, SearchPlayer, parse_player, play_match,
                             round_robin)
-from selfplay.elo import expected_score
+from selfplay.arena.elo import expected_score
 
 
 class FirstLegal:
@@ -29,7 +29,7 @@ def tictactoe():
 
 
 def test_players_are_the_engines():
-    """selfplay.arena re-exports the engine's players (train and the CLI import them here)."""
+    """selfplay.arena.matches re-exports the engine's players (train and the CLI import them here)."""
     import engine
 
     assert (Player, RandomPlayer, SearchPlayer) == (engine.Player, engine.RandomPlayer,

@@ -16,7 +16,7 @@ import torch
 from selfplay import cli
 from selfplay.checkpoint import list_checkpoints, load_checkpoint, prune_checkpoints
 from selfplay.config import load_config
-from selfplay.train import train
+from selfplay.training.trainer import train
 
 TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4",
         "learner.min_buffer_positions=50", "learner.batch_size=16", "learner.optimizer=adam",
@@ -122,7 +122,7 @@ def test_cosine_budget_anneals_over_the_steps_budget_across_a_resume(tmp_path):
 def test_the_budget_share_counts_a_resumed_runs_earlier_time(monkeypatch):
     from types import SimpleNamespace
 
-    from selfplay.train import Trainer
+    from selfplay.training.trainer import Trainer
     monkeypatch.setattr(time, "monotonic", lambda: 1_000.0 + 600.0)  # 10 minutes in
     # resumed after 30 minutes for 60 more: 40 of the 90 minutes gone
     run = SimpleNamespace(start=1_000.0, deadline=1_000.0 + 3_600.0, elapsed_before=1_800.0,
@@ -138,7 +138,7 @@ def test_the_budget_share_counts_a_resumed_runs_earlier_time(monkeypatch):
 def test_the_arena_estimate_times_searches_no_cache_has_answered_before(tmp_path, monkeypatch):
     # A player whose search costs 10 ms per position its own cache has not seen: timing the same
     # positions twice with one player would read ~0 s the second time.
-    from selfplay.train import Trainer
+    from selfplay.training.trainer import Trainer
 
     class CachingPlayer:
         def __init__(self, *args, **kwargs):

@@ -18,8 +18,8 @@ import games
 
 from selfplay.cli import main
 from selfplay.config import load_config
-from selfplay.play import play_interactive
-from selfplay.train import train
+from selfplay.commands.play import play_interactive
+from selfplay.training.trainer import train
 
 SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
 _SCRIPT = Path(sys.executable).with_name("zeroplay")
@@ -310,7 +310,7 @@ def test_user_mistakes_through_the_console_script(bad_files, case):
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 @pytest.mark.parametrize("algorithm", ["alphazero", "muzero"])
 def test_a_checkpoint_plays_on_cuda_through_load_player(tmp_path, algorithm):
-    from selfplay.agents import load_player
+    from selfplay.arena.players import load_player
 
     game = games.make("tictactoe")
     summary = train("tictactoe", load_config("tictactoe", None, TINY, algorithm=algorithm),
@@ -324,7 +324,7 @@ def test_a_checkpoint_plays_on_cuda_through_load_player(tmp_path, algorithm):
 
 def test_the_human_at_the_terminal_is_a_player_that_asks_until_a_legal_move(capsys):
     from engine import Player
-    from selfplay.play import HumanPlayer, Quit
+    from selfplay.commands.play import HumanPlayer, Quit
 
     game = games.make("tictactoe")
     state = game.state_from_actions([4])

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from selfplay.elo import ELO_PER_LOGIT, EloResult, expected_score, fit_elo
+from selfplay.arena.elo import ELO_PER_LOGIT, EloResult, expected_score, fit_elo
 
 
 def test_expected_score():

@@ -10,7 +10,7 @@ import pytest
 
 import games
 from games import play_actions
-from selfplay.evaluate import LabelledPosition, mistake_rate, read_benchmark
+from selfplay.commands.evaluate import LabelledPosition, mistake_rate, read_benchmark
 
 SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
 

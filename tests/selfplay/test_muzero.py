@@ -14,10 +14,10 @@ from selfplay.algorithms import muzero
 from selfplay.checkpoint import load_checkpoint
 from selfplay.cli import main
 from selfplay.config import load_config
-from selfplay.learner import Learner
+from selfplay.training.learner import Learner
 from selfplay.model_io import algorithm_of, build_network
-from selfplay.replay import ReplayBuffer
-from selfplay.train import train
+from selfplay.replay.buffer import ReplayBuffer
+from selfplay.training.trainer import train
 
 SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
 TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4", "network.blocks=1",
@@ -70,7 +70,7 @@ def test_muzero_checkpoints_go_through_every_verb(runs, capsys, tmp_path):
                  "--benchmark", str(SAMPLE), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)[0]["positions"] == 20
 
-    from selfplay.play import play_interactive
+    from selfplay.commands.play import play_interactive
 
     moves = iter(["0", "1", "2", "3", "4", "5", "6", "7", "8"])
     game = games.make("tictactoe")
@@ -115,7 +115,7 @@ def test_the_unrolled_loss_trains_every_head_and_halves_the_dynamics_gradient():
     net = build_network(game, config, seed=0)
     rng = np.random.default_rng(0)
     buffer = ReplayBuffer(500, game.observation_shape, game.num_actions)
-    from selfplay.actor import Actor
+    from selfplay.training.actor import Actor
 
     actor = Actor(game, net, config.search, config.selfplay, rng, algorithm=muzero)
     while len(buffer) < 100:
@@ -225,7 +225,7 @@ def test_symmetry_augmentation_moves_a_whole_unroll_consistently():
     np.testing.assert_array_equal(out.values, batch.values)
 
     # make_batch applies it when the config asks: a game 3 2 4 ... comes out mirrored in some rows
-    from selfplay.trajectory import Trajectory
+    from selfplay.training.trajectory import Trajectory
 
     state, observations, moves = game.new_initial_state(), [], [3, 2, 4, 0]
     for move in moves:

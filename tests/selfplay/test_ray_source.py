@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 
 import games
-from selfplay.agents import load_player
+from selfplay.arena.players import load_player
 from selfplay.checkpoint import latest_checkpoint, load_checkpoint
 from selfplay.cli import main
 from selfplay.config import load_config
 from selfplay.model_io import build_network, network_spec
-from selfplay.sources import RAY_MISSING
-from selfplay.train import train
+from selfplay.sources.local import RAY_MISSING
+from selfplay.training.trainer import train
 
 TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4",
         "learner.min_buffer_positions=50", "learner.batch_size=16",
@@ -73,7 +73,7 @@ def test_resume_of_a_ray_run_continues_its_step_count(ray_cluster, tmp_path):
 
 
 def test_a_killed_actor_restarts_from_the_newest_weights_and_no_partial_game_arrives(ray_cluster):
-    from selfplay.ray_source import RaySelfPlay
+    from selfplay.sources.ray import RaySelfPlay
 
     game = games.make("tictactoe")
     config = load_config("tictactoe", None, [*TINY, "ray.moves_per_call=1"])
@@ -114,7 +114,7 @@ def test_a_killed_actor_restarts_from_the_newest_weights_and_no_partial_game_arr
 
 
 def test_allowance_holds_the_actors_back(ray_cluster):
-    from selfplay.ray_source import RaySelfPlay
+    from selfplay.sources.ray import RaySelfPlay
 
     game = games.make("tictactoe")
     config = load_config("tictactoe", None, TINY)
@@ -149,7 +149,7 @@ def test_without_ray_the_local_default_works_and_ray_is_one_line(tmp_path, monke
     assert done.returncode == 0, done.stderr
     # Ray absent: --ray is a one-line error naming the extra, and nothing is written
     monkeypatch.setitem(sys.modules, "ray", None)
-    monkeypatch.delitem(sys.modules, "selfplay.ray_source", raising=False)
+    monkeypatch.delitem(sys.modules, "selfplay.sources.ray", raising=False)
     run_dir = tmp_path / "ray"
     rc = main(["train", "tictactoe", "--ray", "--run-dir", str(run_dir), "--steps", "1",
                "--no-progress", *[arg for key in TINY[:-2] for arg in ("--set", key)]])

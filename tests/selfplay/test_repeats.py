@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from selfplay.config import ConfigError, load_config
-from selfplay.replay import ReplayBuffer
-from selfplay.repeats import RepeatIndex
+from selfplay.replay.buffer import ReplayBuffer
+from selfplay.replay.repeats import RepeatIndex
 
 OBS = (2, 2)
 A = 3

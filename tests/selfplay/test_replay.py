@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from selfplay.replay import Batch, ReplayBuffer, ReplayError
+from selfplay.replay.buffer import Batch, ReplayBuffer, ReplayError
 
 OBS = (2, 3)
 A = 4

@@ -261,7 +261,7 @@ def test_an_episode_of_a_gymnasium_game_comes_frame_by_frame(served):
 
 def test_an_episode_replays_the_frames_the_game_renders(served):
     """The frames are the game's own rendering of the episode the checkpoint plays."""
-    from selfplay.agents import load_player
+    from selfplay.arena.players import load_player
     from selfplay.serve.boards import png_data_url
 
     client, root, _ = served

@@ -7,7 +7,7 @@ import numpy as np
 import games
 from selfplay.config import load_config
 from selfplay.model_io import build_network, network_spec
-from selfplay.sources import LocalSelfPlay, ProcessSelfPlay
+from selfplay.sources.local import LocalSelfPlay, ProcessSelfPlay
 
 TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4"]
 
@@ -119,5 +119,5 @@ def test_missing_package_tells_a_missing_extra_from_a_broken_import():
     assert missing_package(ImportError("x", name="ray"), "ray")
     assert missing_package(ImportError("x", name="ray.util.queue"), "ray")
     assert not missing_package(ImportError("x", name="rayon"), "ray")
-    assert not missing_package(ImportError("x", name="selfplay.ray_source"), "ray")
+    assert not missing_package(ImportError("x", name="selfplay.sources.ray"), "ray")
     assert not missing_package(ImportError("cannot import name"), "ray")  # name is None

@@ -16,12 +16,12 @@ import pytest
 import torch
 
 import games
-from selfplay.arena import RandomPlayer, parse_player, play_match
+from selfplay.arena.matches import RandomPlayer, parse_player, play_match
 from selfplay.checkpoint import list_checkpoints, load_checkpoint
 from selfplay.cli import main
 from selfplay.config import config_from_dict, load_config
-from selfplay.replay import ReplayBuffer
-from selfplay.train import BUFFER_FILE, train
+from selfplay.replay.buffer import ReplayBuffer
+from selfplay.training.trainer import BUFFER_FILE, train
 
 TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4",
         "learner.min_buffer_positions=50", "learner.batch_size=16",
@@ -187,7 +187,7 @@ def test_resumed_run_does_not_replay_the_first_runs_sampling(tmp_path, monkeypat
 def test_a_ctrl_c_whose_exception_is_swallowed_still_stops_the_run(tmp_path, monkeypatch):
     """SIGINT while a C extension swallows the KeyboardInterrupt (as a Ray call may): the loop
     sees the signal's flag, stops with KeyboardInterrupt and writes its final checkpoint."""
-    from selfplay.learner import Learner
+    from selfplay.training.learner import Learner
 
     original = Learner.train_step
     calls = []
@@ -248,8 +248,8 @@ def test_same_seed_same_weights(tmp_path):
 
 def test_under_ema_decay_checkpoints_and_actors_play_the_average_and_a_resume_goes_on(
         tmp_path, monkeypatch):
-    from selfplay.sources import LocalSelfPlay
-    from selfplay.train import TRAINED_WEIGHTS_KEY, Trainer
+    from selfplay.sources.local import LocalSelfPlay
+    from selfplay.training.trainer import TRAINED_WEIGHTS_KEY, Trainer
 
     published = []
     original = LocalSelfPlay.publish
@@ -283,7 +283,7 @@ def test_under_ema_decay_checkpoints_and_actors_play_the_average_and_a_resume_go
 def test_under_repeated_positions_averaged_the_learner_trains_on_the_means_and_a_resume_rebuilds_them(
         tmp_path, monkeypatch):
     from selfplay.algorithms import alphazero
-    from selfplay.train import Trainer
+    from selfplay.training.trainer import Trainer
 
     openings = []  # per batch: (the sampled first positions' targets, every held copy's mean)
     original = alphazero.make_batch
@@ -405,7 +405,7 @@ def test_a_run_keeps_its_arena_games_and_a_few_self_play_games_for_replay(tiny_r
     wall time and each rated checkpoint's Elo interval."""
     import json
 
-    from selfplay.train import GAMES_FILE, METRICS_FILE, SELFPLAY_GAMES_KEPT
+    from selfplay.training.trainer import GAMES_FILE, METRICS_FILE, SELFPLAY_GAMES_KEPT
 
     run_dir, config, _ = tiny_run
     kept = [json.loads(line) for line in (run_dir / GAMES_FILE).read_text().splitlines()]

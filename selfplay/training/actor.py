@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from engine import search
-from selfplay.trajectory import Trajectory
+from selfplay.training.trajectory import Trajectory
 
 
 @dataclass

@@ -40,9 +40,9 @@ import numpy as np
 import ray
 import torch
 
-from selfplay.actor import ResignStats
-from selfplay.sources import merge_cache_metrics
-from selfplay.trajectory import Trajectory
+from selfplay.training.actor import ResignStats
+from selfplay.sources.local import merge_cache_metrics
+from selfplay.training.trajectory import Trajectory
 
 
 class SelfPlayActor:
@@ -55,7 +55,7 @@ class SelfPlayActor:
                  weights: dict, version: int, seed: list[int], threads: int):
         import games
         from selfplay.model_io import network_from_spec
-        from selfplay.sources import LocalSelfPlay
+        from selfplay.sources.local import LocalSelfPlay
 
         torch.set_num_threads(threads)
         if ray.get_runtime_context().was_current_actor_reconstructed:

@@ -1,6 +1,6 @@
 """Where the learner's games come from, by backend name (``run.backend``): ``local``, an actor in
 the same process (interleaved), ``process``, actors in child processes (one by default:
-self-play on one core, learning on the other), or ``ray``, actors on a Ray cluster (``selfplay.ray_source``,
+self-play on one core, learning on the other), or ``ray``, actors on a Ray cluster (``selfplay.sources.ray``,
 imported only then).
 
 Both have one face: ``collect()`` returns finished trajectories, ``publish(weights, version)``
@@ -21,9 +21,9 @@ import numpy as np
 import torch
 
 from selfplay import algorithms
-from selfplay.actor import Actor, ResignStats
+from selfplay.training.actor import Actor, ResignStats
 from selfplay.errors import missing_package
-from selfplay.trajectory import Trajectory
+from selfplay.training.trajectory import Trajectory
 
 
 class LocalSelfPlay:
@@ -210,7 +210,7 @@ def make_source(backend: str, game_name: str, game_options: dict, game, net, con
         from selfplay.model_io import network_spec
 
         try:
-            from selfplay.ray_source import RaySelfPlay
+            from selfplay.sources.ray import RaySelfPlay
         except ImportError as error:
             if missing_package(error, "ray"):
                 raise ValueError(RAY_MISSING) from None

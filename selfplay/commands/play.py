@@ -6,7 +6,7 @@ import sys
 
 import numpy as np
 
-from selfplay.agents import load_player
+from selfplay.arena.players import load_player
 
 TOP_MOVES = 3
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from games import play_actions
-from selfplay.analyze import split_lines
+from selfplay.commands.analyze import split_lines
 
 EVAL_BATCH = 500  # positions searched at once (large batches make bf16 inference pay)
 

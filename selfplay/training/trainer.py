@@ -4,7 +4,7 @@ checkpoints (every one, or every ``run.arena_every_steps``), within a time or st
 Nothing to start by hand: ``train(...)`` (or ``zeroplay train GAME``) runs everything here. The
 loop is a :class:`Trainer` whose parts read top to bottom in :meth:`Trainer.run`: resume, then
 repeat (collect, learn, publish, checkpoint, rate), then a final checkpoint. Where self-play runs
-is the backend's business (``selfplay.sources``), chosen by ``run.backend``.
+is the backend's business (``selfplay.sources.local``), chosen by ``run.backend``.
 
 A ``minutes`` budget bounds the whole run, the final checkpoint and its arena included: the loop
 stops early enough to leave them the time they are expected to take, and an arena that would not
@@ -28,15 +28,15 @@ import numpy as np
 
 import games
 from selfplay import algorithms
-from selfplay.agents import load_player
-from selfplay.arena import ArenaTimeout, PairResult, play_match, random_openings, ratings
+from selfplay.arena.players import load_player
+from selfplay.arena.matches import ArenaTimeout, PairResult, play_match, random_openings, ratings
 from selfplay.checkpoint import (checkpoint_path, latest_checkpoint, load_checkpoint,
                                  prune_checkpoints, save_checkpoint)
 from selfplay.config import TrainConfig, config_to_dict
-from selfplay.learner import Learner
+from selfplay.training.learner import Learner
 from selfplay.model_io import build_network, network_spec, torch_device
-from selfplay.replay import ReplayBuffer
-from selfplay.sources import make_source
+from selfplay.replay.buffer import ReplayBuffer
+from selfplay.sources.local import make_source
 
 BUFFER_FILE = "buffer.npz"
 RECENT_EPISODES = 100  # single-player runs report the mean return of the last this many episodes

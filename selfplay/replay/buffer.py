@@ -12,7 +12,7 @@ later positions are newer, so the window forward from any held position is alway
 :meth:`ReplayBuffer.windows` turns sampled positions into K-step unrolls with n-step value
 targets (AlphaZero is K = 0, n = to the end). Finished games go in with one vectorised copy per
 array (:meth:`ReplayBuffer.add`, many games at once; :meth:`ReplayBuffer.add_game`, one;
-:meth:`ReplayBuffer.add_trajectory`, a ``selfplay.trajectory.Trajectory``).
+:meth:`ReplayBuffer.add_trajectory`, a ``selfplay.training.trajectory.Trajectory``).
 
 Sampling is with replacement, uniform, or proportional to ``priority ** priority_exponent``
 (prioritised replay; new positions get the largest priority seen so far, as in Schaul et al.).
@@ -23,7 +23,7 @@ Repeated positions (the same observation, mask and player in several games' slot
 own targets by default ("apart"). With ``repeated_positions="averaged"`` every sampled position
 carries the mean targets of all its held copies (value target, root value, and the policy
 target over the copies that had the full search), kept as running sums by
-``selfplay.repeats.RepeatIndex``; ``"unique"`` also draws each distinct position equally often
+``selfplay.replay.repeats.RepeatIndex``; ``"unique"`` also draws each distinct position equally often
 (a uniform slot, kept with probability 1 / its copies), instead of as often as self-play
 reached it.
 
@@ -43,13 +43,13 @@ import numpy as np
 
 from selfplay._io import atomic_write
 from selfplay.errors import ReplayError
-from selfplay.repeats import RepeatIndex
+from selfplay.replay.repeats import RepeatIndex
 
 __all__ = ["ENDS", "REPEATED_POSITIONS", "Batch", "ReplayBuffer", "ReplayError", "Windows"]
 
 _FORMAT = "zeroplay_replay"  # marker in saved files
 _FORMAT_VERSION = 3  # 2 added actions, rewards, root values, game lengths and ends; 3 the full-search flags; 1 and 2 still load
-from selfplay.trajectory import ENDS  # how a game ended, stored as its index
+from selfplay.training.trajectory import ENDS  # how a game ended, stored as its index
 _COMPACT_EXACT = (np.uint8, np.int8, np.int16, np.bool_)  # dtypes that must hold observations exactly
 REPEATED_POSITIONS = ("apart", "averaged", "unique")  # the targets and weight of repeated positions
 
@@ -322,7 +322,7 @@ class ReplayBuffer:
                             priorities=priorities)[0])
 
     def add_trajectory(self, trajectory, *, discount: float = 1.0) -> int:
-        """Appends one ``selfplay.trajectory.Trajectory``; its value targets to the end are
+        """Appends one ``selfplay.training.trajectory.Trajectory``; its value targets to the end are
         discounted by ``discount`` (the game's). Returns the game's id."""
         return int(self.add(
             trajectory.observations, trajectory.legal_masks, trajectory.policies,

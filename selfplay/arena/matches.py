@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from engine import Player, RandomPlayer, SearchPlayer
-from selfplay.elo import EloResult, fit_elo
+from selfplay.arena.elo import EloResult, fit_elo
 
 __all__ = ["Player", "RandomPlayer", "SearchPlayer", "PairResult", "ArenaTimeout",
            "random_openings", "play_match", "round_robin", "ratings", "parse_player"]
@@ -123,7 +123,7 @@ def parse_player(spec: str, game, *, default_simulations: int, device: str = "cp
     """``random``, ``minimax`` (tic-tac-toe's perfect player), ``mcts:SIMS`` (pure MCTS with
     rollouts), or ``PATH[:SIMS]`` (a checkpoint, its network on ``device``); the searching ones
     take ``search_kwargs`` (e.g. ``leaves_per_step``)."""
-    from selfplay.agents import load_player
+    from selfplay.arena.players import load_player
 
     if spec == "random":
         return RandomPlayer()

@@ -1,0 +1,1 @@
+"""Players from names and checkpoints, arena matches between them, and Elo ratings."""

@@ -1,0 +1,1 @@
+"""The user's commands that are not training: analyse, evaluate against a benchmark, play."""

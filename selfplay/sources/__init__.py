@@ -1,0 +1,1 @@
+"""Self-play sources: where the actors run (local, process, ray) and how games and weights travel."""
