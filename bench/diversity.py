@@ -1,8 +1,8 @@
 """Self-play diversity: how many of the positions a trained net's self-play games reach are
 distinct, by ply, for a few configs (``--set`` overrides, e.g. ``search.gumbel_scale``).
 
-A replay buffer of repeated games holds few distinct positions (a connect4 run's 300,000-slot
-buffer held 70,094 after 1 hour, 23%; AlphaZero.jl's connect4 buffer reports 74%), and a net
+A replay buffer of repeated games holds few distinct positions (docs/tuning.md#gumbel-scale
+compares connect4's with AlphaZero.jl's), and a net
 that only ever sees its own main lines evaluates the rest poorly. This plays ``--games`` games
 per variant with the game's config and a checkpoint's weights, and prints per variant the
 distinct share of all positions and of those at a few plies, the mean game length, and the

@@ -45,7 +45,7 @@ def rates(modes, args) -> dict[str, float]:
     """Samples/s per mode, the median over ``args.repeats`` steps. The modes take turns, one
     step each in an order that rotates every round, so that a machine whose speed drifts during
     the run (shared cores) moves every mode alike and the ratios stay fair; timed one mode after
-    the other, a 2-core VM once put channels-last at 0.70x fp32 that measured 1.05x in turns."""
+    the other, drift on a shared machine can reverse a ratio (docs/benchmarks.md#learner)."""
     learners = {mode: make_learner(mode, args) for mode in modes}
     times = {mode: [] for mode in modes}
     for round_ in range(args.repeats):

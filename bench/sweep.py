@@ -18,10 +18,10 @@ a sweep.
 A budget of ``--steps`` instead of ``--minutes`` trains every run to the same number of
 training steps (the cosine learning rate anneals over them), with marks every
 ``--score-every-steps`` and the plot against steps: the screen for a machine whose speed moves
-between runs (connect4's config for 1 hour on the same kind of AVX2 machine: 9,997 steps at 733
-samples/s one day, 4,333 at 326 another), where wall-time budgets compare machines more than
-configs. The table still gives each run's minutes, so a config's cost in wall time stays
-visible.
+between runs (an hour of the same config on the same kind of machine reaches very different
+step counts on different days; docs/benchmarks.md#learner), where wall-time budgets compare
+machines more than configs. The table still gives each run's minutes, so a config's cost in
+wall time stays visible.
 
 Scores: checkpoint by checkpoint at the wall-time marks ``--score-every`` apart (the first
 checkpoint at or after each mark, and the last one), ``zeroplay eval`` at ``--sims`` simulations

@@ -4,7 +4,8 @@ Trains with the default config for --minutes (or reads an existing run), then ra
 checkpoint of the run with a small search budget (16 simulations, so the figure shows what the
 network learned): the share of the 4520 reachable non-terminal positions where it picks a
 minimax-optimal move, and its losses in 100 games against a perfect player with each colour.
-For reference, an untrained network with 100 simulations finds an optimal move in about 97%.
+The search budget is small because an untrained network with 100 simulations already finds an
+optimal move almost everywhere (docs/benchmarks.md).
 
 With ``--algo muzero`` the run is MuZero's and the rating searches inside its learned model (the
 rules only mask the root).

@@ -15,30 +15,10 @@ import numpy as np
 import torch
 from torch import nn
 
-# Defaults, from `python -m bench.networks` (torch 2.13 CPU, Xeon with AVX-512 bf16 + AMX, one
-# thread, 2-core machine shared with other jobs, load ~0.7; medians of 5, positions/s and the
-# ratio to fp32 of the same run, through NetworkEvaluator.predict):
-#
-#   connect4 [2,6,7] 5x64    batch 1     16      64      256
-#     fp32                         787   3021    3976    3446
-#     channels_last              1.25x  1.04x   1.03x   1.02x
-#     bf16 autocast              0.63x  1.45x   2.13x   2.41x
-#     channels_last + bf16       0.79x  2.02x   3.19x   4.41x
-#     compile (fp32)             1.27x  1.10x   1.08x   1.31x
-#     compile + cl + bf16        0.87x  2.39x   3.44x   5.11x
-#   connect4 4x64   cl + bf16:   0.95x  1.59x   3.12x   4.10x  (channels_last 1.55x at batch 1)
-#   connect4 2x32   cl + bf16:   0.49x  1.05x   2.09x   2.63x  (channels_last 1.24x at batch 1)
-#   tictactoe 2x32  cl + bf16:   0.43x  1.01x   1.15x   1.74x  (channels_last 1.25x at 16)
-#   flat MLP [4] 2x64  bf16:     0.97x  0.44x   0.46x   0.61x
-#
-# A second run under heavier load (load ~3.6) kept the order: cl + bf16 1.5-5x for the connect4
-# nets from batch 16, below fp32 at batch 1, bf16 0.3-0.5x for the MLP. bf16 moved the policy
-# argmax on 0-0.6% of 4096 random positions and the value by at most 0.001 (conv nets; 0.01 for
-# the MLP). Autocast re-casts the weights on every call, which is why it loses at batch 1 and on
-# small linear layers; channels-last is what makes the bf16 convolutions fast. Hence the
-# defaults: channels-last for conv nets, and bf16 for conv nets from batch 16 up. torch.compile
-# gives -20% to +30% on top, takes ~30 s per net and recompiles per batch size and autocast
-# state (it reached dynamo's recompile limit in the benchmark), so it stays opt-in.
+# Defaults: channels-last for conv nets, and bf16 for conv nets from BF16_MIN_BATCH rows up;
+# autocast re-casts the weights on every call, so it loses at batch 1 and on small linear
+# layers. torch.compile recompiles per batch size and autocast state, so it stays opt-in.
+# The measurements behind each choice: docs/benchmarks.md#inference (bench/inference.py).
 
 BF16_MIN_BATCH = 16
 """Smallest batch that ``autocast_bf16="auto"`` runs in bf16 (see ``NetworkEvaluator``)."""
@@ -66,7 +46,7 @@ def checked_observations(observations, shape: tuple[int, ...]) -> np.ndarray:
 
 class Precision:
     """The inference precision policy shared by ``NetworkEvaluator`` and ``LearnedModel``:
-    channels-last conv weights and bf16 autocast by batch size, as measured above.
+    channels-last conv weights and bf16 autocast by batch size (the defaults above).
 
     Args:
         conv: whether the net's inputs are planes (conv nets); MLPs stay fp32 and row-major.

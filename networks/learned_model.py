@@ -73,9 +73,9 @@ class LearnedModel:
             a freshly built net). Any torch device (cuda too): only numpy results come back.
         autocast_bf16: True, False or ``"auto"`` (the default): ``networks.evaluator.Precision``,
             the same policy as ``NetworkEvaluator`` (bf16 for conv latents from 16 rows on a CPU
-            with native bf16, fp32 otherwise; connect4 MuZero 3x64, B = 128: 3.1x the fp32
-            self-play positions/s with channels-last). The latents are stored in float32
-            whatever the autocast state, so rounding does not compound along a path.
+            with native bf16, fp32 otherwise; docs/benchmarks.md#self-play). The latents are
+            stored in float32 whatever the autocast state, so rounding does not compound along
+            a path.
         channels_last: conv weights channels-last (conv latents only).
 
     Attributes:
