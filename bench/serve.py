@@ -4,9 +4,9 @@ the analysis updates per second while a search runs.
 
 The browser tests measure both in Debian's headless Chromium and print them
 (tests/selfplay/test_serve_browser.py); this script runs those two tests --repeats times, each
-time in a fresh server and browser, and reads the printed figures. The tests themselves only
-bound the figures loosely (a move that never comes, a stream that stalls), since timed
-assertions do not belong in the test run; the targets are checked here.
+time in a fresh server and browser, and reads the printed figures. The tests assert nothing
+about the figures, since timed assertions do not belong in the test run; the targets are
+checked here.
 
 Usage: python bench/serve.py [--repeats 3]
 The last line is one JSON object: every run's figures and their medians.

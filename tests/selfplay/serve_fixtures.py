@@ -13,9 +13,9 @@ import games
 from selfplay.checkpoint import save_checkpoint
 from selfplay.config import config_to_dict, load_config
 from selfplay.model_io import build_network, network_spec
+from tests.conftest import TINY_NET
 
 DATA = Path(__file__).parent / "data" / "serve_run"
-TINY_NET = ["network.blocks=1", "network.channels=8", "network.hidden=16"]
 
 
 def checkpoint(path: Path, game_name: str, overrides=(), *, algorithm: str = "alphazero",

@@ -11,6 +11,7 @@ import games
 from networks import NetworkEvaluator
 from selfplay.training.actor import Actor
 from selfplay.config import load_config
+from tests.conftest import TINY_TRAIN
 from selfplay.algorithms.alphazero import TrainingBatch, augment
 from selfplay.training.learner import Learner, learning_rate
 from selfplay.model_io import build_network
@@ -125,10 +126,7 @@ def test_a_resignation_before_the_first_recorded_move_trains_on(tmp_path, monkey
 
     monkeypatch.setattr(actor_module.Actor, "_finish", recording_finish)
     config = load_config("tictactoe", None, [
-        "selfplay.num_parallel_games=8", "search.num_simulations=4", "run.arena_games=0",
-        "learner.min_buffer_positions=30", "learner.batch_size=16", "network.blocks=1",
-        "network.channels=8", "network.hidden=16",
-        "selfplay.resign_threshold=0.99", "selfplay.resign_check_fraction=0.5"])
+        *TINY_TRAIN, "selfplay.resign_threshold=0.99", "selfplay.resign_check_fraction=0.5"])
     summary = train("tictactoe", config, tmp_path / "run", steps=2, progress=False)
     assert 0 in lengths  # some games ended before their first recorded move
     assert summary.games == len(lengths)  # and were counted
@@ -197,10 +195,7 @@ def test_a_reply_head_trains_beside_the_policy_and_its_checkpoint_plays(tmp_path
     from selfplay.training.trainer import train
 
     config = load_config("tictactoe", None, [
-        "selfplay.num_parallel_games=8", "search.num_simulations=4", "run.arena_games=0",
-        "learner.min_buffer_positions=30", "learner.batch_size=16", "network.blocks=1",
-        "network.channels=8", "network.hidden=16", "learner.reply_loss_weight=0.15",
-        "run.log_every=1"])
+        *TINY_TRAIN, "learner.reply_loss_weight=0.15", "run.log_every=1"])
     summary = train("tictactoe", config, tmp_path / "run", steps=3, progress=False)
     logged = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
     assert any("loss/reply_loss" in row for row in logged)

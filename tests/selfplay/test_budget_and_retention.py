@@ -17,10 +17,11 @@ from selfplay import cli
 from selfplay.checkpoint import list_checkpoints, load_checkpoint, prune_checkpoints
 from selfplay.config import load_config
 from selfplay.training.trainer import train
+from tests.conftest import TINY_NET
 
 TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4",
         "learner.min_buffer_positions=50", "learner.batch_size=16", "learner.optimizer=adam",
-        "network.blocks=1", "network.channels=8", "network.hidden=16", "run.log_every=1000"]
+        *TINY_NET, "run.log_every=1000"]
 
 
 def _steps(run_dir) -> list[int]:

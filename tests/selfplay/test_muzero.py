@@ -18,10 +18,11 @@ from selfplay.training.learner import Learner
 from selfplay.model_io import algorithm_of, build_network
 from selfplay.replay.buffer import ReplayBuffer
 from selfplay.training.trainer import train
+from tests.conftest import TINY_NET
 
 SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
-TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4", "network.blocks=1",
-        "network.channels=8", "network.hidden=16", "learner.batch_size=16",
+TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4", *TINY_NET,
+        "learner.batch_size=16",
         "learner.min_buffer_positions=40", "run.checkpoint_every_steps=5", "run.arena_games=2",
         "run.arena_simulations=4", "muzero.unroll_steps=3"]
 

@@ -34,12 +34,9 @@ from selenium.webdriver.chrome.service import Service  # noqa: E402
 from selenium.webdriver.common.by import By  # noqa: E402
 from selenium.webdriver.support.ui import WebDriverWait  # noqa: E402
 
-# Loose bounds: a move that never comes, a stream that stalls. The targets (first engine move
-# < 1 s, >= 5 updates a second) are timings, checked by bench/serve.py, which runs the two
-# tests below and reads the figures they print; on a busy 2-core CI machine a timed
-# assertion at the target fails now and then (1.41 s once) without anything being wrong.
-ENGINE_MOVE_SECONDS = 5.0
-MIN_UPDATES_PER_SECOND = 1.0
+# The engine move's latency and the analysis updates a second are timings: the two tests
+# below print them and bench/serve.py, which runs those tests, checks them against their
+# targets; timed assertions on a shared machine fail without anything being wrong.
 ROOT = Path(__file__).resolve().parents[2]
 _SCRIPT = Path(sys.executable).with_name("zeroplay")
 ZEROPLAY = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "selfplay.cli"]
@@ -197,7 +194,6 @@ def test_a_connect4_click_gets_a_legal_engine_move(setup):
     print(f"\nfirst engine move at 400 simulations (default net): {timings[0]:.3f} s measured "
           f"by the test from the click, {page_ms[0] / 1000:.3f} s by the page; the second "
           f"{timings[1]:.3f} s")
-    assert timings[0] < ENGINE_MOVE_SECONDS
     driver.save_screenshot(str(shots / "serve-play.png"))
 
 
@@ -264,7 +260,6 @@ def test_analysis_updates_while_a_search_runs(setup):
     last = _js(driver, "return zp.analyses[zp.analyses.length - 1]")
     print(f"\nanalysis updates in the browser: {updates:.1f} per second "
           f"({last['sims_per_s']:.0f} simulations/s)")
-    assert updates >= MIN_UPDATES_PER_SECOND
     assert "width" in value_width and len(last["pv"]) >= 2
 
 

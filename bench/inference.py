@@ -1,8 +1,9 @@
 """Inference throughput of the AlphaZero nets, one thread: torch through NetworkEvaluator.predict
 (fp32, bf16 autocast, channels-last, torch.compile) and the other inference backends
-(OpenVINO f32 and bf16 through networks.OpenVINOEvaluator; ONNX Runtime fp32), where installed.
+(OpenVINO f32 and bf16 through networks.OpenVINOEvaluator; ONNX Runtime fp32) where installed;
+the backends whose package is missing are named as skipped.
 
-Usage: ``python bench/networks.py [--repeats 5] [--no-compile] [--nets connect4_b5c64]
+Usage: ``python bench/inference.py [--repeats 5] [--no-compile] [--nets connect4_b5c64]
 [--batches 1 16 128]``.
 
 For each net (connect4 [2, 6, 7] / 7 actions at 5x64, 4x64, 2x32; tictactoe [2, 3, 3] / 9 at
@@ -33,6 +34,8 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from networks import AlphaZeroNet, NetworkEvaluator  # noqa: E402
+
+from bench.extras import runnable  # noqa: E402
 
 NETS = (
     # name, observation shape, actions, constructor kwargs
@@ -92,6 +95,8 @@ BACKENDS = {
     "openvino_bf16": _openvino("bf16"),
     "onnxruntime_fp32": OnnxRuntimeEvaluator,
 }
+BACKEND_NEEDS = {"openvino_f32": "openvino", "openvino_bf16": "openvino",
+                 "onnxruntime_fp32": "onnxruntime"}  # the package each backend imports
 
 
 def forward_flops(net, shape) -> int:
@@ -153,6 +158,8 @@ def bench_net(name, shape, actions, kwargs, modes, batches, repeats, target_s, r
     net = warmed_net(shape, actions, kwargs, positions)
     flops = forward_flops(net, shape)
     evaluators, skipped = make_evaluators(net, modes)
+    for mode, reason in skipped.items():
+        print(f"{name:16s} skipped {mode}: {reason}", flush=True)
     export_seconds = None
     if "openvino_bf16" in evaluators:
         evaluator = evaluators["openvino_bf16"]
@@ -228,6 +235,7 @@ def main() -> None:
     modes = [m for m in [*MODES, *BACKENDS]
              if not (args.no_compile and m.startswith("compile"))
              and (args.modes is None or m in args.modes or m == "fp32")]
+    modes, not_installed = runnable(modes, BACKEND_NEEDS)
     rng = np.random.default_rng(0)
     results = {}
     for name, shape, actions, kwargs in NETS:
@@ -235,6 +243,8 @@ def main() -> None:
             continue
         results[name] = bench_net(name, shape, actions, kwargs, modes, args.batches,
                                   args.repeats, args.target_seconds, rng)
+        results[name]["skipped"].update(
+            {m: f"not installed: {BACKEND_NEEDS[m]}" for m in not_installed})
     print(json.dumps(dict(torch=torch.__version__, threads=torch.get_num_threads(),
                           repeats=args.repeats, results=results)))
 

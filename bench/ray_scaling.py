@@ -12,8 +12,9 @@ projects 8, 64 and 512 actors: the positions/s the learner can consume at the co
 samples_per_position, the weight-broadcast bytes/s, the buffer's insert rate and the object
 store's size, and which saturates first.
 
-Usage: python bench/ray.py [--game tictactoe] [--minutes 3] [--set key=value ...]
-The last line is one JSON object (local_positions_per_s, ray_positions_per_s, ...).
+Usage: python bench/ray_scaling.py [--game tictactoe] [--minutes 3] [--set key=value ...]
+Without Ray installed it runs the local mode alone and names the Ray run as skipped.
+The last line is one JSON object (local_positions_per_s, ray_positions_per_s, ..., skipped).
 """
 
 from __future__ import annotations
@@ -28,15 +29,14 @@ from pathlib import Path
 
 import torch
 
-# This file's folder comes first on sys.path when it runs as a script, where its own name
-# would shadow the ray package: keep the repository root instead.
-sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__).resolve().parent]
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from selfplay.checkpoint import latest_checkpoint  # noqa: E402
 from selfplay.config import apply_overrides, load_config  # noqa: E402
 from selfplay.replay.buffer import ReplayBuffer  # noqa: E402
 from selfplay.training.trainer import BUFFER_FILE, train  # noqa: E402
+
+from bench.extras import runnable  # noqa: E402
 
 ACTOR_COUNTS = (8, 64, 512)
 
@@ -80,6 +80,42 @@ def project(actor_rate: float, learner_positions: float, versions_per_s: float,
     return rows
 
 
+def ray_figures(args, base, local: dict, ray_dir: Path) -> dict:
+    """The Ray run beside the local one, its per-role costs and the scaling projection."""
+    import ray
+
+    out: dict = {}
+    start = time.perf_counter()
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    out["ray_init_seconds"] = time.perf_counter() - start
+    on_ray = run(args.game, apply_overrides(base, ["run.backend=ray", "ray.actors=1"]),
+                 args.minutes, ray_dir)
+    ray.shutdown()
+    out["ray_positions_per_s"] = on_ray["positions_per_s"]
+    out["ray_over_local"] = on_ray["positions_per_s"] / max(local["positions_per_s"], 1e-9)
+    out["ray_learner_samples_per_s"] = on_ray["learner_samples_per_s"]
+    metrics = on_ray["last_ray_metrics"] or {}
+    actor_rate = metrics.get("ray/actor0_positions_per_s", on_ray["positions_per_s"])
+    weights = weights_bytes(ray_dir)
+    buffer = ReplayBuffer.load(ray_dir / BUFFER_FILE)
+    position_bytes = buffer.nbytes / buffer.capacity
+    versions_per_s = on_ray["steps"] / on_ray["seconds"]
+    learner_positions = on_ray["learner_samples_per_s"] / base.learner.samples_per_position
+    out.update({
+        "actor_positions_per_s": actor_rate,
+        "weights_bytes": weights,
+        "bytes_per_position": position_bytes,
+        "versions_per_s": versions_per_s,
+        "learner_positions_per_s_at_spp": learner_positions,
+        "object_store_bytes": metrics.get("ray/object_store_bytes"),
+        "weight_lag_max": metrics.get("ray/weight_lag_max"),
+        "scaling": project(actor_rate, learner_positions, versions_per_s, weights,
+                           position_bytes, base.ray.moves_per_call,
+                           base.selfplay.num_parallel_games),
+    })
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--game", default="tictactoe")
@@ -87,46 +123,19 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[])
     args = parser.parse_args()
     torch.set_num_threads(1)
-    import ray
-
     base = load_config(args.game, None, [*args.set, "run.arena_games=0"])
-    out: dict = {"game": args.game, "minutes": args.minutes}
+    _, skipped = runnable(["ray"], {"ray": "ray"})
+    out: dict = {"game": args.game, "minutes": args.minutes, "skipped": skipped}
     with tempfile.TemporaryDirectory() as tmp:
         local = run(args.game, apply_overrides(base, ["run.backend=process"]), args.minutes,
                     Path(tmp) / "local")
-        start = time.perf_counter()
-        ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
-        out["ray_init_seconds"] = time.perf_counter() - start
-        ray_dir = Path(tmp) / "ray"
-        on_ray = run(args.game, apply_overrides(base, ["run.backend=ray", "ray.actors=1"]),
-                     args.minutes, ray_dir)
-        ray.shutdown()
         out["local_positions_per_s"] = local["positions_per_s"]
-        out["ray_positions_per_s"] = on_ray["positions_per_s"]
-        out["ray_over_local"] = on_ray["positions_per_s"] / max(local["positions_per_s"], 1e-9)
         out["local_learner_samples_per_s"] = local["learner_samples_per_s"]
-        out["ray_learner_samples_per_s"] = on_ray["learner_samples_per_s"]
-        metrics = on_ray["last_ray_metrics"] or {}
-        actor_rate = metrics.get("ray/actor0_positions_per_s", on_ray["positions_per_s"])
-        weights = weights_bytes(ray_dir)
-        buffer = ReplayBuffer.load(ray_dir / BUFFER_FILE)
-        position_bytes = buffer.nbytes / buffer.capacity
-        versions_per_s = on_ray["steps"] / on_ray["seconds"]
-        config = base
-        spp = config.learner.samples_per_position
-        learner_positions = on_ray["learner_samples_per_s"] / spp
-        out.update({
-            "actor_positions_per_s": actor_rate,
-            "weights_bytes": weights,
-            "bytes_per_position": position_bytes,
-            "versions_per_s": versions_per_s,
-            "learner_positions_per_s_at_spp": learner_positions,
-            "object_store_bytes": metrics.get("ray/object_store_bytes"),
-            "weight_lag_max": metrics.get("ray/weight_lag_max"),
-            "scaling": project(actor_rate, learner_positions, versions_per_s, weights,
-                               position_bytes, config.ray.moves_per_call,
-                               config.selfplay.num_parallel_games),
-        })
+        if not skipped:
+            out.update(ray_figures(args, base, local, Path(tmp) / "ray"))
+    if skipped:
+        print(json.dumps(out))
+        return
     print("| actors | offered positions/s | learner takes | buffer inserts/s | broadcast MB/s "
           "| object store MB | saturates |")
     print("|---|---|---|---|---|---|---|")

@@ -3,10 +3,12 @@ share of the time spent in network forward passes (the search must not be the bo
 
 Variants, timed in one run (interleaved when --repeats > 1): ``baseline`` (no evaluation cache,
 torch), ``cache`` (the cache, torch), ``openvino`` (no cache, the OpenVINO backend),
-``cache_openvino`` (both) and ``default`` (the config as it is). The last line is one JSON object with
-``baseline_positions_per_s``, ``positions_per_s`` (the default) and the cache's hit rate by ply.
+``cache_openvino`` (both) and ``default`` (the config as it is); the OpenVINO variants run where
+OpenVINO is installed and are named as skipped elsewhere. The last line is one JSON object with
+``baseline_positions_per_s``, ``positions_per_s`` (the default), the cache's hit rate by ply and
+the ``skipped`` variants.
 
-Usage: python bench/selfplay.py [--game connect4] [--moves 20] [--repeats 1]
+Usage: python bench/selfplay_throughput.py [--game connect4] [--moves 20] [--repeats 1]
        [--variants baseline cache openvino cache_openvino default] [--set key=value ...]
 """
 
@@ -28,6 +30,8 @@ import games  # noqa: E402
 from selfplay.training.actor import Actor  # noqa: E402
 from selfplay.config import apply_overrides, load_config  # noqa: E402
 from selfplay.model_io import build_network  # noqa: E402
+
+from bench.extras import runnable  # noqa: E402
 
 
 class TimedEvaluator:
@@ -61,6 +65,7 @@ VARIANTS = {
     "cache_openvino": ["search.inference_backend=openvino"],
     "default": [],
 }
+VARIANT_NEEDS = {"openvino": "openvino", "cache_openvino": "openvino"}  # the extra each imports
 
 
 class PlyHits:
@@ -130,10 +135,11 @@ def main():
     torch.set_num_threads(1)
     game = games.make(args.game)
     config = load_config(args.game, None, args.set)
-    runs: dict[str, list[dict]] = {v: [] for v in args.variants}
+    variants, skipped = runnable(args.variants, VARIANT_NEEDS)
+    runs: dict[str, list[dict]] = {v: [] for v in variants}
     ply_hits = PlyHits()
     for _ in range(args.repeats):
-        for variant in args.variants:  # interleaved, so that load from elsewhere hits all alike
+        for variant in variants:  # interleaved, so that load from elsewhere hits all alike
             variant_config = apply_overrides(config, [*VARIANTS[variant], *args.set])
             runs[variant].append(time_variant(game, variant_config, args.moves,
                                               ply_hits if variant == "cache" else None))
@@ -152,6 +158,7 @@ def main():
         "network": f"{config.network.blocks}x{config.network.channels}",
         "moves": args.moves, "repeats": args.repeats,
         "variants": medians,
+        "skipped": skipped,
         "cache_hit_rate_by_ply": ply_hits.rates(),
     }
     if "baseline" in medians:
