@@ -18,7 +18,7 @@ from torch import nn
 # Defaults: channels-last for conv nets, and bf16 for conv nets from BF16_MIN_BATCH rows up;
 # autocast re-casts the weights on every call, so it loses at batch 1 and on small linear
 # layers. torch.compile recompiles per batch size and autocast state, so it stays opt-in.
-# The measurements behind each choice: docs/benchmarks.md#inference (bench/inference.py).
+# The measurements behind each choice: docs/benchmarks.md#network-inference (bench/inference.py).
 
 BF16_MIN_BATCH = 16
 """Smallest batch that ``autocast_bf16="auto"`` runs in bf16 (see ``NetworkEvaluator``)."""

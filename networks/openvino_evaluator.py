@@ -1,7 +1,7 @@
 """An AlphaZero network compiled by OpenVINO, as the engine's leaf evaluator.
 
 The same face as ``NetworkEvaluator`` (``evaluate(pool, slots, rng)``, ``predict(obs)``), for
-CPUs where OpenVINO's kernels beat torch's at the batch sizes search uses (docs/benchmarks.md#inference).
+CPUs where OpenVINO's kernels beat torch's at the batch sizes search uses (docs/benchmarks.md#network-inference).
 The net is converted from torch (``openvino.convert_model``, traced in eval mode with a dynamic
 batch dimension) and compiled for one stream and ``threads`` inference threads.
 

@@ -41,7 +41,7 @@ class SearchConfig(_Section):
     dirichlet_alpha: float = _f(0.3, gt=0)  # root Dirichlet noise concentration; AlphaZero: 0.3 chess, 0.15 shogi, 0.03 Go (about 10 / typical number of legal moves)
     dirichlet_fraction: float = _f(0.25, ge=0, le=1)  # share of noise in the root prior, (1-eps) p + eps noise; AlphaZero: 0.25
     rollout_mix: float = _f(0.0, ge=0, le=1)  # lambda: leaf value = (1-lambda) v + lambda rollout outcome; AlphaGo: 0.5, AlphaZero: 0 (network value only)
-    inference_backend: Literal["torch", "openvino", "auto"] = "torch"  # known rules on the CPU: who runs self-play's forward passes; "openvino" (pip install 'zeroplay[openvino]') compiles the net with bf16 where the CPU has it, faster than torch's bf16 (docs/benchmarks.md), and compiles again when the actor takes new weights, so pair it with a selfplay.weights_refresh_steps well above 1 (docs/tuning.md#inference-backend); "auto": openvino where installed, else torch. The inference verbs (analyze, arena, play, eval) use "auto"
+    inference_backend: Literal["torch", "openvino", "auto"] = "torch"  # known rules on the CPU: who runs self-play's forward passes; "openvino" (pip install 'zeroplay[openvino]') compiles the net with bf16 where the CPU has it, faster than torch's bf16 (docs/benchmarks.md), and compiles again when the actor takes new weights, so pair it with a selfplay.weights_refresh_steps well above 1 (docs/tuning.md#openvino-self-play); "auto": openvino where installed, else torch. The inference verbs (analyze, arena, play, eval) use "auto"
     solver: bool | None = None  # MCTS-Solver: proven wins, losses and draws back up as exact values, a proven-winning move is always played and proven-lost moves get no policy mass; None = on where the tree's terminals are exact (known rules of two-player games), off in a learned model; Winands et al. 2008
     gumbel_q_bounds: Literal["per_node", "fixed"] = "per_node"  # Gumbel only: rescale the completed Q by the min and max of each node's children ("per_node", as mctx), or by the fixed value bounds [-1, 1] of a two-player game ("fixed": a 1e-5 gap between noisy leaf values no longer becomes a full unit)
     forced_playouts: float = _f(0.0, ge=0)  # PUCT only: k of forced playouts with policy target pruning (KataGo, Wu 2019): a root move with noised prior P gets at least sqrt(k P N) of the N visits, and the policy target prunes those visits again where they were not earned; full searches only; 0 = off; KataGo: 2
@@ -130,7 +130,7 @@ class RunConfig(_Section):
     section: ClassVar[str] = "run"
 
     checkpoint_every_steps: int = _f(1000, ge=1)  # training steps between checkpoints; AlphaGo Zero: 1000
-    arena_every_steps: int = _f(0, ge=0)  # training steps between arenas (0: at every checkpoint), a multiple of checkpoint_every_steps; the run's last checkpoint always plays one. Self-play may not run far ahead of the learner, so an arena stalls both (docs/tuning.md#arena-interval)
+    arena_every_steps: int = _f(0, ge=0)  # training steps between arenas (0: at every checkpoint), a multiple of checkpoint_every_steps; the run's last checkpoint always plays one. Self-play may not run far ahead of the learner, so an arena stalls both (docs/tuning.md#arena-frequency)
     arena_games: int = _f(400, ge=0)  # games of each new checkpoint against the previous one (0 = no arena); AlphaGo Zero: 400
     arena_simulations: int = _f(800, ge=1)  # simulations per move in arena games, without noise; AlphaGo Zero evaluated with 1600 (its self-play count), this default matches search.num_simulations
     gating: bool = False  # actors switch to a new checkpoint only if it wins the arena; AlphaGo Zero: True, AlphaZero: False (always the latest)
@@ -142,7 +142,7 @@ class RunConfig(_Section):
     backend: Literal["local", "process", "ray"] = "local"  # where self-play runs: "local" interleaves it with learning in one process (bit-reproducible for a seed); "process" runs it in a second process beside the learner (both cores; not bit-reproducible, as it depends on timing); "ray": ray.actors actors on a Ray cluster (the ray section). The old key run.processes=1|2 is read as local|process
     selfplay_processes: int = _f(1, ge=1)  # backend "process" only: self-play processes beside the learner, each with selfplay.num_parallel_games games and its own evaluation cache, sharing one allowance of positions (samples_per_position holds over their sum); more than one keeps both cores busy while the learner waits for games
     keep_checkpoints: int = _f(5, ge=0)  # the newest checkpoints kept in the run directory (0 = keep all); the run's first checkpoint (the arena's anchor) is always kept
-    keep_every: int = _f(10_000, ge=0)  # also keep every checkpoint whose step is a multiple of this, for the history (0 = none); the default keeps a run's disk use small (docs/tuning.md#checkpoints)
+    keep_every: int = _f(10_000, ge=0)  # also keep every checkpoint whose step is a multiple of this, for the history (0 = none); the default keeps a run's disk use small (docs/tuning.md#checkpoint-retention)
 
     def __post_init__(self) -> None:
         super().__post_init__()
