@@ -1,20 +1,27 @@
-"""The `zeroplay` command line. Parses arguments, seeds randomness (the one place that does),
-and turns user mistakes into one-line errors with exit code 2."""
+"""The `zeroplay` command line: builds the parser, seeds randomness (the one place that does),
+and turns user mistakes into one-line errors with exit code 2. What each verb does is in
+selfplay/commands/verbs.py."""
 
 from __future__ import annotations
 
 import argparse
 import faulthandler
-import json
 import os
 import re
 import signal
 import sys
 
-import numpy as np
+from selfplay.commands import verbs
+from selfplay.commands.verbs import EXIT_USAGE, LOCAL_RAY
+from selfplay.commands.verbs import ray_overrides as _ray_overrides  # noqa: F401 (a tested name)
 
-EXIT_USAGE = 2
 DEFAULT_THREADS = 1  # intra-op threads: one is fastest for the small nets zeroplay ships (DESIGN.md)
+
+DESCRIPTION = ("zeroplay learns games by self-play, AlphaZero-style with a game's rules or "
+               "MuZero-style inside a learned model, and plays, rates and analyses the "
+               "checkpoints it trains. Board games (connect4, gomoku, othello, tictactoe, "
+               "PettingZoo classics) and single-player Gymnasium, MinAtar and Atari games.")
+EPILOG = "Run `zeroplay VERB --help` for what a verb does and its options."
 
 
 def configure_threads(threads: int) -> None:
@@ -31,210 +38,8 @@ def configure_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
-def _cmd_games(args) -> int:
-    import games
-
-    print(f"{'game':<30} {'actions':>7} {'players':>7}")
-    for name in games.available():
-        try:
-            game = games.make(name)
-        # Whatever stops one env (a missing package, a PettingZoo release without that
-        # version) is one line, and the listing goes on.
-        except Exception as error:  # noqa: BLE001
-            reason = str(error).strip().splitlines()[0] if str(error).strip() else ""
-            print(f"{name:<30} {'-':>7} {'-':>7}  ({type(error).__name__}: {reason})")
-            continue
-        print(f"{name:<30} {game.num_actions:>7} {game.num_players:>7}")
-    return 0
-
-
-def _cmd_analyze(args) -> int:
-    import games
-    from selfplay.commands.analyze import analyze_lines, read_line_batches, split_lines
-    from selfplay.arena.players import make_searcher
-
-    game = games.make(args.game)
-    rng = np.random.default_rng(args.seed)
-    searcher = make_searcher(game, args.sims, checkpoint=args.checkpoint, mix=args.mix,
-                             device=args.device, leaves_per_step=args.leaves_per_step)
-    if args.positions:
-        try:
-            with open(args.positions, encoding="utf-8") as f:
-                batches = iter([split_lines(f.read())])
-        except OSError as error:
-            raise ValueError(f"cannot read positions file {args.positions!r}: "
-                             f"{error.strerror}") from None
-    else:
-        # Each line is answered as soon as it is searched, so that a program can talk to
-        # analyze line by line; lines that arrive together are searched together.
-        batches = read_line_batches(sys.stdin.fileno())
-    failed = False
-    number = 1
-    for lines in batches:
-        for result in analyze_lines(game, lines, searcher, rng=rng, first_number=number):
-            failed |= "error" in result
-            print(json.dumps(result), flush=True)
-        number += len(lines)
-    return EXIT_USAGE if failed else 0
-
-
-_LOCAL_RAY = "local"  # what a bare --ray stands for: start a local cluster
-
-
-def _cmd_train(args) -> int:
-    from selfplay.checkpoint import latest_checkpoint, load_checkpoint
-    from selfplay.config import apply_overrides, config_from_dict, load_config
-    from selfplay.training.trainer import train
-
-    if args.resume:
-        last = latest_checkpoint(args.run_dir)
-        if last is None:
-            raise ValueError(f"--resume: no checkpoint in {args.run_dir!r}")
-        if args.config:
-            raise ValueError("--resume continues with the run's own config; pass changes with "
-                             "--set, not --config")
-        config = apply_overrides(config_from_dict(load_checkpoint(last).config), args.set)
-        if args.algo is not None and args.algo != config.run.algorithm:
-            raise ValueError(f"--resume continues the run's algorithm ({config.run.algorithm}); "
-                             f"got --algo {args.algo}")
-    else:
-        config = load_config(args.game, args.config, args.set, algorithm=args.algo or "alphazero")
-    config = apply_overrides(config, _ray_overrides(args))
-    if args.device is not None:
-        config = apply_overrides(config, [f"run.device={args.device}"])
-    summary = train(args.game, config, args.run_dir, minutes=args.minutes, steps=args.steps,
-                    resume=args.resume, progress=not args.no_progress)
-    print(summary.line())
-    return 0
-
-
-def _ray_overrides(args) -> list[str]:
-    """``--ray [auto|ADDRESS] --actors N --actor-cpus C --learner-gpus G`` as the config keys
-    they stand for (``run.backend=ray`` and the ``ray`` section)."""
-    given = {flag: value for flag, value in (("--actors", args.actors),
-                                             ("--actor-cpus", args.actor_cpus),
-                                             ("--learner-gpus", args.learner_gpus))
-             if value is not None}
-    if args.ray is None:
-        if given:
-            raise ValueError(f"{', '.join(given)} set(s) the Ray backend's actors; add --ray "
-                             "(a local cluster) or --ray auto|HOST:PORT (a running one)")
-        return []
-    address = "null" if args.ray == _LOCAL_RAY else json.dumps(args.ray)
-    overrides = ["run.backend=ray", f"ray.address={address}"]
-    overrides += [f"ray.{flag[2:].replace('-', '_')}={value}" for flag, value in given.items()]
-    if (args.learner_gpus or 0) > 0 and args.device is None:
-        overrides.append("run.device=cuda")
-    return overrides
-
-
-def _cmd_arena(args) -> int:
-    import games
-    from selfplay.arena.matches import parse_player, round_robin
-
-    if len(args.players) < 2:
-        raise ValueError(f"arena needs at least two players, got {len(args.players)}")
-    if len(set(args.players)) != len(args.players):
-        raise ValueError("arena players must be distinct specs")
-    game = games.make(args.game)
-    players = [parse_player(spec, game, default_simulations=args.sims, device=args.device,
-                            leaves_per_step=args.leaves_per_step) for spec in args.players]
-    rng = np.random.default_rng(args.seed)
-    results, elo = round_robin(game, players, args.games, rng, opening_plies=args.opening_plies)
-    if args.json:
-        print(json.dumps({
-            "pairs": [{"first": r.first, "second": r.second, "wins": r.wins, "draws": r.draws,
-                       "losses": r.losses, "score": r.score} for r in results],
-            "elo": {str(n): {"rating": float(elo.ratings[i]), "lower": float(elo.lower[i]),
-                             "upper": float(elo.upper[i])} for i, n in enumerate(elo.names)},
-        }))
-    else:
-        for r in results:
-            print(f"{r.first} vs {r.second}: {r.wins} wins, {r.draws} draws, {r.losses} losses "
-                  f"(score {r.score:.3f})")
-        print(elo.format_table())
-    return 0
-
-
-def _cmd_play(args) -> int:
-    import games
-    from selfplay.commands.play import play_interactive
-
-    game = games.make(args.game)
-    rng = np.random.default_rng(args.seed)
-    return play_interactive(game, args.checkpoint, num_simulations=args.sims,
-                            human_first=args.first, rng=rng, device=args.device,
-                            leaves_per_step=args.leaves_per_step)
-
-
-def _cmd_eval(args) -> int:
-    import games
-    from selfplay.arena.players import load_player
-
-    game = games.make(args.game)
-    if game.num_players == 1:
-        return _eval_episodes(game, args)
-    if game.name != "connect4":
-        raise ValueError(f"eval has labelled benchmarks for connect4 only and episode returns "
-                         f"for single-player games, got {game.name!r}")
-    if not args.benchmark:
-        raise ValueError("eval connect4 needs --benchmark FILE ... (e.g. "
-                         "../shared/data/connect4/pons_*.jsonl)")
-    from selfplay.commands.evaluate import mistake_rate, read_benchmark
-
-    benchmarks = [(path, read_benchmark(path)) for path in args.benchmark]
-    player = load_player(args.checkpoint, game, args.sims or 600, name=args.checkpoint,
-                         device=args.device, leaves_per_step=args.leaves_per_step)
-    rng = np.random.default_rng(args.seed)
-    rows = []
-    for path, positions in benchmarks:
-        mistakes, total = mistake_rate(game, positions, lambda s: player.choose(s, rng))
-        rows.append({"file": path, "positions": total, "mistakes": mistakes,
-                     "mistake_rate": mistakes / total if total else 0.0})
-        if not args.json:
-            print(f"{path}: {mistakes}/{total} mistakes ({100 * mistakes / max(total, 1):.1f}%)",
-                  flush=True)
-    if args.json:
-        print(json.dumps(rows))
-    return 0
-
-
-def _eval_episodes(game, args) -> int:
-    from selfplay.arena.players import load_player
-    from selfplay.commands.evaluate import episode_returns
-
-    if args.benchmark:
-        raise ValueError(f"--benchmark is for connect4; {game.name} is evaluated by the return "
-                         f"of --episodes N")
-    if not args.episodes:
-        raise ValueError(f"eval {game.name} needs --episodes N (the return of N episodes)")
-    sims = args.sims or 50
-    player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
-                         leaves_per_step=args.leaves_per_step)
-    returns = episode_returns(game, player, args.episodes, seed=args.seed)
-    mean, std = float(np.mean(returns)), float(np.std(returns))
-    if args.json:
-        print(json.dumps({"episodes": len(returns), "mean_return": mean, "std_return": std,
-                          "returns": [float(r) for r in returns]}))
-    else:
-        print(f"{game.name}: mean return {mean:.1f} +- {std:.1f} over {len(returns)} episodes "
-              f"({sims} simulations per move)")
-    return 0
-
-
-def _cmd_serve(args) -> int:
-    from selfplay.serve import serve
-
-    return serve(run_dirs=args.run_dir_list, checkpoints=args.checkpoint, host=args.host,
-                 port=args.port, device=args.device, leaves_per_step=args.leaves_per_step,
-                 max_simulations=args.max_sims)
-
-
-# Leaves per tree per network call in the inference verbs: bench/leaves.py, one connect4
-# position at 800 simulations with a 5x64 net, 663 simulations/s at L = 1, 3,233 at 16 (4.9x),
-# 5,537 at 32 (8.4x). Strength holds: a connect4 MuZero checkpoint's Pons rates at 600 simulations,
-# L = 1 against 16: 4.1/3.8, 9.9/9.5, 12.0/12.1, 9.7/9.4, 20.3/19.3, 24.3/24.6 % (95% intervals
-# about +-2 points a set).
+# Leaves per tree per network call in the inference verbs: bench/leaves.py measures the speed-up
+# over one leaf and that Pons mistake rates hold (README "Benchmarks").
 DEFAULT_LEAVES_PER_STEP = 16
 
 
@@ -250,21 +55,31 @@ def _inference_arguments(p) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="zeroplay", description=__doc__.splitlines()[0])
-    verbs = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
+    parser = argparse.ArgumentParser(prog="zeroplay", description=DESCRIPTION, epilog=EPILOG)
+    subparsers = parser.add_subparsers(dest="verb", required=True, metavar="VERB")
     common = argparse.ArgumentParser(add_help=False)  # options every verb takes
     common.add_argument("--threads", type=_positive_int, default=DEFAULT_THREADS, metavar="N",
                         help=f"torch intra-op threads (default {DEFAULT_THREADS}: fastest for "
                              f"small nets, and unharmed by a busy second core)")
 
-    def verb(*names, **kwargs) -> argparse.ArgumentParser:
-        return verbs.add_parser(*names, parents=[common], **kwargs)
+    def verb(name, summary: str, more: str, **kwargs) -> argparse.ArgumentParser:
+        """A verb's parser: ``summary`` in `zeroplay --help`'s list, ``summary`` and ``more``
+        atop its own help."""
+        description = f"{summary[0].upper()}{summary[1:]}. {more}"
+        return subparsers.add_parser(name, parents=[common], help=summary,
+                                     description=description, **kwargs)
 
-    p = verb("games", help="list the games with their numbers of actions and players")
-    p.set_defaults(run=_cmd_games)
+    p = verb("games", "list the games zeroplay can play, with their numbers of actions and "
+                      "players",
+             "Then the families of single-player games named by pattern (gym:<id>, "
+             "minatar:<game>, atari:<Game>), with the extra each needs and whether it is "
+             "installed.")
+    p.set_defaults(run=verbs.run_games)
 
-    p = verb("analyze", aliases=["analyse"],
-                         help="search positions (one move list per line) and print JSON")
+    p = verb("analyze", "search positions (one move list per line) and print JSON",
+             "Each line of standard input or --positions is a game's moves as action ids; "
+             "its answer is one JSON object with the visits, policy, value and best move.",
+             aliases=["analyse"])
     p.add_argument("game")
     source = p.add_mutually_exclusive_group()
     source.add_argument("--rollouts", action="store_true",
@@ -276,9 +91,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--positions", metavar="FILE", help="positions file (default: standard input)")
     _inference_arguments(p)
-    p.set_defaults(run=_cmd_analyze)
+    p.set_defaults(run=verbs.run_analyze)
 
-    p = verb("train", help="learn a game by self-play (AlphaZero with its rules, or MuZero)")
+    p = verb("train", "learn a game by self-play (AlphaZero with its rules, or MuZero)",
+             "Writes checkpoints, the replay buffer and logs to --run-dir, for a wall-time "
+             "budget or a number of steps; --resume goes on from the last checkpoint.")
     p.add_argument("game")
     p.add_argument("--algo", choices=("alphazero", "muzero"), default=None,
                    help="alphazero: search with the game's rules (the default); muzero: search "
@@ -296,7 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
     budget.add_argument("--steps", type=_positive_int, default=None, help="training steps")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--ray", nargs="?", const=_LOCAL_RAY, default=None, metavar="auto|ADDRESS",
+    p.add_argument("--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="auto|ADDRESS",
                    help="self-play on Ray actors (pip install 'zeroplay[ray]'): alone, a local "
                         "cluster sized to this machine; auto or HOST:PORT joins a running one")
     p.add_argument("--actors", type=_positive_int, default=None, metavar="N",
@@ -305,9 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CPUs (and torch threads) per actor (default 1; with --ray)")
     p.add_argument("--learner-gpus", type=float, default=None, metavar="G",
                    help="GPUs of the learner, on the head (default 0; more puts it on cuda)")
-    p.set_defaults(run=_cmd_train)
+    p.set_defaults(run=verbs.run_train)
 
-    p = verb("arena", help="play players against each other and fit Elo ratings")
+    p = verb("arena", "play players against each other and fit Elo ratings",
+             "Every pair plays --games games, colours swapped after shared random openings; "
+             "the first player is the Elo anchor at 0.")
     p.add_argument("players", nargs="+", metavar="SPEC",
                    help="random | minimax | mcts:SIMS | CHECKPOINT[:SIMS]")
     p.add_argument("--game", required=True)
@@ -319,22 +138,29 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="one JSON object for programs")
     _inference_arguments(p)
-    p.set_defaults(run=_cmd_arena)
+    p.set_defaults(run=verbs.run_arena)
 
-    p = verb("play", help="play against a checkpoint in the terminal")
+    p = verb("play", "play against a checkpoint in the terminal",
+             "You type action ids; quit, exit or end of input stops the game.")
     p.add_argument("game")
     p.add_argument("--checkpoint", required=True, metavar="PATH")
     p.add_argument("--sims", type=_positive_int, default=200)
     p.add_argument("--first", action="store_true", help="you move first")
     p.add_argument("--seed", type=int, default=0)
     _inference_arguments(p)
-    p.set_defaults(run=_cmd_play)
+    p.set_defaults(run=verbs.run_play)
 
-    p = verb("eval", help="mistake rates on solver-labelled positions (connect4), or the mean "
-                          "episode return (single-player games)")
+    p = verb("eval", "mistake rates on solver-labelled positions (connect4), or the mean "
+                     "episode return (single-player games)",
+             "--benchmark pons scores connect4 on the six Pons sets that ship with zeroplay; "
+             "a move is a mistake when another legal move has a better win/draw/loss outcome.")
     p.add_argument("game")
     p.add_argument("--checkpoint", required=True, metavar="PATH")
-    p.add_argument("--benchmark", nargs="+", metavar="FILE", help="connect4: labelled positions")
+    p.add_argument("--benchmark", nargs="+", metavar="NAME|FILE",
+                   help="connect4: pons (the six Pons sets), one set by name (e.g. "
+                        "pons_L1_R3_begin_hard), or a file of labelled positions")
+    p.add_argument("--limit", type=_positive_int, default=None, metavar="N",
+                   help="connect4: the first N positions of each set or file (default all)")
     p.add_argument("--episodes", type=_positive_int, metavar="N",
                    help="single-player games: episodes to play (seeded by --seed)")
     p.add_argument("--sims", type=_positive_int, default=None,
@@ -342,10 +168,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     _inference_arguments(p)
-    p.set_defaults(run=_cmd_eval)
+    p.set_defaults(run=verbs.run_eval)
 
-    p = verb("serve", help="a local web page: play the engine, watch its analysis, replay a "
-                           "run's games, follow its training")
+    p = verb("serve", "a local web page: play the engine, watch its analysis, replay a run's "
+                      "games, follow its training",
+             "Serves the given run directories and checkpoints at http://HOST:PORT until "
+             "interrupted.")
     p.add_argument("--run-dir", dest="run_dir_list", action="append", default=[],
                    metavar="DIR", help="a run directory to serve (repeatable): its metrics, "
                    "kept games and checkpoints")
@@ -358,7 +186,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the most simulations one search may run (default 100000; fewer where "
                         "a game's tree would not fit in ~350 MB)")
     _inference_arguments(p)
-    p.set_defaults(run=_cmd_serve)
+    p.set_defaults(run=verbs.run_serve)
     return parser
 
 

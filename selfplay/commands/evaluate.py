@@ -4,6 +4,7 @@ returns of single-player episodes.
 A benchmark file has one JSON object per line: ``moves`` (1-indexed columns, Pons' notation) and
 ``move_scores`` (the solver's score of each column for the side to move, null where full). A
 move is a mistake when another legal move has a strictly better outcome sign (win > draw > loss).
+The six Pons sets ship with zeroplay (data/pons/README.md) and are named by ``BENCHMARKS``.
 """
 
 from __future__ import annotations
@@ -19,6 +20,38 @@ from selfplay.commands.analyze import split_lines
 
 EVAL_BATCH = 500  # positions searched at once (large batches make bf16 inference pay)
 
+PONS_DIR = Path(__file__).parent / "data" / "pons"
+# Easiest first, as in data/pons/README.md: the end game, the middle game, then the beginning.
+PONS_SETS = ("pons_L3_R1_end_easy", "pons_L2_R1_middle_easy", "pons_L2_R2_middle_medium",
+             "pons_L1_R1_begin_easy", "pons_L1_R2_begin_medium", "pons_L1_R3_begin_hard")
+# Benchmark name -> the shipped files it stands for: "pons" is all six sets, each set its own.
+BENCHMARKS = {"pons": tuple(PONS_DIR / f"{name}.jsonl" for name in PONS_SETS),
+              **{name: (PONS_DIR / f"{name}.jsonl",) for name in PONS_SETS}}
+
+
+@dataclass(frozen=True)
+class BenchmarkFile:
+    label: str  # what a report calls it: the shipped set's name, or the path as the user gave it
+    path: str  # the file to read: the shipped set's, or the path as the user gave it
+
+
+def benchmark_files(specs: list[str]) -> list[BenchmarkFile]:
+    """The files that ``--benchmark`` arguments stand for: a name from ``BENCHMARKS``, or a path.
+
+    A bare word (no directory, no suffix) that is neither a known name nor an existing file is
+    taken for a mistyped name, so that the error lists the names rather than a missing file.
+    """
+    files = []
+    for spec in specs:
+        if spec in BENCHMARKS:
+            files += [BenchmarkFile(path.stem, str(path)) for path in BENCHMARKS[spec]]
+        elif Path(spec).name == spec and not Path(spec).suffix and not Path(spec).exists():
+            raise ValueError(f"unknown benchmark {spec!r}; expected a file of labelled positions "
+                             f"or one of: {', '.join(BENCHMARKS)}")
+        else:
+            files.append(BenchmarkFile(spec, spec))
+    return files
+
 
 @dataclass(frozen=True)
 class LabelledPosition:
@@ -31,8 +64,9 @@ class LabelledPosition:
         return chosen is None or bool(np.sign(chosen) < max(signs))
 
 
-def read_benchmark(path: str | Path) -> list[LabelledPosition]:
-    """Reads a labelled file; a malformed line is an error naming the file and line number."""
+def read_benchmark(path: str | Path, limit: int | None = None) -> list[LabelledPosition]:
+    """Reads a labelled file (its first ``limit`` positions where given); a malformed line is an
+    error naming the file and line number."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -58,6 +92,8 @@ def read_benchmark(path: str | Path) -> list[LabelledPosition]:
             raise ValueError(f"{path.name} line {number}: expected {{\"moves\": \"3246\", "
                              f"\"move_scores\": [7 ints or null]}} ({error})") from None
         positions.append(LabelledPosition(actions, list(scores)))
+        if len(positions) == limit:
+            break
     return positions
 
 

@@ -17,11 +17,11 @@ import torch
 import games
 
 from selfplay.cli import main
+from selfplay.commands.evaluate import PONS_DIR, PONS_SETS
 from selfplay.config import load_config
 from selfplay.commands.play import play_interactive
 from selfplay.training.trainer import train
 
-SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
 _SCRIPT = Path(sys.executable).with_name("zeroplay")
 ZEROPLAY = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "selfplay.cli"]
 TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4",
@@ -47,6 +47,15 @@ def checkpoints(tmp_path_factory):
     return found
 
 
+@pytest.fixture(scope="module")
+def sample(tmp_path_factory):
+    """A user's own labelled file: the first 20 positions of the shipped end-game set."""
+    path = tmp_path_factory.mktemp("labelled") / "pons_L3_R1_end_easy_20.jsonl"
+    lines = (PONS_DIR / "pons_L3_R1_end_easy.jsonl").read_text().splitlines()[:20]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
 def _check_analysis(result: dict, moves: list[int], num_actions: int = 9):
     assert set(result) == ANALYSIS_KEYS
     assert result["actions"] == moves
@@ -63,9 +72,62 @@ def _check_analysis(result: dict, moves: list[int], num_actions: int = 9):
 def test_games_lists_the_native_games():
     done = zeroplay("games")
     assert done.returncode == 0, done.stderr
-    rows = {line.split()[0]: line.split()[1:3] for line in done.stdout.splitlines()[1:]}
+    rows = {line.split()[0]: line.split()[1:3] for line in done.stdout.splitlines()[1:]
+            if line.strip()}  # a blank line parts the games from the families
     assert rows["tictactoe"] == ["9", "2"]
     assert rows["connect4"] == ["7", "2"]
+
+
+def test_games_names_the_three_families_with_their_extras():
+    import importlib.util
+
+    from games.adapters.gymnasium_game import MINATAR_GAMES
+
+    done = zeroplay("games")
+    assert done.returncode == 0, done.stderr
+    games_part, families_part = done.stdout.split("\n\n")
+    assert games_part.splitlines()[0].split() == ["game", "actions", "players"]
+    header, *lines = families_part.splitlines()
+    assert header.split() == ["family", "extra", "installed", "games"]
+    rows = {line.split()[0]: line.split()[1:] for line in lines}
+    assert list(rows) == ["gym:<id>", "minatar:<game>", "atari:<Game>"]
+    for family, extra, module in (("minatar:<game>", "zeroplay[minatar]", "minatar"),
+                                  ("atari:<Game>", "zeroplay[atari]", "ale_py")):
+        installed = importlib.util.find_spec(module) is not None
+        assert rows[family][:2] == [extra, "yes" if installed else "no"]
+    assert rows["gym:<id>"][:3] == ["(none", "needed)", "yes"]  # gymnasium is a dependency
+    minatar_line = next(line for line in lines if line.startswith("minatar:"))
+    assert all(game in minatar_line for game in MINATAR_GAMES)
+    assert "ALE/<Game>-v5" in next(line for line in lines if line.startswith("atari:"))
+
+
+def _description(help_text: str) -> str:
+    """The paragraph after the usage lines of an argparse --help."""
+    return help_text.split("\n\n")[1]
+
+
+def test_help_opens_with_sentences_for_the_user():
+    done = zeroplay("--help")
+    assert done.returncode == 0, done.stderr
+    about = " ".join(_description(done.stdout).split())
+    assert about.startswith("zeroplay learns games by self-play") and about.endswith(".")
+    assert "Parses arguments" not in done.stdout  # the module docstring is for developers
+    for verb in ("games", "analyze", "train", "arena", "play", "eval", "serve"):
+        assert verb in done.stdout
+        verb_help = zeroplay(verb, "--help")
+        assert verb_help.returncode == 0, verb_help.stderr
+        about = " ".join(_description(verb_help.stdout).split())
+        assert about[0].isupper() and about.endswith(".") and about.count(". ") >= 1, about
+
+
+def test_no_help_text_points_outside_the_package():
+    from selfplay.cli import build_parser
+
+    parser = build_parser()
+    texts = [parser.format_help()]
+    texts += [sub.format_help() for action in parser._subparsers._group_actions
+              for sub in action.choices.values()]
+    assert not [text for text in texts if "../shared" in text or "/work/" in text]
 
 
 def test_analyze_prints_one_object_per_line_in_order():
@@ -204,27 +266,44 @@ def test_play_ends_on_quit_or_end_of_input(checkpoints, capsys, inputs):
     assert capsys.readouterr().out.rstrip().endswith("bye")
 
 
-def test_eval_on_a_tiny_connect4_checkpoint(checkpoints):
+def test_eval_on_a_tiny_connect4_checkpoint(checkpoints, sample):
     done = zeroplay("eval", "connect4", "--checkpoint", checkpoints["connect4"], "--benchmark",
-                    SAMPLE, "--sims", 4)
+                    sample, "--sims", 4)
     assert done.returncode == 0, done.stderr
     (line,) = done.stdout.splitlines()
-    assert line.startswith(f"{SAMPLE}: ") and "/20 mistakes (" in line
+    assert line.startswith(f"{sample}: ") and "/20 mistakes (" in line
 
 
-def test_eval_json(checkpoints, capsys):
+def test_eval_json(checkpoints, sample, capsys):
     assert main(["eval", "connect4", "--checkpoint", str(checkpoints["connect4"]),
-                 "--benchmark", str(SAMPLE), "--sims", "4", "--json"]) == 0
+                 "--benchmark", str(sample), "--sims", "4", "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)
-    assert row["file"] == str(SAMPLE) and row["positions"] == 20
+    assert row["file"] == str(sample) and row["positions"] == 20
     assert 0 <= row["mistakes"] <= 20
     assert row["mistake_rate"] == pytest.approx(row["mistakes"] / 20)
+
+
+def test_eval_pons_scores_the_six_shipped_sets(checkpoints):
+    done = zeroplay("eval", "connect4", "--checkpoint", checkpoints["connect4"], "--benchmark",
+                    "pons", "--limit", 3, "--sims", 2)
+    assert done.returncode == 0, done.stderr
+    lines = done.stdout.splitlines()
+    assert [line.split(": ")[0] for line in lines] == list(PONS_SETS)
+    assert all("/3 mistakes (" in line for line in lines)
+
+
+def test_eval_pons_json_names_the_package_files(checkpoints, capsys):
+    assert main(["eval", "connect4", "--checkpoint", str(checkpoints["connect4"]),
+                 "--benchmark", "pons", "--limit", "2", "--sims", "2", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [row["file"] for row in rows] == [str(PONS_DIR / f"{n}.jsonl") for n in PONS_SETS]
+    assert all(row["positions"] == 2 and 0 <= row["mistakes"] <= 2 for row in rows)
 
 
 # --- user mistakes: one line on stderr, exit 2 ------------------------------------------------
 
 @pytest.fixture(scope="module")
-def bad_files(checkpoints):
+def bad_files(checkpoints, sample):
     """Files a user may hand over by mistake."""
     root = checkpoints["dir"]
     corrupt = root / "corrupt.pt"
@@ -234,9 +313,9 @@ def bad_files(checkpoints):
     bare = root / "bare.pt"
     torch.save({"weight": torch.zeros(3)}, bare)  # a torch file, not a checkpoint
     benchmark = root / "broken.jsonl"
-    benchmark.write_text(SAMPLE.read_text().splitlines()[0] + "\n{\"moves\": \"4\"}\n")
+    benchmark.write_text(sample.read_text().splitlines()[0] + "\n{\"moves\": \"4\"}\n")
     return {"corrupt": corrupt, "truncated": truncated, "bare": bare, "benchmark": benchmark,
-            "missing": root / "missing.pt", "sample": SAMPLE, **checkpoints}
+            "missing": root / "missing.pt", "sample": sample, **checkpoints}
 
 
 ERROR_CASES = {
@@ -270,6 +349,12 @@ ERROR_CASES = {
                                   "cannot read positions file"),
     "eval-missing-benchmark": ("eval connect4 --checkpoint {connect4} --benchmark {missing}",
                                "cannot read benchmark file"),
+    "eval-unknown-benchmark": ("eval connect4 --checkpoint {connect4} --benchmark ponz",
+                               "unknown benchmark 'ponz'; expected a file of labelled positions "
+                               "or one of: pons, pons_L3_R1_end_easy"),
+    "eval-no-benchmark": ("eval connect4 --checkpoint {connect4}", "--benchmark pons"),
+    "eval-limit-episodes": ("eval gym:CartPole-v1 --checkpoint {connect4} --episodes 1 "
+                            "--limit 3", "--limit is for connect4"),
     "eval-malformed-benchmark": ("eval connect4 --checkpoint {connect4} --benchmark {benchmark}",
                                  "broken.jsonl line 2"),
     "analyze-mix-without-checkpoint": ("analyze tictactoe --mix 0.5", "--mix needs --checkpoint"),

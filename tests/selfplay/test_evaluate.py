@@ -1,7 +1,7 @@
-"""Pons-style mistake rates: reading labelled files, the mistake rule, the rate of a chooser.
+"""Pons-style mistake rates: reading labelled files, the mistake rule, the rate of a chooser,
+and the Pons sets that ship with the package (named by ``BENCHMARKS``).
 
-The fixture is the first 20 lines of /work/shared/data/connect4/pons_L3_R1_end_easy.jsonl,
-copied so that the tests never read ../shared."""
+The sample is the first 20 positions of the package's own pons_L3_R1_end_easy.jsonl."""
 
 from pathlib import Path
 
@@ -10,17 +10,19 @@ import pytest
 
 import games
 from games import play_actions
-from selfplay.commands.evaluate import LabelledPosition, mistake_rate, read_benchmark
+from selfplay.commands.evaluate import (BENCHMARKS, PONS_DIR, PONS_SETS, LabelledPosition,
+                                        benchmark_files, mistake_rate, read_benchmark)
 
-SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
+SAMPLE = PONS_DIR / "pons_L3_R1_end_easy.jsonl"
+SAMPLE_SIZE = 20  # positions of SAMPLE the tests read
 
 
 def _sign(score):
     return (score > 0) - (score < 0)
 
 
-def test_read_benchmark_on_the_fixture():
-    positions = read_benchmark(SAMPLE)
+def test_read_benchmark_on_the_sample():
+    positions = read_benchmark(SAMPLE, limit=SAMPLE_SIZE)
     assert len(positions) == 20
     first = positions[0]  # {"moves": "2252576253462244111563365343671351441", ...}
     assert first.move_scores == [None, None, None, None, None, -1, -2]
@@ -111,7 +113,7 @@ def _chooser(table, pick):
 
 def test_mistake_rate_of_perfect_and_worst_choosers():
     game = games.make("connect4")
-    positions = read_benchmark(SAMPLE)
+    positions = read_benchmark(SAMPLE, limit=SAMPLE_SIZE)
     table = _labels_by_board(game, positions)
     assert len(table) == len(positions)  # distinct boards: the lookup is unambiguous
 
@@ -130,8 +132,43 @@ def test_mistake_rate_of_perfect_and_worst_choosers():
 def test_mistake_rate_counts_are_plain_ints():
     """The counts go into `zeroplay eval --json`; numpy integers do not serialise."""
     game = games.make("connect4")
-    positions = read_benchmark(SAMPLE)
+    positions = read_benchmark(SAMPLE, limit=SAMPLE_SIZE)
     first_legal = lambda states: np.asarray([int(np.flatnonzero(s.legal_actions_mask())[0])
                                              for s in states])
     mistakes, total = mistake_rate(game, positions, first_legal)
     assert type(mistakes) is int and type(total) is int
+
+
+def test_pons_names_the_six_shipped_sets_of_1000_positions():
+    files = benchmark_files(["pons"])
+    assert [file.label for file in files] == list(PONS_SETS)
+    assert len(set(PONS_SETS)) == 6
+    for file in files:
+        assert Path(file.path).parent == PONS_DIR
+        assert len(read_benchmark(file.path)) == 1000
+    readme = (PONS_DIR / "README.md").read_text()
+    assert "Pascal Pons" in readme and all(f"{name}.jsonl" in readme for name in PONS_SETS)
+
+
+def test_each_shipped_set_is_a_benchmark_name_of_its_own():
+    (file,) = benchmark_files(["pons_L1_R3_begin_hard"])
+    assert file.label == "pons_L1_R3_begin_hard" and file.path == str(BENCHMARKS["pons"][-1])
+
+
+def test_a_path_stays_the_path_as_given(tmp_path):
+    given = ["./mine.jsonl", str(tmp_path / "a.jsonl"), "runs//labelled"]
+    assert [(f.label, f.path) for f in benchmark_files(given)] == [(g, g) for g in given]
+
+
+def test_an_unknown_name_is_a_one_line_error_naming_the_known_ones():
+    with pytest.raises(ValueError) as error:
+        benchmark_files(["pons", "ponz"])
+    message = str(error.value)
+    assert message.startswith("unknown benchmark 'ponz'; expected a file of labelled positions "
+                              "or one of: pons, pons_L3_R1_end_easy, ")
+    assert "\n" not in message
+
+
+def test_limit_reads_the_first_positions():
+    first = read_benchmark(SAMPLE, limit=3)
+    assert first == read_benchmark(SAMPLE, limit=SAMPLE_SIZE)[:3]
