@@ -38,7 +38,7 @@ def game_families() -> list[GameFamily]:
 
 def run_games(args) -> int:
     _print_named_games()
-    print()
+    # no blank line between the tables: programs read every line as name, then columns
     print(f"{'family':<16} {'extra':<18} {'installed':<10} games")
     for family in game_families():
         extra = f"zeroplay[{family.extra}]" if family.extra else "(none needed)"

@@ -72,8 +72,7 @@ def _check_analysis(result: dict, moves: list[int], num_actions: int = 9):
 def test_games_lists_the_native_games():
     done = zeroplay("games")
     assert done.returncode == 0, done.stderr
-    rows = {line.split()[0]: line.split()[1:3] for line in done.stdout.splitlines()[1:]
-            if line.strip()}  # a blank line parts the games from the families
+    rows = {line.split()[0]: line.split()[1:3] for line in done.stdout.splitlines()[1:]}
     assert rows["tictactoe"] == ["9", "2"]
     assert rows["connect4"] == ["7", "2"]
 
@@ -85,9 +84,10 @@ def test_games_names_the_three_families_with_their_extras():
 
     done = zeroplay("games")
     assert done.returncode == 0, done.stderr
-    games_part, families_part = done.stdout.split("\n\n")
-    assert games_part.splitlines()[0].split() == ["game", "actions", "players"]
-    header, *lines = families_part.splitlines()
+    output = done.stdout.splitlines()
+    assert output[0].split() == ["game", "actions", "players"]
+    start = next(i for i, line in enumerate(output) if line.startswith("family "))
+    header, *lines = output[start:]  # the families' table follows the games' one
     assert header.split() == ["family", "extra", "installed", "games"]
     rows = {line.split()[0]: line.split()[1:] for line in lines}
     assert list(rows) == ["gym:<id>", "minatar:<game>", "atari:<Game>"]
