@@ -15,6 +15,12 @@ from selfplay.commands import verbs
 from selfplay.commands.verbs import EXIT_USAGE, LOCAL_RAY
 from selfplay.commands.verbs import ray_overrides as _ray_overrides  # noqa: F401 (a tested name)
 
+# Each verb's handler under the name build_parser looks up when it runs, so that a caller (a
+# test) can stand in for one.
+_cmd_games, _cmd_analyze, _cmd_train = verbs.run_games, verbs.run_analyze, verbs.run_train
+_cmd_arena, _cmd_play, _cmd_eval = verbs.run_arena, verbs.run_play, verbs.run_eval
+_cmd_serve = verbs.run_serve
+
 DEFAULT_THREADS = 1  # intra-op threads: one is fastest for the small nets zeroplay ships (DESIGN.md)
 
 DESCRIPTION = ("zeroplay learns games by self-play, AlphaZero-style with a game's rules or "
@@ -74,7 +80,7 @@ def build_parser() -> argparse.ArgumentParser:
              "Then the families of single-player games named by pattern (gym:<id>, "
              "minatar:<game>, atari:<Game>), with the extra each needs and whether it is "
              "installed.")
-    p.set_defaults(run=verbs.run_games)
+    p.set_defaults(run=_cmd_games)
 
     p = verb("analyze", "search positions (one move list per line) and print JSON",
              "Each line of standard input or --positions is a game's moves as action ids; "
@@ -91,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--positions", metavar="FILE", help="positions file (default: standard input)")
     _inference_arguments(p)
-    p.set_defaults(run=verbs.run_analyze)
+    p.set_defaults(run=_cmd_analyze)
 
     p = verb("train", "learn a game by self-play (AlphaZero with its rules, or MuZero)",
              "Writes checkpoints, the replay buffer and logs to --run-dir, for a wall-time "
@@ -122,7 +128,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="CPUs (and torch threads) per actor (default 1; with --ray)")
     p.add_argument("--learner-gpus", type=float, default=None, metavar="G",
                    help="GPUs of the learner, on the head (default 0; more puts it on cuda)")
-    p.set_defaults(run=verbs.run_train)
+    p.set_defaults(run=_cmd_train)
 
     p = verb("arena", "play players against each other and fit Elo ratings",
              "Every pair plays --games games, colours swapped after shared random openings; "
@@ -138,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="one JSON object for programs")
     _inference_arguments(p)
-    p.set_defaults(run=verbs.run_arena)
+    p.set_defaults(run=_cmd_arena)
 
     p = verb("play", "play against a checkpoint in the terminal",
              "You type action ids; quit, exit or end of input stops the game.")
@@ -148,7 +154,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--first", action="store_true", help="you move first")
     p.add_argument("--seed", type=int, default=0)
     _inference_arguments(p)
-    p.set_defaults(run=verbs.run_play)
+    p.set_defaults(run=_cmd_play)
 
     p = verb("eval", "mistake rates on solver-labelled positions (connect4), or the mean "
                      "episode return (single-player games)",
@@ -168,7 +174,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     _inference_arguments(p)
-    p.set_defaults(run=verbs.run_eval)
+    p.set_defaults(run=_cmd_eval)
 
     p = verb("serve", "a local web page: play the engine, watch its analysis, replay a run's "
                       "games, follow its training",
@@ -186,7 +192,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the most simulations one search may run (default 100000; fewer where "
                         "a game's tree would not fit in ~350 MB)")
     _inference_arguments(p)
-    p.set_defaults(run=verbs.run_serve)
+    p.set_defaults(run=_cmd_serve)
     return parser
 
 
