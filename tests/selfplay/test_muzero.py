@@ -19,7 +19,6 @@ from selfplay.model_io import algorithm_of, build_network
 from selfplay.replay.buffer import ReplayBuffer
 from selfplay.training.trainer import train
 
-SAMPLE = Path(__file__).parent / "data" / "pons_L3_R1_end_easy_20.jsonl"
 TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4", "network.blocks=1",
         "network.channels=8", "network.hidden=16", "learner.batch_size=16",
         "learner.min_buffer_positions=40", "run.checkpoint_every_steps=5", "run.arena_games=2",
@@ -67,7 +66,7 @@ def test_muzero_checkpoints_go_through_every_verb(runs, capsys, tmp_path):
     assert sum(report["pairs"][0][k] for k in ("wins", "draws", "losses")) == 4
 
     assert main(["eval", "connect4", "--checkpoint", str(runs["connect4"]), "--sims", "4",
-                 "--benchmark", str(SAMPLE), "--json"]) == 0
+                 "--benchmark", "pons_L3_R1_end_easy", "--limit", "20", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)[0]["positions"] == 20
 
     from selfplay.commands.play import play_interactive
