@@ -2,22 +2,21 @@
 as contiguous segments.
 
 The buffer is sized in positions, not games: when full, each new position overwrites the oldest
-one. Every position keeps its observation, legal mask, policy target (visit distribution), value
-target to the end of its game (the outcome, or the discounted return with its bootstrap, from the
-point of view of the player to move), the player to move, the id of its game (games are numbered
-0, 1, ... in the order they are added), its move index and its game's length, and, for targets
-rebuilt later, the action played, the reward of that step (for the player who acted), the
-search's root value and how the game ended. A game's positions are contiguous in the ring and
-later positions are newer, so the window forward from any held position is always whole:
+one. Every position keeps one row of each column of :data:`selfplay.replay.columns.COLUMNS`:
+its observation, legal mask, policy target (visit distribution), value target to the end of its
+game (the outcome, or the discounted return with its bootstrap, from the point of view of the
+player to move), the player to move, the id of its game (games are numbered 0, 1, ... in the
+order they are added), its move index and its game's length, and, for targets rebuilt later,
+the action played, the reward of that step (for the player who acted), the search's root value
+and how the game ended. A game's positions are contiguous in the ring and later positions are
+newer, so the window forward from any held position is always whole:
 :meth:`ReplayBuffer.windows` turns sampled positions into K-step unrolls with n-step value
-targets (AlphaZero is K = 0, n = to the end). Finished games go in with one vectorised copy per
+targets (``selfplay.replay.windows``). Finished games go in with one vectorised copy per
 array (:meth:`ReplayBuffer.add`, many games at once; :meth:`ReplayBuffer.add_game`, one;
 :meth:`ReplayBuffer.add_trajectory`, a ``selfplay.training.trajectory.Trajectory``).
 
 Sampling is with replacement, uniform, or proportional to ``priority ** priority_exponent``
-(prioritised replay; new positions get the largest priority seen so far, as in Schaul et al.).
-A prioritised draw costs O(len) (a cumulative sum, cached until priorities change), which is
-fine at the sizes here; a sum tree would be the next step.
+(prioritised replay, ``selfplay.replay.sampling``).
 
 Repeated positions (the same observation, mask and player in several games' slots) keep their
 own targets by default ("apart"). With ``repeated_positions="averaged"`` every sampled position
@@ -28,65 +27,29 @@ target over the copies that had the full search), kept as running sums by
 reached it.
 
 :meth:`ReplayBuffer.save` writes an ``.npz`` atomically (temporary file, fsync, rename) and
-:meth:`ReplayBuffer.load` restores everything, write position and counters included.
+:meth:`ReplayBuffer.load` restores everything, write position and counters included
+(``selfplay.replay.file_format``).
 """
 
 from __future__ import annotations
 
-import json
-import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from selfplay._io import atomic_write
 from selfplay.errors import ReplayError
+from selfplay.replay import file_format, sampling
+from selfplay.replay.columns import COLUMNS, RowFacts, shape_text
 from selfplay.replay.repeats import RepeatIndex
+from selfplay.replay.sampling import Batch
+from selfplay.replay.windows import Windows, next_actions, unroll
+from selfplay.training.trajectory import ENDS  # how a game ended, stored as its index
 
 __all__ = ["ENDS", "REPEATED_POSITIONS", "Batch", "ReplayBuffer", "ReplayError", "Windows"]
 
-_FORMAT = "zeroplay_replay"  # marker in saved files
-_FORMAT_VERSION = 3  # 2 added actions, rewards, root values, game lengths and ends; 3 the full-search flags; 1 and 2 still load
-from selfplay.training.trajectory import ENDS  # how a game ended, stored as its index
 _COMPACT_EXACT = (np.uint8, np.int8, np.int16, np.bool_)  # dtypes that must hold observations exactly
 REPEATED_POSITIONS = ("apart", "averaged", "unique")  # the targets and weight of repeated positions
-
-
-@dataclass(frozen=True, eq=False)
-class Batch:
-    """``N`` positions drawn from a buffer (row i of every array is the same position)."""
-
-    indices: np.ndarray  # [N] int64, buffer slots, for update_priorities
-    observations: np.ndarray  # [N, *observation_shape] float32
-    legal_masks: np.ndarray  # [N, A] bool, True = legal
-    policies: np.ndarray  # [N, A] float32, policy targets (root visit distribution)
-    values: np.ndarray  # [N] float32, value targets, from the player to move's point of view
-    players: np.ndarray  # [N] int8, player to move
-    game_ids: np.ndarray  # [N] int64, the game each position comes from
-    move_indices: np.ndarray  # [N] int32, ply of the position in its game (0 = initial state)
-    root_values: np.ndarray  # [N] float32, the search's value of the position, for the player to move
-    full_search: np.ndarray  # [N] bool, the policy is a target (a full search; playout cap randomization)
-    next_actions: np.ndarray  # [N] int64, the move played after this position's (the opponent's reply in a two-player game); -1 after the last move or where not recorded
-    probabilities: np.ndarray  # [N] float64, chance each row had of being drawn (1/len if uniform), for importance weights
-
-
-@dataclass(frozen=True, eq=False)
-class Windows:
-    """K-step unroll windows from N sampled positions (row i starts at ``Batch.indices[i]``).
-
-    Step k of row i is the position k moves after the sampled one; steps past the end of its
-    game are absorbing: ``inside`` False, reward 0, value 0, a uniform policy target and a random
-    action."""
-
-    actions: np.ndarray  # [N, K] int64, the action played at steps 0..K-1
-    values: np.ndarray  # [N, K+1] float32, n-step value targets, for the player to move at step k
-    rewards: np.ndarray  # [N, K+1] float32, reward of the step into step k (for the player who acted there); 0 at k = 0
-    policies: np.ndarray  # [N, K+1, A] float32, policy targets
-    inside: np.ndarray  # [N, K+1] bool, step k lies inside the game (not absorbing)
-    full_search: np.ndarray  # [N, K+1] bool, step k lies inside and its policy is a target (playout cap randomization)
-    observations: np.ndarray | None = None  # [N, K+1, *observation_shape] float32 when asked for (consistency loss); zeros past the end
 
 
 class ReplayBuffer:
@@ -147,30 +110,24 @@ class ReplayBuffer:
                              "it cannot be combined with prioritized sampling")
         self.repeated_positions = repeated_positions
 
-        c, a = self.capacity, self.num_actions
         self.stored_shape = (self.observation_shape[1:] if self.frame_stack > 1
                              else self.observation_shape)  # one frame, or one observation
-        self._observations = np.zeros((c, *self.stored_shape), dtype=self.observation_dtype)
-        self._legal_masks = np.zeros((c, a), dtype=bool)
-        self._policies = np.zeros((c, a), dtype=np.float32)
-        self._values = np.zeros(c, dtype=np.float32)
-        self._players = np.zeros(c, dtype=np.int8)
-        self._game_ids = np.zeros(c, dtype=np.int64)
-        self._move_indices = np.zeros(c, dtype=np.int32)
-        self._priorities = np.zeros(c, dtype=np.float64)
-        self._actions = np.full(c, -1, dtype=np.int64)  # -1: not recorded (version 1 files)
-        self._rewards = np.zeros(c, dtype=np.float32)
-        self._root_values = np.zeros(c, dtype=np.float32)
-        self._game_lengths = np.zeros(c, dtype=np.int32)
-        self._ends = np.zeros(c, dtype=np.int8)  # index into ENDS
-        self._full_search = np.ones(c, dtype=bool)  # the policy is a target (version 1-2 files: all)
+        self._facts = RowFacts(self.stored_shape, self.num_actions, self.observation_dtype)
+        # One array per column, [capacity, *row shape], as self._<name> (e.g. self._values).
+        for column in COLUMNS:
+            setattr(self, "_" + column.name, column.allocate(self.capacity, self._facts))
         self._size = 0  # valid positions: slots [0, size)
         self._write_pos = 0  # the slot the next position goes to
         self._total_added = 0  # positions ever added
         self._games_added = 0  # games ever added (the next game id)
         self._max_priority = 1.0  # priority of new positions when none is given
         self._cdf: np.ndarray | None = None  # cumulative sampling weights, None when stale
-        self._repeats = None if repeated_positions == "apart" else RepeatIndex(c, a)
+        self._repeats = (None if repeated_positions == "apart"
+                         else RepeatIndex(self.capacity, self.num_actions))
+
+    def _columns(self) -> dict[str, np.ndarray]:
+        """The column arrays by name, in the order of ``COLUMNS``."""
+        return {column.name: getattr(self, "_" + column.name) for column in COLUMNS}
 
     # --- sizes ---------------------------------------------------------------------------
 
@@ -225,94 +182,87 @@ class ReplayBuffer:
         observations = np.asarray(observations)
         if observations.ndim == 0 or len(observations) == 0:
             raise ReplayError(f"observations must be [T, {', '.join(map(str, self.stored_shape))}] "
-                              f"with T >= 1 positions, got {_shape(observations.shape)}")
+                              f"with T >= 1 positions, got {shape_text(observations.shape)}")
+        arguments = {"observations": observations, "legal_masks": legal_masks,
+                     "policies": policies, "values": values, "players": players,
+                     "priorities": None if priorities is None else np.asarray(priorities, dtype=np.float64),
+                     "actions": actions, "rewards": rewards, "root_values": root_values,
+                     "full_search": full_search}
+        rows, lengths = self._checked_rows(arguments, game_lengths, ends)
         t = len(observations)
-        expected = {
-            "observations": (observations, (t, *self.stored_shape)),
-            "legal_masks": (np.asarray(legal_masks), (t, self.num_actions)),
-            "policies": (np.asarray(policies), (t, self.num_actions)),
-            "values": (np.asarray(values), (t,)),
-            "players": (np.asarray(players), (t,)),
-        }
-        if priorities is not None:
-            expected["priorities"] = (np.asarray(priorities, dtype=np.float64), (t,))
-        for name, given in (("actions", actions), ("rewards", rewards),
-                            ("root_values", root_values), ("full_search", full_search)):
-            if given is not None:
-                expected[name] = (np.asarray(given), (t,))
-        for name, (array, shape) in expected.items():
-            if array.shape != shape:
-                raise ReplayError(f"{name} must have shape {_shape(shape)} for {t} positions, "
-                                  f"got {_shape(array.shape)}")
-        legal = expected["legal_masks"][0]
-        if legal.dtype != bool:
-            raise ReplayError(f"legal_masks must be bool (True = legal), got {legal.dtype}")
-        lengths = np.array([t] if game_lengths is None else game_lengths, dtype=np.int64).reshape(-1)
-        if lengths.sum() != t or np.any(lengths < 1):
-            raise ReplayError(f"game_lengths must be >= 1 each and sum to {t} positions, got {lengths.tolist()}")
-        policy = expected["policies"][0].astype(np.float32, copy=False)
-        value = expected["values"][0].astype(np.float32, copy=False)
-        if not (np.isfinite(policy).all() and np.isfinite(value).all()):
-            raise ReplayError("policies and values must be finite")
-        if priorities is not None:
-            priority = expected["priorities"][0]
-            if not np.isfinite(priority).all() or np.any(priority < 0):
-                raise ReplayError("priorities must be finite and >= 0")
-        else:
-            priority = np.full(t, self._max_priority)
-        obs = observations.astype(self.observation_dtype, copy=False)
-        if self.observation_dtype.type in _COMPACT_EXACT and not np.array_equal(obs, observations):
-            raise ReplayError(f"observations are not exactly representable as {self.observation_dtype}")
-
-        end_names = ["terminated"] * len(lengths) if ends is None else list(ends)
-        if len(end_names) != len(lengths) or any(e not in ENDS for e in end_names):
-            raise ReplayError(f"ends must name how each of the {len(lengths)} games ended "
-                              f"({', '.join(ENDS)}), got {end_names!r}")
-        extra = {name: expected[name][0]
-                 for name in ("actions", "rewards", "root_values", "full_search")
-                 if name in expected}
-        if "full_search" in extra and extra["full_search"].dtype != bool:
-            raise ReplayError(f"full_search must be bool, got {extra['full_search'].dtype}")
-        for name in ("rewards", "root_values"):
-            if name in extra and not np.isfinite(extra[name].astype(np.float64)).all():
-                raise ReplayError(f"{name} must be finite")
-        action_column = extra.get("actions", np.full(t, -1)).astype(np.int64)
-        if np.any((action_column < -1) | (action_column >= self.num_actions)):
-            raise ReplayError(f"actions must lie in [0, {self.num_actions})")
-        game_ids = self._games_added + np.arange(len(lengths), dtype=np.int64)
-        starts = np.cumsum(lengths) - lengths
-        columns = [
-            (self._observations, obs),
-            (self._legal_masks, legal),
-            (self._policies, policy),
-            (self._values, value),
-            (self._players, expected["players"][0].astype(np.int8)),
-            (self._game_ids, np.repeat(game_ids, lengths)),
-            (self._move_indices, (np.arange(t) - np.repeat(starts, lengths)).astype(np.int32)),
-            (self._priorities, priority),
-            (self._actions, action_column),
-            (self._rewards, extra.get("rewards", np.zeros(t)).astype(np.float32)),
-            (self._root_values, extra.get("root_values", value).astype(np.float32)),
-            (self._game_lengths, np.repeat(lengths, lengths).astype(np.int32)),
-            (self._ends, np.repeat([ENDS.index(e) for e in end_names], lengths).astype(np.int8)),
-            (self._full_search, extra.get("full_search", np.ones(t, bool))),
-        ]
         keep = min(t, self.capacity)  # more than the capacity at once: only the last ones stay
         start = (self._write_pos + t - keep) % self.capacity
         written = (start + np.arange(keep)) % self.capacity
         if self._repeats is not None:
             self._uncount(written[written < self._size])
-        for target, source in columns:
-            _ring_write(target, start, source[t - keep:])
+        for name, target in self._columns().items():
+            _ring_write(target, start, rows[name][t - keep:])
         if self._repeats is not None:
             self._count(written)
         self._write_pos = (self._write_pos + t) % self.capacity
         self._size = min(self._size + t, self.capacity)
         self._total_added += t
         self._games_added += len(lengths)
-        self._max_priority = max(self._max_priority, float(priority.max()))
+        self._max_priority = max(self._max_priority, float(rows["priorities"].max()))
         self._cdf = None
-        return game_ids
+        return rows["game_ids"][np.cumsum(lengths) - lengths]
+
+    def _checked_rows(self, arguments: dict[str, Any], game_lengths: Any, ends: Any
+                      ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The [T, ...] rows of every column for :meth:`add`'s ``arguments`` (the per-position
+        arrays by column name, None where not given), in the columns' dtypes, and the [G]
+        game lengths; ReplayError, naming the first bad argument, where they do not fit."""
+        t = len(arguments["observations"])
+        rows: dict[str, np.ndarray] = {}
+        for column in COLUMNS:  # shapes first, in the table's order
+            given = arguments.get(column.name)
+            if given is None:
+                continue
+            rows[column.name] = np.asarray(given)
+            shape = (t, *column.row_shape(self._facts))
+            if rows[column.name].shape != shape:
+                raise ReplayError(f"{column.name} must have shape {shape_text(shape)} for {t} "
+                                  f"positions, got {shape_text(rows[column.name].shape)}")
+        if rows["legal_masks"].dtype != bool:
+            raise ReplayError(f"legal_masks must be bool (True = legal), got {rows['legal_masks'].dtype}")
+        lengths = np.array([t] if game_lengths is None else game_lengths, dtype=np.int64).reshape(-1)
+        if lengths.sum() != t or np.any(lengths < 1):
+            raise ReplayError(f"game_lengths must be >= 1 each and sum to {t} positions, got {lengths.tolist()}")
+        rows["policies"] = rows["policies"].astype(np.float32, copy=False)
+        rows["values"] = rows["values"].astype(np.float32, copy=False)
+        if not (np.isfinite(rows["policies"]).all() and np.isfinite(rows["values"]).all()):
+            raise ReplayError("policies and values must be finite")
+        if "priorities" in rows:
+            if not np.isfinite(rows["priorities"]).all() or np.any(rows["priorities"] < 0):
+                raise ReplayError("priorities must be finite and >= 0")
+        else:
+            rows["priorities"] = np.full(t, self._max_priority)
+        observations = arguments["observations"]
+        rows["observations"] = observations.astype(self.observation_dtype, copy=False)
+        if (self.observation_dtype.type in _COMPACT_EXACT
+                and not np.array_equal(rows["observations"], observations)):
+            raise ReplayError(f"observations are not exactly representable as {self.observation_dtype}")
+        end_names = ["terminated"] * len(lengths) if ends is None else list(ends)
+        if len(end_names) != len(lengths) or any(e not in ENDS for e in end_names):
+            raise ReplayError(f"ends must name how each of the {len(lengths)} games ended "
+                              f"({', '.join(ENDS)}), got {end_names!r}")
+        if "full_search" in rows and rows["full_search"].dtype != bool:
+            raise ReplayError(f"full_search must be bool, got {rows['full_search'].dtype}")
+        for name in ("rewards", "root_values"):
+            if name in rows and not np.isfinite(rows[name].astype(np.float64)).all():
+                raise ReplayError(f"{name} must be finite")
+        rows.setdefault("actions", np.full(t, -1))
+        if np.any((rows["actions"] < -1) | (rows["actions"] >= self.num_actions)):
+            raise ReplayError(f"actions must lie in [0, {self.num_actions})")
+        rows.setdefault("root_values", rows["values"])
+        starts = np.cumsum(lengths) - lengths
+        rows["game_ids"] = np.repeat(self._games_added + np.arange(len(lengths), dtype=np.int64), lengths)
+        rows["move_indices"] = np.arange(t) - np.repeat(starts, lengths)
+        rows["game_lengths"] = np.repeat(lengths, lengths)
+        rows["ends"] = np.repeat([ENDS.index(e) for e in end_names], lengths)
+        return {column.name: rows[column.name].astype(column.dtype_for(self._facts), copy=False)
+                if column.name in rows else np.full(t, column.fill, column.dtype_for(self._facts))
+                for column in COLUMNS}, lengths
 
     def add_game(self, observations: np.ndarray, legal_masks: np.ndarray, policies: np.ndarray,
                  values: np.ndarray, players: np.ndarray, *,
@@ -339,18 +289,14 @@ class ReplayBuffer:
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
         if self.prioritized:
-            cdf = self._cumulative_weights()
-            total = cdf[-1]
-            indices = np.searchsorted(cdf, rng.random(batch_size) * total, side="right")
-            indices = np.minimum(indices, self._size - 1)
-            weights = np.diff(cdf, prepend=0.0)
-            probabilities = weights[indices] / total
+            if self._cdf is None:
+                self._cdf = sampling.cumulative_weights(self._priorities[: self._size],
+                                                        self.priority_exponent)
+            indices, probabilities = sampling.draw_by_priority(self._cdf, batch_size, rng)
         elif self.repeated_positions == "unique":
-            indices = self._draw_distinct(batch_size, rng)
-            probabilities = 1.0 / (len(self._repeats) * self._repeats.copies(indices))
+            indices, probabilities = sampling.draw_distinct(self._size, self._repeats, batch_size, rng)
         else:
-            indices = rng.integers(0, self._size, size=batch_size)
-            probabilities = np.full(batch_size, 1.0 / self._size)
+            indices, probabilities = sampling.draw_uniform(self._size, batch_size, rng)
         indices = indices.astype(np.int64)
         if self._repeats is None:
             values, root_values = self._values[indices], self._root_values[indices]
@@ -373,19 +319,6 @@ class ReplayBuffer:
             probabilities=probabilities,
         )
 
-    def _draw_distinct(self, n: int, rng: np.random.Generator) -> np.ndarray:
-        """[n] slots such that every distinct position held is equally likely: a uniform slot,
-        kept with probability 1 / (its position's copies). About len / distinct draws per slot
-        kept."""
-        kept: list[np.ndarray] = []
-        needed = n
-        while needed > 0:
-            candidates = rng.integers(0, self._size, size=2 * needed)
-            accepted = candidates[rng.random(len(candidates)) * self._repeats.copies(candidates) < 1.0]
-            kept.append(accepted[:needed])
-            needed -= len(kept[-1])
-        return np.concatenate(kept)
-
     def _count(self, slots: np.ndarray) -> None:
         """Adds the positions at ``slots`` (as stored now) to the repeat index."""
         keys = [RepeatIndex.key(self._observations[s], self._legal_masks[s], self._players[s])
@@ -399,14 +332,8 @@ class ReplayBuffer:
                              self._policies[slots], self._full_search[slots])
 
     def _next_actions(self, indices: np.ndarray) -> np.ndarray:
-        """[N] the action played at the position after each slot's, in the same game (-1 for a
-        game's last position): a game's positions lie in consecutive slots, and the later one
-        is overwritten only after the earlier."""
-        following = (indices + 1) % self.capacity
-        inside = ((self._move_indices[indices] + 1 < self._game_lengths[indices])
-                  & (following < self._size)
-                  & (self._game_ids[following] == self._game_ids[indices]))
-        return np.where(inside, self._actions[following], -1).astype(np.int64)
+        """[N] the action played at the position after each slot's (-1 after a game's last)."""
+        return next_actions(self._columns(), self._size, indices)
 
     def windows(self, indices: np.ndarray, *, unroll_steps: int, td_steps: int | None,
                 discount: float, rng: np.random.Generator,
@@ -421,53 +348,9 @@ class ReplayBuffer:
         identity ``G_t = G^n_t + discount^n s_n (G_{t+n} - root_value_{t+n})`` on the stored
         values to the end, so ``discount`` must be the one those were computed with.
         """
-        if unroll_steps < 0 or (td_steps is not None and td_steps < 1):
-            raise ValueError(f"unroll_steps must be >= 0 and td_steps >= 1 or None, got "
-                             f"{unroll_steps} and {td_steps}")
-        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
-        n, k1, a = len(indices), unroll_steps + 1, self.num_actions
-        offsets = np.arange(k1)
-        moves = self._move_indices[indices].astype(np.int64)[:, None] + offsets  # [N, K+1]
-        lengths = self._game_lengths[indices].astype(np.int64)[:, None]
-        inside = moves < lengths
-        slots = (indices[:, None] + offsets) % self.capacity
-        slots = np.where(inside, slots, indices[:, None])  # any valid slot; masked below
-
-        values = self._values[slots].astype(np.float64)
-        if td_steps is not None:
-            boot_inside = moves + td_steps < lengths
-            boot = np.where(boot_inside, (slots + td_steps) % self.capacity, slots)
-            same = self._players[boot] == self._players[slots]
-            sign = np.where(same, 1.0, -1.0)
-            correction = discount ** td_steps * sign * (self._values[boot] - self._root_values[boot])
-            values = values - np.where(boot_inside, correction, 0.0)
-        # The step into k came from k - 1: its reward counts while k - 1 was inside the game,
-        # which includes the last step, into the first absorbing position.
-        came_from_inside = (offsets > 0) & (moves - 1 < lengths)
-        previous = np.where(came_from_inside, (indices[:, None] + offsets - 1) % self.capacity,
-                            indices[:, None])
-        rewards = np.where(came_from_inside, self._rewards[previous], 0.0).astype(np.float32)
-        # The first absorbing position after a truncated game still has a value: the bootstrap
-        # the stored values carry, v_T = (G_{T-1} - r_{T-1}) / discount (single-player view).
-        after_truncation = (came_from_inside & ~inside
-                            & (self._ends[previous] == ENDS.index("truncated")) & (discount > 0))
-        bootstrap = (self._values[previous] - self._rewards[previous]) / max(discount, 1e-12)
-        values = np.where(inside, values, np.where(after_truncation, bootstrap, 0.0))
-        values = values.astype(np.float32)
-        policies = np.where(inside[..., None], self._policies[slots], np.float32(1.0 / a))
-        random_actions = rng.integers(0, a, size=(n, unroll_steps))
-        actions = np.where(inside[:, :unroll_steps], self._actions[slots[:, :unroll_steps]],
-                           random_actions)
-        actions = np.where(actions < 0, random_actions, actions)  # not recorded (old files)
-        observations = None
-        if with_observations:
-            observations = self._observations_at(slots.reshape(-1)).reshape(
-                n, k1, *self.observation_shape)
-            observations[~inside] = 0.0
-        return Windows(actions=actions.astype(np.int64), values=values, rewards=rewards,
-                       policies=policies.astype(np.float32), inside=inside,
-                       full_search=inside & self._full_search[slots],
-                       observations=observations)
+        return unroll(self._columns(), indices, unroll_steps=unroll_steps, td_steps=td_steps,
+                      discount=discount, rng=rng,
+                      observations_at=self._observations_at if with_observations else None)
 
     def _observations_at(self, slots: np.ndarray) -> np.ndarray:
         """[K, *observation_shape] float32 observations of slots [K]: as stored, or (frame
@@ -520,29 +403,12 @@ class ReplayBuffer:
             self._count(changed)
         return int(current.sum())
 
-    def _cumulative_weights(self) -> np.ndarray:
-        if self._cdf is None:
-            p = self._priorities[: self._size]
-            weights = p if self.priority_exponent == 1.0 else np.power(p, self.priority_exponent)
-            cdf = np.cumsum(weights)
-            if not cdf[-1] > 0:
-                raise ReplayError("cannot sample by priority: every priority is zero")
-            self._cdf = cdf
-        return self._cdf
-
     def update_priorities(self, indices: np.ndarray, priorities: np.ndarray) -> None:
         """Sets the priorities of slots ``indices`` (e.g. ``Batch.indices``) to ``priorities``.
 
         A slot overwritten since it was sampled gets the priority meant for its old position;
         with a FIFO window and prompt updates that is rare and harmless."""
-        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
-        priorities = np.asarray(priorities, dtype=np.float64).reshape(-1)
-        if indices.shape != priorities.shape:
-            raise ValueError(f"{len(indices)} indices but {len(priorities)} priorities")
-        if np.any((indices < 0) | (indices >= self._size)):
-            raise ValueError(f"indices must lie in [0, {self._size})")
-        if not np.isfinite(priorities).all() or np.any(priorities < 0):
-            raise ValueError("priorities must be finite and >= 0")
+        indices, priorities = sampling.checked_priorities(indices, priorities, self._size)
         self._priorities[indices] = priorities
         if len(priorities):
             self._max_priority = max(self._max_priority, float(priorities.max()))
@@ -550,31 +416,9 @@ class ReplayBuffer:
 
     # --- files ---------------------------------------------------------------------------
 
-    def _meta(self) -> dict:
-        return {
-            "format": _FORMAT, "version": _FORMAT_VERSION, "capacity": self.capacity,
-            "observation_shape": list(self.observation_shape), "num_actions": self.num_actions,
-            "observation_dtype": self.observation_dtype.str, "frame_stack": self.frame_stack,
-            "prioritized": self.prioritized,
-            "priority_exponent": self.priority_exponent, "size": self._size,
-            "write_pos": self._write_pos, "total_added": self._total_added,
-            "games_added": self._games_added, "max_priority": self._max_priority,
-        }
-
-    def _columns(self) -> dict[str, np.ndarray]:
-        return {"observations": self._observations, "legal_masks": self._legal_masks,
-                "policies": self._policies, "values": self._values, "players": self._players,
-                "game_ids": self._game_ids, "move_indices": self._move_indices,
-                "priorities": self._priorities, "actions": self._actions,
-                "rewards": self._rewards, "root_values": self._root_values,
-                "game_lengths": self._game_lengths, "ends": self._ends,
-                "full_search": self._full_search}
-
     def save(self, path: str | Path) -> Path:
         """Writes the buffer to ``path`` (an .npz) atomically; returns the path."""
-        arrays = {name: array[: self._size] for name, array in self._columns().items()}
-        meta = np.array(json.dumps(self._meta()))
-        return atomic_write(path, lambda f: np.savez(f, meta=meta, **arrays))
+        return file_format.save(self, path)
 
     @classmethod
     def load(cls, path: str | Path, *, observation_shape: tuple[int, ...] | None = None,
@@ -591,95 +435,18 @@ class ReplayBuffer:
           ReplayError: the file is missing, corrupt, not a replay buffer, inconsistent, or
             for other shapes than the ones asked for.
         """
-        path = Path(path)
-        where = f"replay file {str(path)!r}"
-        if not path.is_file():
-            raise ReplayError(f"{where} not found")
-        if not zipfile.is_zipfile(path):  # np.load would try to unpickle anything else
-            raise ReplayError(f"{where} is not an .npz file ({path.stat().st_size} bytes, not a zip "
-                              f"archive: corrupt, truncated or another format)")
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                if "meta" not in data.files:
-                    raise ReplayError(f"{where} is not a zeroplay replay buffer (no metadata)")
-                meta = json.loads(str(data["meta"]))
-                if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
-                    raise ReplayError(f"{where} is not a zeroplay replay buffer")
-                if meta.get("version") not in (1, 2, _FORMAT_VERSION):
-                    raise ReplayError(f"{where} has format version {meta.get('version')!r}; "
-                                      f"this zeroplay reads versions 1 to {_FORMAT_VERSION}")
-                arrays = {name: data[name] for name in data.files if name != "meta"}
-        except ReplayError:
-            raise
-        except Exception as e:  # zipfile.BadZipFile, EOFError, ValueError, OSError, ...
-            raise ReplayError(f"{where} is corrupt or not an .npz file ({type(e).__name__}: "
-                              f"{str(e).splitlines()[0] if str(e) else ''})") from None
+        return file_format.load(cls, path, observation_shape=observation_shape,
+                                num_actions=num_actions, repeated_positions=repeated_positions)
 
-        try:
-            shape = tuple(meta["observation_shape"])
-            actions = int(meta["num_actions"])
-            if observation_shape is not None and shape != tuple(observation_shape):
-                raise ReplayError(f"{where} holds observations of shape {shape}, "
-                                  f"expected {tuple(observation_shape)}")
-            if num_actions is not None and actions != num_actions:
-                raise ReplayError(f"{where} holds {actions} actions per position, expected {num_actions}")
-            buffer = cls(meta["capacity"], shape, actions, prioritized=meta["prioritized"],
-                         priority_exponent=meta["priority_exponent"],
-                         observation_dtype=np.dtype(meta["observation_dtype"]),
-                         frame_stack=int(meta.get("frame_stack", 1)),
-                         repeated_positions=repeated_positions)
-            size, write_pos = int(meta["size"]), int(meta["write_pos"])
-            consistent = (0 <= size <= buffer.capacity and 0 <= write_pos < buffer.capacity
-                          and (size == buffer.capacity or write_pos == size)
-                          and meta["total_added"] >= size and meta["games_added"] >= 0)
-            if not consistent:
-                raise ReplayError(f"{where} has inconsistent counters (size {size}, write position "
-                                  f"{write_pos}, capacity {buffer.capacity})")
-            if meta["version"] == 1:
-                arrays.update(_version_1_columns(arrays, size))
-            if meta["version"] < 3:  # every position had the full search
-                arrays["full_search"] = np.ones(size, dtype=bool)
-            for name, target in buffer._columns().items():
-                if name not in arrays:
-                    raise ReplayError(f"{where} lacks the array {name!r}")
-                source = arrays[name]
-                if source.shape != (size, *target.shape[1:]) or source.dtype != target.dtype:
-                    raise ReplayError(f"{where}: {name} is {source.dtype}{_shape(source.shape)}, "
-                                      f"expected {target.dtype}{_shape((size, *target.shape[1:]))}")
-                target[:size] = source
-        except ReplayError:
-            raise
-        except (KeyError, TypeError, ValueError) as e:
-            raise ReplayError(f"{where} has bad metadata ({type(e).__name__}: {e})") from None
-        buffer._size, buffer._write_pos = size, write_pos
-        buffer._total_added = int(meta["total_added"])
-        buffer._games_added = int(meta["games_added"])
-        buffer._max_priority = float(meta["max_priority"])
-        if buffer._repeats is not None:
-            buffer._count(np.arange(size))
-        return buffer
-
-
-def _version_1_columns(arrays: dict, size: int) -> dict[str, np.ndarray]:
-    """What a version 1 file lacks: unknown actions (-1), zero rewards, root values taken to be
-    the value targets, every game terminated, and each game's length read off its positions (a
-    game whose first positions were overwritten still has its last one, the longest move)."""
-    game_ids = arrays["game_ids"].astype(np.int64)
-    moves = arrays["move_indices"].astype(np.int64)
-    lengths = np.zeros(size, dtype=np.int32)
-    if size:
-        ids, inverse = np.unique(game_ids, return_inverse=True)
-        longest = np.zeros(len(ids), dtype=np.int64)
-        np.maximum.at(longest, inverse, moves + 1)
-        lengths = longest[inverse].astype(np.int32)
-    return {"actions": np.full(size, -1, dtype=np.int64),
-            "rewards": np.zeros(size, dtype=np.float32),
-            "root_values": arrays["values"].astype(np.float32),
-            "game_lengths": lengths, "ends": np.zeros(size, dtype=np.int8)}
-
-
-def _shape(shape: tuple) -> str:
-    return "[" + ", ".join(str(d) for d in shape) + "]"
+    def _restore_counters(self, *, size: int, write_pos: int, total_added: int,
+                          games_added: int, max_priority: float) -> None:
+        """Sets the ring's counters of a loaded buffer whose columns hold ``size`` positions."""
+        self._size, self._write_pos = size, write_pos
+        self._total_added = total_added
+        self._games_added = games_added
+        self._max_priority = max_priority
+        if self._repeats is not None:
+            self._count(np.arange(size))
 
 
 def _ring_write(target: np.ndarray, start: int, source: np.ndarray) -> None:
