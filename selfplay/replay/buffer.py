@@ -40,15 +40,15 @@ import numpy as np
 
 from selfplay.errors import ReplayError
 from selfplay.replay import file_format, sampling
-from selfplay.replay.columns import COLUMNS, RowFacts, shape_text
+from selfplay.replay.columns import COLUMNS, RowFacts
 from selfplay.replay.repeats import RepeatIndex
+from selfplay.replay.rows import checked_rows
 from selfplay.replay.sampling import Batch
 from selfplay.replay.windows import Windows, next_actions, unroll
 from selfplay.training.trajectory import ENDS  # how a game ended, stored as its index
 
 __all__ = ["ENDS", "REPEATED_POSITIONS", "Batch", "ReplayBuffer", "ReplayError", "Windows"]
 
-_COMPACT_EXACT = (np.uint8, np.int8, np.int16, np.bool_)  # dtypes that must hold observations exactly
 REPEATED_POSITIONS = ("apart", "averaged", "unique")  # the targets and weight of repeated positions
 
 
@@ -179,17 +179,14 @@ class ReplayBuffer:
         Returns:
           [G] int64: the ids given to the games.
         """
-        observations = np.asarray(observations)
-        if observations.ndim == 0 or len(observations) == 0:
-            raise ReplayError(f"observations must be [T, {', '.join(map(str, self.stored_shape))}] "
-                              f"with T >= 1 positions, got {shape_text(observations.shape)}")
         arguments = {"observations": observations, "legal_masks": legal_masks,
                      "policies": policies, "values": values, "players": players,
-                     "priorities": None if priorities is None else np.asarray(priorities, dtype=np.float64),
-                     "actions": actions, "rewards": rewards, "root_values": root_values,
-                     "full_search": full_search}
-        rows, lengths = self._checked_rows(arguments, game_lengths, ends)
-        t = len(observations)
+                     "priorities": priorities, "actions": actions, "rewards": rewards,
+                     "root_values": root_values, "full_search": full_search}
+        rows, lengths = checked_rows(arguments, self._facts, game_lengths=game_lengths, ends=ends,
+                                     first_game_id=self._games_added,
+                                     max_priority=self._max_priority)
+        t = len(rows["game_ids"])
         keep = min(t, self.capacity)  # more than the capacity at once: only the last ones stay
         start = (self._write_pos + t - keep) % self.capacity
         written = (start + np.arange(keep)) % self.capacity
@@ -206,63 +203,6 @@ class ReplayBuffer:
         self._max_priority = max(self._max_priority, float(rows["priorities"].max()))
         self._cdf = None
         return rows["game_ids"][np.cumsum(lengths) - lengths]
-
-    def _checked_rows(self, arguments: dict[str, Any], game_lengths: Any, ends: Any
-                      ) -> tuple[dict[str, np.ndarray], np.ndarray]:
-        """The [T, ...] rows of every column for :meth:`add`'s ``arguments`` (the per-position
-        arrays by column name, None where not given), in the columns' dtypes, and the [G]
-        game lengths; ReplayError, naming the first bad argument, where they do not fit."""
-        t = len(arguments["observations"])
-        rows: dict[str, np.ndarray] = {}
-        for column in COLUMNS:  # shapes first, in the table's order
-            given = arguments.get(column.name)
-            if given is None:
-                continue
-            rows[column.name] = np.asarray(given)
-            shape = (t, *column.row_shape(self._facts))
-            if rows[column.name].shape != shape:
-                raise ReplayError(f"{column.name} must have shape {shape_text(shape)} for {t} "
-                                  f"positions, got {shape_text(rows[column.name].shape)}")
-        if rows["legal_masks"].dtype != bool:
-            raise ReplayError(f"legal_masks must be bool (True = legal), got {rows['legal_masks'].dtype}")
-        lengths = np.array([t] if game_lengths is None else game_lengths, dtype=np.int64).reshape(-1)
-        if lengths.sum() != t or np.any(lengths < 1):
-            raise ReplayError(f"game_lengths must be >= 1 each and sum to {t} positions, got {lengths.tolist()}")
-        rows["policies"] = rows["policies"].astype(np.float32, copy=False)
-        rows["values"] = rows["values"].astype(np.float32, copy=False)
-        if not (np.isfinite(rows["policies"]).all() and np.isfinite(rows["values"]).all()):
-            raise ReplayError("policies and values must be finite")
-        if "priorities" in rows:
-            if not np.isfinite(rows["priorities"]).all() or np.any(rows["priorities"] < 0):
-                raise ReplayError("priorities must be finite and >= 0")
-        else:
-            rows["priorities"] = np.full(t, self._max_priority)
-        observations = arguments["observations"]
-        rows["observations"] = observations.astype(self.observation_dtype, copy=False)
-        if (self.observation_dtype.type in _COMPACT_EXACT
-                and not np.array_equal(rows["observations"], observations)):
-            raise ReplayError(f"observations are not exactly representable as {self.observation_dtype}")
-        end_names = ["terminated"] * len(lengths) if ends is None else list(ends)
-        if len(end_names) != len(lengths) or any(e not in ENDS for e in end_names):
-            raise ReplayError(f"ends must name how each of the {len(lengths)} games ended "
-                              f"({', '.join(ENDS)}), got {end_names!r}")
-        if "full_search" in rows and rows["full_search"].dtype != bool:
-            raise ReplayError(f"full_search must be bool, got {rows['full_search'].dtype}")
-        for name in ("rewards", "root_values"):
-            if name in rows and not np.isfinite(rows[name].astype(np.float64)).all():
-                raise ReplayError(f"{name} must be finite")
-        rows.setdefault("actions", np.full(t, -1))
-        if np.any((rows["actions"] < -1) | (rows["actions"] >= self.num_actions)):
-            raise ReplayError(f"actions must lie in [0, {self.num_actions})")
-        rows.setdefault("root_values", rows["values"])
-        starts = np.cumsum(lengths) - lengths
-        rows["game_ids"] = np.repeat(self._games_added + np.arange(len(lengths), dtype=np.int64), lengths)
-        rows["move_indices"] = np.arange(t) - np.repeat(starts, lengths)
-        rows["game_lengths"] = np.repeat(lengths, lengths)
-        rows["ends"] = np.repeat([ENDS.index(e) for e in end_names], lengths)
-        return {column.name: rows[column.name].astype(column.dtype_for(self._facts), copy=False)
-                if column.name in rows else np.full(t, column.fill, column.dtype_for(self._facts))
-                for column in COLUMNS}, lengths
 
     def add_game(self, observations: np.ndarray, legal_masks: np.ndarray, policies: np.ndarray,
                  values: np.ndarray, players: np.ndarray, *,
