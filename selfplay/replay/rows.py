@@ -78,16 +78,18 @@ def checked_rows(arguments: dict[str, Any], facts: RowFacts, *, game_lengths: An
     for name in ("rewards", "root_values"):
         if name in rows and not np.isfinite(rows[name].astype(np.float64)).all():
             raise ReplayError(f"{name} must be finite")
-    rows["actions"] = rows.get("actions", np.full(t, -1)).astype(np.int64)
+    rows.setdefault("root_values", rows["values"])
+    for column in COLUMNS:  # the rest not given: the column's fill
+        if column.from_caller and column.name not in rows:
+            rows[column.name] = np.full(t, column.fill, column.dtype_for(facts))
+    rows["actions"] = rows["actions"].astype(np.int64)
     if np.any((rows["actions"] < -1) | (rows["actions"] >= facts.num_actions)):
         raise ReplayError(f"actions must lie in [0, {facts.num_actions})")
-    rows.setdefault("root_values", rows["values"])
     starts = np.cumsum(lengths) - lengths
     rows["game_ids"] = np.repeat(first_game_id + np.arange(len(lengths), dtype=np.int64), lengths)
     rows["move_indices"] = np.arange(t) - np.repeat(starts, lengths)
     rows["game_lengths"] = np.repeat(lengths, lengths)
     rows["ends"] = np.repeat([ENDS.index(e) for e in end_names], lengths)
     return {column.name: rows[column.name].astype(column.dtype_for(facts), copy=False)
-            if column.name in rows else np.full(t, column.fill, column.dtype_for(facts))
             for column in COLUMNS}, lengths
 

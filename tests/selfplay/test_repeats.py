@@ -8,8 +8,7 @@ import numpy as np
 import pytest
 
 from selfplay.config import ConfigError, load_config
-from selfplay.replay.buffer import ReplayBuffer
-from selfplay.replay.repeats import RepeatIndex
+from selfplay.replay import RepeatIndex, ReplayBuffer
 
 OBS = (2, 2)
 A = 3

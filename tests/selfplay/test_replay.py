@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from selfplay.replay.buffer import Batch, ReplayBuffer, ReplayError
+from selfplay.replay import Batch, ReplayBuffer, ReplayError
 
 OBS = (2, 3)
 A = 4
@@ -259,3 +259,24 @@ def test_stacked_frames_are_stored_once_and_rebuilt_with_the_first_repeated(tmp_
                                   buffer.sample(50, np.random.default_rng(1)).observations)
     with pytest.raises(ValueError, match="frame_stack 4 needs"):
         ReplayBuffer(7, (frames, 2, 2), A, frame_stack=frames)  # float32 frames
+
+
+def test_the_package_names_its_public_face_and_the_old_path_still_imports():
+    import selfplay.replay
+    import selfplay.replay.buffer
+
+    assert selfplay.replay.buffer.ReplayBuffer is selfplay.replay.ReplayBuffer is ReplayBuffer
+    assert set(selfplay.replay.__all__) >= {"Batch", "ReplayBuffer", "ReplayError", "Windows"}
+    assert all(hasattr(selfplay.replay, name) for name in selfplay.replay.__all__)
+
+
+def test_the_column_table_is_what_a_buffer_allocates_and_saves(tmp_path):
+    from selfplay.replay.columns import COLUMNS
+
+    buffer = ReplayBuffer(6, OBS, A, observation_dtype=np.uint8)
+    assert buffer.nbytes == sum(6 * np.prod(c.row_shape(buffer._facts), dtype=int)
+                                * c.dtype_for(buffer._facts).itemsize for c in COLUMNS)
+    buffer.add_game(*_game(0, 3))  # no actions, rewards or flags given: each column's fill
+    assert buffer._actions[:3].tolist() == [-1] * 3 and buffer._full_search[:3].all()
+    with np.load(buffer.save(tmp_path / "r.npz")) as data:
+        assert data.files == ["meta", *(c.name for c in COLUMNS)]

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from selfplay.replay.buffer import ReplayBuffer
+from selfplay.replay import ReplayBuffer
 from selfplay.training.trajectory import Trajectory
 
 A = 3
