@@ -23,7 +23,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine import RootOutput, StepOutput, search, search_states  # noqa: E402
+from engine import RootOutput, StepOutput, puct_search, search_states  # noqa: E402
 
 
 class TinyLinearModel:
@@ -70,7 +70,8 @@ def median_rate(fn, work, repeats):
 def tree_rate(batch, sims, repeats):
     model = TinyLinearModel(batch, 7, sims + 1)
     rng = np.random.default_rng(0)
-    return median_rate(lambda: search(model, num_simulations=sims, rng=rng), batch * sims, repeats)
+    return median_rate(lambda: puct_search(model, num_simulations=sims, rng=rng), batch * sims,
+                       repeats)
 
 
 def connect4_rate(num_games, sims, repeats, **search_kwargs):

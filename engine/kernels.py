@@ -5,6 +5,14 @@ step, whatever B is. The formulas follow MuZero (PUCT with c(s) = c1 + log((N + 
 and Gumbel MuZero (sequential halving at the root, deterministic selection inside the tree,
 completed Q with the mixed value).
 
+The kernels take their inputs as a few named tuples, one per group (numba compiles a
+``typing.NamedTuple`` of arrays or scalars as a record with typed fields, in nopython mode):
+the tree's arrays (:class:`TreeArrays`), the root's inputs (:class:`RootInputs`), each rule's
+knobs (:class:`PuctKnobs`, :class:`GumbelKnobs`), the solver's (:class:`SolverKnobs`), leaf
+batching's virtual loss (:class:`VirtualLoss`) and what a model step said (:class:`StepArrays`).
+Every field of a group must keep its type from call to call (floats as float, flags as bool),
+or numba compiles the kernel again for the new types.
+
 MCTS-Solver (Winands, Bjornsson and Saito 2008), where the model's terminals are exact
 (``solver``): a terminal node is proven with its value 0; a node with a child whose edge value
 reaches ``win_value`` (the best value there is: 1 where values are bounded) is proven with it; a
@@ -18,6 +26,7 @@ proven root it never picks an edge proven below the root's value.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -29,11 +38,90 @@ COLLISION = -2
 """``select``'s out_action (with virtual loss) where the descent reached a leaf in flight."""
 
 
-def no_virtual_loss() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What ``select`` takes for ``pending``, ``node_virtual`` and ``edge_virtual`` when
-    ``use_virtual`` is False (never indexed)."""
-    return (np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.int32),
-            np.zeros((1, 1, 1), np.int32))
+class TreeArrays(NamedTuple):
+    """The arrays of an ``engine.tree.Tree``, in its field order (``Tree.arrays()``)."""
+
+    node_visits: np.ndarray  # [B, N] int32
+    node_value: np.ndarray  # [B, N] float64
+    raw_value: np.ndarray  # [B, N] float64
+    node_terminal: np.ndarray  # [B, N] bool
+    node_proven: np.ndarray  # [B, N] bool
+    parents: np.ndarray  # [B, N] int32
+    action_from_parent: np.ndarray  # [B, N] int32
+    children_index: np.ndarray  # [B, N, A] int32
+    children_prior: np.ndarray  # [B, N, A] float64
+    children_reward: np.ndarray  # [B, N, A] float64
+    children_discount: np.ndarray  # [B, N, A] float64
+    legal: np.ndarray  # [B, N, A] bool
+    num_nodes: np.ndarray  # [B] int32
+    q_min_max: np.ndarray  # [B, 2] float64
+
+
+class RootInputs(NamedTuple):
+    """What a search decides at its roots before the first simulation."""
+
+    prior: np.ndarray  # [B, A] float64, the root priors selection uses (noised for PUCT)
+    gumbel: np.ndarray  # [B, A] float64, Gumbel draws (scaled; zeros under PUCT)
+    considered_visit: np.ndarray  # [B] int64, sequential halving's root visit target (Gumbel)
+    active: np.ndarray  # [B] bool, rows that search (a legal move, root not terminal)
+
+
+class PuctKnobs(NamedTuple):
+    """PUCT's selection: c(s) = pb_c_init + log((N + pb_c_base + 1) / pb_c_base)."""
+
+    pb_c_init: float
+    pb_c_base: float  # 0 = AlphaZero's constant c_puct = pb_c_init
+    min_max_q: bool  # normalise Q by the tree's min and max (MuZero)
+    forced_playouts: float  # KataGo's k at the root, 0 = off
+
+
+class GumbelKnobs(NamedTuple):
+    """Gumbel MuZero's sigma(q) = (c_visit + max visits) * c_scale * q, and the rescaling of Q."""
+
+    c_visit: float
+    c_scale: float
+    q_lo: float  # fixed bounds of the completed Q where q_hi > q_lo,
+    q_hi: float  # else (0, 0): each node's own Q values
+
+
+class SolverKnobs(NamedTuple):
+    """MCTS-Solver (module docstring)."""
+
+    enabled: bool
+    win_value: float  # the best value there is: an edge worth it proves its parent at once
+
+
+class VirtualLoss(NamedTuple):
+    """Leaf batching's leaves in flight (PUCT); ``enabled`` False = never indexed."""
+
+    enabled: bool
+    pending: np.ndarray  # [B, N] bool, a node reserved but not evaluated yet
+    node_virtual: np.ndarray  # [B, N] int32, leaves in flight below the node
+    edge_virtual: np.ndarray  # [B, N, A] int32, leaves in flight below the edge
+
+
+class StepArrays(NamedTuple):
+    """A model step's outputs for K new children, as the kernels take them."""
+
+    reward: np.ndarray  # [K] float64
+    discount: np.ndarray  # [K] float64
+    prior: np.ndarray  # [K, A] float64, softmaxed over the legal actions
+    value: np.ndarray  # [K] float64
+    legal: np.ndarray  # [K, A] bool
+    terminal: np.ndarray  # [K] bool
+
+
+def no_virtual_loss() -> VirtualLoss:
+    """``select``'s ``virtual`` outside leaf batching."""
+    return VirtualLoss(False, np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.int32),
+                       np.zeros((1, 1, 1), np.int32))
+
+
+NO_PUCT = PuctKnobs(0.0, 0.0, False, 0.0)
+"""``select``'s ``puct`` under Gumbel (never read)."""
+
+NO_GUMBEL = GumbelKnobs(0.0, 0.0, 0.0, 0.0)
+"""``select``'s ``gumbel`` under PUCT (never read)."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -44,11 +132,11 @@ def _normalize(q, lo, hi, use_min_max):
 
 
 @numba.njit(cache=True)
-def _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fallback):
-    c = children_index[b, node, a]
+def _edge_q(t, b, node, a, fallback):
+    c = t.children_index[b, node, a]
     if c < 0:
         return fallback
-    return children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
+    return t.children_reward[b, node, a] + t.children_discount[b, node, a] * t.node_value[b, c]
 
 
 FORCED = 1e200
@@ -60,11 +148,11 @@ that a node whose every edge is ruled out still picks one."""
 
 
 @numba.njit(cache=True, inline="always")
-def _solver_floor(node_value, node_proven, b, node, win_value):
+def _solver_floor(t, b, node, win_value):
     """What the solver rules out below ``node``: a child edge proven below the node's exact
     value where the node is proven (strict), an edge proven lost (-win_value) elsewhere."""
-    if node_proven[b, node]:
-        return node_value[b, node], True
+    if t.node_proven[b, node]:
+        return t.node_value[b, node], True
     return -win_value, False
 
 
@@ -75,40 +163,39 @@ def _ruled_out(q, floor, strict):
 
 
 @numba.njit(cache=True)
-def _puct_action(node_visits, node_value, node_proven, children_index, children_prior,
-                 children_reward, children_discount, legal, q_min_max, use_min_max, b, node,
-                 prior_row, pb_c_init, pb_c_base, use_virtual, node_virtual, edge_virtual,
-                 solver, win_value, forced_k):
+def _puct_action(t, b, node, prior_row, puct, virtual, solver, forced_k):
     """The PUCT edge of ``node``; with ``forced_k > 0`` (the root, KataGo's forced playouts) an
     open edge with fewer than sqrt(forced_k * P * N) visits, N the node's visits below it, comes
     first (the one with the highest prior among such edges)."""
+    node_visits, node_proven, children_index = t.node_visits, t.node_proven, t.children_index
+    use_min_max, use_virtual = puct.min_max_q, virtual.enabled
     num_actions = children_index.shape[2]
-    floor, strict = _solver_floor(node_value, node_proven, b, node, win_value)
+    floor, strict = _solver_floor(t, b, node, solver.win_value)
     parent_visits = node_visits[b, node]
     if use_virtual:
-        parent_visits += node_virtual[b, node]
-    pb_c = pb_c_init
-    if pb_c_base > 0.0:
-        pb_c += math.log((parent_visits + pb_c_base + 1.0) / pb_c_base)
+        parent_visits += virtual.node_virtual[b, node]
+    pb_c = puct.pb_c_init
+    if puct.pb_c_base > 0.0:
+        pb_c += math.log((parent_visits + puct.pb_c_base + 1.0) / puct.pb_c_base)
     explore = pb_c * math.sqrt(parent_visits)
     forced_scale = forced_k * max(parent_visits - 1, 0)
     # First-play urgency: an unvisited edge is worth the node's current mean value.
-    fpu = node_value[b, node]
-    lo = q_min_max[b, 0]
-    hi = q_min_max[b, 1]
+    fpu = t.node_value[b, node]
+    lo = t.q_min_max[b, 0]
+    hi = t.q_min_max[b, 1]
     best = -np.inf
     best_a = -1
     for a in range(num_actions):
-        if not legal[b, node, a]:
+        if not t.legal[b, node, a]:
             continue
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
-        q = _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fpu)
-        ruled = solver and c >= 0 and node_proven[b, c] and _ruled_out(q, floor, strict)
-        if use_virtual and edge_virtual[b, node, a] > 0:
+        q = _edge_q(t, b, node, a, fpu)
+        ruled = solver.enabled and c >= 0 and node_proven[b, c] and _ruled_out(q, floor, strict)
+        if use_virtual and virtual.edge_virtual[b, node, a] > 0:
             # Leaves in flight below this edge count as visits that lost (the lowest Q seen, or
             # -1 where values are bounded), so that the next descent of this step looks elsewhere.
-            vl = edge_virtual[b, node, a]
+            vl = virtual.edge_virtual[b, node, a]
             worst = lo if use_min_max and lo <= hi else -1.0
             q = (q * visits + worst * vl) / (visits + vl)
             visits += vl
@@ -124,8 +211,7 @@ def _puct_action(node_visits, node_value, node_proven, children_index, children_
 
 
 @numba.njit(cache=True)
-def completed_q(node_visits, node_value, raw_value, children_index, children_prior,
-                children_reward, children_discount, legal, b, node, prior_row, q_lo, q_hi, out):
+def completed_q(t, b, node, prior_row, gumbel, out):
     """Gumbel MuZero's completed Q of ``node``'s edges, rescaled to [0, 1].
 
     Unvisited edges take the mixed value v_mix (raw value blended with the prior-weighted Q of
@@ -133,6 +219,10 @@ def completed_q(node_visits, node_value, raw_value, children_index, children_pri
     bounds [q_lo, q_hi] where q_hi > q_lo (clipped to them). Writes ``out`` [A] and returns the
     largest edge visit count.
     """
+    node_visits, node_value, raw_value = t.node_visits, t.node_value, t.raw_value
+    children_index, legal = t.children_index, t.legal
+    children_reward, children_discount = t.children_reward, t.children_discount
+    q_lo, q_hi = gumbel.q_lo, gumbel.q_hi
     num_actions = children_index.shape[2]
     sum_visits = 0.0
     weighted_q = 0.0
@@ -176,18 +266,14 @@ def completed_q(node_visits, node_value, raw_value, children_index, children_pri
 
 
 @numba.njit(cache=True)
-def improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
-                    children_reward, children_discount, legal, b, node, prior_row, c_visit,
-                    c_scale, q_lo, q_hi, out):
+def improved_logits(t, b, node, prior_row, gumbel, out):
     """out[a] = logit(a) + sigma(completed Q(a)) on legal edges, -inf elsewhere (Gumbel MuZero's
     improved policy logits, sigma(q) = (c_visit + max visits) * c_scale * q)."""
-    num_actions = children_index.shape[2]
-    max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
-                             children_reward, children_discount, legal, b, node, prior_row, q_lo,
-                             q_hi, out)
-    sigma = (c_visit + max_visits) * c_scale
+    num_actions = t.children_index.shape[2]
+    max_visits = completed_q(t, b, node, prior_row, gumbel, out)
+    sigma = (gumbel.c_visit + max_visits) * gumbel.c_scale
     for a in range(num_actions):
-        if legal[b, node, a]:
+        if t.legal[b, node, a]:
             out[a] = math.log(max(prior_row[a], 1e-30)) + sigma * out[a]
         else:
             out[a] = -np.inf
@@ -209,27 +295,24 @@ def softmax_legal(logits, out):
 
 
 @numba.njit(cache=True)
-def _gumbel_interior_action(node_visits, node_value, raw_value, node_proven, children_index,
-                            children_prior, children_reward, children_discount, legal, b, node,
-                            prior_row, c_visit, c_scale, q_lo, q_hi, scratch, solver, win_value):
+def _gumbel_interior_action(t, b, node, prior_row, gumbel, scratch, solver):
     """Deterministic selection inside the tree: argmax of pi'(a) - N(a) / (1 + sum N)."""
+    node_visits, children_index = t.node_visits, t.children_index
     num_actions = children_index.shape[2]
-    improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
-                    children_reward, children_discount, legal, b, node, prior_row, c_visit,
-                    c_scale, q_lo, q_hi, scratch)
+    improved_logits(t, b, node, prior_row, gumbel, scratch)
     softmax_legal(scratch, scratch)
     sum_visits = node_visits[b, node] - 1
     best = -np.inf
     best_a = -1
     for a in range(num_actions):
-        if not legal[b, node, a]:
+        if not t.legal[b, node, a]:
             continue
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
         score = scratch[a] - visits / (1.0 + sum_visits)
-        if solver and c >= 0 and node_proven[b, c] and _ruled_out(
-                children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c],
-                -win_value, False):
+        if solver.enabled and c >= 0 and t.node_proven[b, c] and _ruled_out(
+                t.children_reward[b, node, a] + t.children_discount[b, node, a]
+                * t.node_value[b, c], -solver.win_value, False):
             score = NOT_CHOSEN
         if score > best:
             best = score
@@ -238,66 +321,57 @@ def _gumbel_interior_action(node_visits, node_value, raw_value, node_proven, chi
 
 
 @numba.njit(cache=True)
-def gumbel_root_scores(node_visits, node_value, raw_value, children_index, children_prior,
-                       children_reward, children_discount, legal, b, prior_row, gumbel_row,
-                       c_visit, c_scale, q_lo, q_hi, out):
+def gumbel_root_scores(t, b, prior_row, gumbel_row, gumbel, out):
     """out[a] = g(a) + logit(a) + sigma(completed Q(a)) for the legal root edges, -inf elsewhere.
     Returns the largest root edge visit count."""
-    max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
-                                 children_prior, children_reward, children_discount, legal, b, 0,
-                                 prior_row, c_visit, c_scale, q_lo, q_hi, out)
+    max_visits = improved_logits(t, b, 0, prior_row, gumbel, out)
     for a in range(len(out)):
         out[a] += gumbel_row[a]
     return max_visits
 
 
 @numba.njit(cache=True)
-def select(node_visits, node_value, raw_value, node_terminal, node_proven, children_index,
-           children_prior, children_reward, children_discount, legal, q_min_max, root_prior,
-           gumbel, considered_visit, active, mode, use_min_max, pb_c_init, pb_c_base, c_visit,
-           c_scale, q_lo, q_hi, solver, win_value, out_node, out_action, use_virtual, pending,
-           node_virtual, edge_virtual, forced_k):
-    """One simulation's descent in each active row.
+def select(t, root, mode, puct, gumbel, solver, virtual, out_node, out_action):
+    """One simulation's descent in each active row (``root.active``).
 
     Writes, per row, the node where the descent stopped and the action to expand from it
     (``out_action = -1`` when it stopped at a terminal node, or with ``solver`` at a proven node
-    below the root; either is backed up as is). ``considered_visit[b]`` is the
-    sequential-halving visit target at the root (Gumbel mode). ``q_lo``, ``q_hi``: fixed
-    bounds for Gumbel's rescaling of Q where q_hi > q_lo. With ``use_virtual`` (leaf batching,
-    PUCT), the leaves in flight count as lost visits (``node_virtual``, ``edge_virtual``) and a
-    descent that reaches a child still ``pending`` evaluation stops there with
-    ``out_action = COLLISION``. ``forced_k > 0``: KataGo's forced playouts at a PUCT root
-    (``_puct_action``).
+    below the root; either is backed up as is). ``mode`` is MODE_PUCT (``puct`` read) or
+    MODE_GUMBEL (``gumbel`` read; ``root.considered_visit[b]`` is the sequential-halving visit
+    target at the root). With ``virtual.enabled`` (leaf batching, PUCT), the leaves in flight
+    count as lost visits and a descent that reaches a child still pending evaluation stops
+    there with ``out_action = COLLISION``. ``puct.forced_playouts > 0``: KataGo's forced
+    playouts at a PUCT root (``_puct_action``).
     """
+    node_visits, node_terminal, node_proven = t.node_visits, t.node_terminal, t.node_proven
+    children_index = t.children_index
     batch, capacity, num_actions = children_index.shape
     scratch = np.empty(num_actions)
     scores = np.empty(num_actions)
     for b in range(batch):
         out_node[b] = -1
         out_action[b] = -1
-        if not active[b]:
+        if not root.active[b]:
             continue
         node = 0
         while True:
-            if use_virtual and pending[b, node]:
+            if virtual.enabled and virtual.pending[b, node]:
                 out_node[b] = node
                 out_action[b] = COLLISION
                 break
-            if node_terminal[b, node] or (solver and node > 0 and node_proven[b, node]):
+            if node_terminal[b, node] or (solver.enabled and node > 0 and node_proven[b, node]):
                 out_node[b] = node
                 out_action[b] = -1
                 break
-            prior_row = root_prior[b] if node == 0 else children_prior[b, node]
+            prior_row = root.prior[b] if node == 0 else t.children_prior[b, node]
             if mode == MODE_GUMBEL and node == 0:
-                gumbel_root_scores(node_visits, node_value, raw_value, children_index,
-                                   children_prior, children_reward, children_discount, legal, b,
-                                   prior_row, gumbel[b], c_visit, c_scale, q_lo, q_hi, scores)
+                gumbel_root_scores(t, b, prior_row, root.gumbel[b], gumbel, scores)
                 a = -1
                 best = -np.inf
                 for i in range(num_actions):
                     c = children_index[b, 0, i]
                     visits = node_visits[b, c] if c >= 0 else 0
-                    if visits == considered_visit[b] and scores[i] > best:
+                    if visits == root.considered_visit[b] and scores[i] > best:
                         best = scores[i]
                         a = i
                 if a < 0:  # schedule exhausted (fewer legal actions than planned): best overall
@@ -306,17 +380,10 @@ def select(node_visits, node_value, raw_value, node_terminal, node_proven, child
                             best = scores[i]
                             a = i
             elif mode == MODE_GUMBEL:
-                a = _gumbel_interior_action(node_visits, node_value, raw_value, node_proven,
-                                            children_index, children_prior, children_reward,
-                                            children_discount, legal, b, node, prior_row,
-                                            c_visit, c_scale, q_lo, q_hi, scratch, solver,
-                                            win_value)
+                a = _gumbel_interior_action(t, b, node, prior_row, gumbel, scratch, solver)
             else:
-                a = _puct_action(node_visits, node_value, node_proven, children_index,
-                                 children_prior, children_reward, children_discount, legal,
-                                 q_min_max, use_min_max, b, node, prior_row, pb_c_init,
-                                 pb_c_base, use_virtual, node_virtual, edge_virtual, solver,
-                                 win_value, forced_k if node == 0 else 0.0)
+                a = _puct_action(t, b, node, prior_row, puct, virtual, solver,
+                                 puct.forced_playouts if node == 0 else 0.0)
             if a < 0:  # no legal action at a non-terminal node: treat it as terminal
                 node_terminal[b, node] = True
                 out_node[b] = node
@@ -331,60 +398,53 @@ def select(node_visits, node_value, raw_value, node_terminal, node_proven, child
 
 
 @numba.njit(cache=True)
-def expand(node_visits, node_value, raw_value, node_terminal, parents, action_from_parent,
-           children_index, children_prior, children_reward, children_discount, legal, num_nodes,
-           rows, nodes, actions, reward, discount, prior, value, child_legal, terminal):
-    """Creates the children of K edges; returns their node indices [K]."""
+def expand(t, rows, nodes, actions, step):
+    """Creates the children of K edges (``rows``, ``nodes``, ``actions``: [K] int64) from what
+    the model ``step`` said of them; returns their node indices [K]."""
     k_total = len(rows)
     children = np.empty(k_total, np.int64)
     for k in range(k_total):
-        children[k] = _allocate_child(node_visits, node_value, parents, action_from_parent,
-                                      children_index, num_nodes, rows[k], nodes[k], actions[k])
-    fill_children(raw_value, node_terminal, children_prior, children_reward, children_discount,
-                  legal, rows, nodes, actions, children, reward, discount, prior, value,
-                  child_legal, terminal)
+        children[k] = _allocate_child(t, rows[k], nodes[k], actions[k])
+    fill_children(t, rows, nodes, actions, children, step)
     return children
 
 
 @numba.njit(cache=True, inline="always")
-def _allocate_child(node_visits, node_value, parents, action_from_parent, children_index,
-                    num_nodes, b, parent, a):
+def _allocate_child(t, b, parent, a):
     """The next free node of row b as the child of (parent, a), with no visits yet."""
-    child = num_nodes[b]
-    num_nodes[b] += 1
-    children_index[b, parent, a] = child
-    parents[b, child] = parent
-    action_from_parent[b, child] = a
-    node_value[b, child] = 0.0
-    node_visits[b, child] = 0
+    child = t.num_nodes[b]
+    t.num_nodes[b] += 1
+    t.children_index[b, parent, a] = child
+    t.parents[b, child] = parent
+    t.action_from_parent[b, child] = a
+    t.node_value[b, child] = 0.0
+    t.node_visits[b, child] = 0
     return child
 
 
 @numba.njit(cache=True)
-def fill_children(raw_value, node_terminal, children_prior, children_reward, children_discount,
-                  legal, rows, nodes, actions, children, reward, discount, prior, value,
-                  child_legal, terminal):
+def fill_children(t, rows, nodes, actions, children, step):
     """Writes what the model said about K new children: the edge's reward and discount, the
     child's value, priors, legal actions and whether it is terminal."""
+    legal, children_prior = t.legal, t.children_prior
+    terminal, child_legal, prior = step.terminal, step.legal, step.prior
     num_actions = children_prior.shape[2]
     for k in range(len(rows)):
         b = rows[k]
         parent = nodes[k]
         a = actions[k]
         child = children[k]
-        children_reward[b, parent, a] = reward[k]
-        children_discount[b, parent, a] = discount[k]
-        node_terminal[b, child] = terminal[k]
-        raw_value[b, child] = 0.0 if terminal[k] else value[k]
+        t.children_reward[b, parent, a] = step.reward[k]
+        t.children_discount[b, parent, a] = step.discount[k]
+        t.node_terminal[b, child] = terminal[k]
+        t.raw_value[b, child] = 0.0 if terminal[k] else step.value[k]
         for i in range(num_actions):
             legal[b, child, i] = child_legal[k, i] and not terminal[k]
             children_prior[b, child, i] = prior[k, i]
 
 
 @numba.njit(cache=True)
-def backup(node_visits, node_value, raw_value, node_terminal, node_proven, parents,
-           action_from_parent, children_index, children_reward, children_discount, legal,
-           q_min_max, leaves, solver, win_value):
+def backup(t, leaves, solver):
     """Backs the leaf values up to the roots; ``leaves[b] = -1`` skips row b.
 
     A new leaf contributes its evaluator value (0 at a terminal node); the value turns into each
@@ -393,6 +453,10 @@ def backup(node_visits, node_value, raw_value, node_terminal, node_proven, paren
     (its mean stays that value), and a parent is proven as soon as its children allow it (see
     the module docstring).
     """
+    node_visits, node_value, node_proven = t.node_visits, t.node_value, t.node_proven
+    parents, children_reward, children_discount = t.parents, t.children_reward, t.children_discount
+    q_min_max = t.q_min_max
+    use_solver = solver.enabled
     batch = len(leaves)
     for b in range(batch):
         node = leaves[b]
@@ -400,13 +464,13 @@ def backup(node_visits, node_value, raw_value, node_terminal, node_proven, paren
             continue
         # A new leaf holds its evaluator value; the only nodes revisited as leaves are terminal
         # ones, whose raw value is 0, and (solver) proven ones, which hold their exact value.
-        v = raw_value[b, node]
-        if solver and node_terminal[b, node] and not node_proven[b, node]:
+        v = t.raw_value[b, node]
+        if use_solver and t.node_terminal[b, node] and not node_proven[b, node]:
             node_proven[b, node] = True
             node_value[b, node] = 0.0
         while True:
             n = node_visits[b, node]
-            if solver and node_proven[b, node]:
+            if use_solver and node_proven[b, node]:
                 v = node_value[b, node]
             else:
                 node_value[b, node] = (node_value[b, node] * n + v) / (n + 1)
@@ -414,10 +478,9 @@ def backup(node_visits, node_value, raw_value, node_terminal, node_proven, paren
             parent = parents[b, node]
             if parent < 0:
                 break
-            a = action_from_parent[b, node]
-            if solver and node_proven[b, node] and not node_proven[b, parent]:
-                _try_prove(node_value, node_proven, children_index, children_reward,
-                           children_discount, legal, b, parent, a, win_value)
+            a = t.action_from_parent[b, node]
+            if use_solver and node_proven[b, node] and not node_proven[b, parent]:
+                _try_prove(t, b, parent, a, solver.win_value)
             v = children_reward[b, parent, a] + children_discount[b, parent, a] * v
             q = children_reward[b, parent, a] + children_discount[b, parent, a] * node_value[b, node]
             if q < q_min_max[b, 0]:
@@ -428,11 +491,12 @@ def backup(node_visits, node_value, raw_value, node_terminal, node_proven, paren
 
 
 @numba.njit(cache=True)
-def _try_prove(node_value, node_proven, children_index, children_reward, children_discount,
-               legal, b, node, proven_action, win_value):
+def _try_prove(t, b, node, proven_action, win_value):
     """Proves ``node`` after its child through ``proven_action`` was proven, where it can be:
     that edge reaches ``win_value`` (nothing beats it), or every legal edge is proven (the node
     is worth the best of them). A proven node's value is exact from then on."""
+    node_value, node_proven, children_index = t.node_value, t.node_proven, t.children_index
+    children_reward, children_discount = t.children_reward, t.children_discount
     c = children_index[b, node, proven_action]
     q = children_reward[b, node, proven_action] + children_discount[b, node, proven_action] \
         * node_value[b, c]
@@ -442,7 +506,7 @@ def _try_prove(node_value, node_proven, children_index, children_reward, childre
         return
     best = -np.inf
     for a in range(children_index.shape[2]):
-        if not legal[b, node, a]:
+        if not t.legal[b, node, a]:
             continue
         c = children_index[b, node, a]
         if c < 0 or not node_proven[b, c]:
@@ -455,28 +519,25 @@ def _try_prove(node_value, node_proven, children_index, children_reward, childre
 
 
 @numba.njit(cache=True)
-def gumbel_root_result(node_visits, node_value, raw_value, children_index, children_prior,
-                       children_reward, children_discount, legal, root_prior, gumbel, active,
-                       c_visit, c_scale, q_lo, q_hi, out_policy, out_action):
+def gumbel_root_result(t, root, gumbel, out_policy, out_action):
     """Gumbel MuZero's outputs per row: the improved policy softmax(logits + sigma(completed Q))
     and the action, the best g + logits + sigma(Q) among the most visited root edges."""
+    node_visits, children_index = t.node_visits, t.children_index
     batch, capacity, num_actions = children_index.shape
     scores = np.empty(num_actions)
     for b in range(batch):
         out_action[b] = -1
         out_policy[b, :] = 0.0
-        if not active[b]:
+        if not root.active[b]:
             continue
-        max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
-                                     children_prior, children_reward, children_discount, legal,
-                                     b, 0, root_prior[b], c_visit, c_scale, q_lo, q_hi, scores)
+        max_visits = improved_logits(t, b, 0, root.prior[b], gumbel, scores)
         softmax_legal(scores, out_policy[b])
         best = -np.inf
         for a in range(num_actions):
             c = children_index[b, 0, a]
             visits = node_visits[b, c] if c >= 0 else 0
-            if legal[b, 0, a] and visits == max_visits:
-                s = gumbel[b, a] + scores[a]
+            if t.legal[b, 0, a] and visits == max_visits:
+                s = root.gumbel[b, a] + scores[a]
                 if s > best:
                     best = s
                     out_action[b] = a
@@ -485,15 +546,14 @@ def gumbel_root_result(node_visits, node_value, raw_value, children_index, child
 # --- leaf batching: several leaves per tree per step, with virtual loss ----------------------
 
 @numba.njit(cache=True)
-def reserve_leaves(node_visits, node_value, parents, action_from_parent, children_index,
-                   children_reward, children_discount, num_nodes, pending, node_virtual,
-                   edge_virtual, out_node, out_action, out_leaf):
+def reserve_leaves(t, virtual, out_node, out_action, out_leaf):
     """Turns one ``select`` descent per row (with virtual loss) into a leaf in flight.
 
     An unexpanded edge gets its child node now, marked pending (its evaluation comes with the
     step's batch); a terminal node is its own leaf. Either way the path up to the root takes one
     virtual visit. ``out_leaf[b]`` is the leaf, or -1 (inactive row or collision). Returns the
     number of edges reserved."""
+    parents, node_virtual = t.parents, virtual.node_virtual
     batch = len(out_node)
     reserved = 0
     for b in range(batch):
@@ -503,11 +563,10 @@ def reserve_leaves(node_visits, node_value, parents, action_from_parent, childre
         if node < 0 or a == COLLISION:
             continue
         if a >= 0:
-            leaf = _allocate_child(node_visits, node_value, parents, action_from_parent,
-                                   children_index, num_nodes, b, node, a)
-            children_reward[b, node, a] = 0.0
-            children_discount[b, node, a] = 0.0
-            pending[b, leaf] = True
+            leaf = _allocate_child(t, b, node, a)
+            t.children_reward[b, node, a] = 0.0
+            t.children_discount[b, node, a] = 0.0
+            virtual.pending[b, leaf] = True
             reserved += 1
         else:
             leaf = node
@@ -518,6 +577,6 @@ def reserve_leaves(node_visits, node_value, parents, action_from_parent, childre
             parent = parents[b, child]
             if parent < 0:
                 break
-            edge_virtual[b, parent, action_from_parent[b, child]] += 1
+            virtual.edge_virtual[b, parent, t.action_from_parent[b, child]] += 1
             child = parent
     return reserved

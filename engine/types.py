@@ -52,7 +52,7 @@ class SearchModel(Protocol):
 
     Optional: ``exact_terminals`` (bool, False when absent): the terminal flags and rewards that
     ``step`` reports are the game's own, so the search may prove values on them (MCTS-Solver,
-    ``engine.search(solver=...)``). Known rules of two-player games set it; a learned model has
+    the entry points' ``solver``). Known rules of two-player games set it; a learned model has
     no terminals inside its tree.
     """
 

@@ -37,3 +37,17 @@ def for_network(spec: dict) -> ModuleType:
             return get(name)
     raise ValueError(f"unknown network kind {kind!r} in checkpoint; expected one of "
                      f"{', '.join(get(n).NETWORK_KIND for n in ALGORITHMS)}")
+
+
+def run_search(model, *, gumbel: bool, num_simulations: int, rng, puct_knobs: dict,
+               gumbel_knobs: dict, **shared_knobs):
+    """The search a config's ``search.gumbel`` flag picks, for callers that carry both rules'
+    knobs: ``engine.gumbel_search(model, **gumbel_knobs, **shared_knobs)`` where ``gumbel`` is
+    true, else ``engine.puct_search(model, **puct_knobs, **shared_knobs)``."""
+    import engine  # here, not at the top: the seam's registry stays import-light
+
+    if gumbel:
+        return engine.gumbel_search(model, num_simulations=num_simulations, rng=rng,
+                                    **gumbel_knobs, **shared_knobs)
+    return engine.puct_search(model, num_simulations=num_simulations, rng=rng, **puct_knobs,
+                              **shared_knobs)

@@ -18,9 +18,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from engine import ILLEGAL_LOGIT, search
+from engine import ILLEGAL_LOGIT
+from engine.players import entry_point, play_knobs
 from networks import LearnedModel, MuZeroNet, consistency_loss
 from networks.support import scalar_to_support
+from selfplay.algorithms import run_search
 from selfplay.algorithms.alphazero import importance_weights
 
 NETWORK_KIND = "muzero"
@@ -105,8 +107,8 @@ class LearnedSearchPlayer:
     def search(self, states, rng: np.random.Generator):
         roots = LearnedRoots(self.game, self.net, len(states), self.num_simulations + 1)
         roots.set_roots(states)
-        return search(roots.model, num_simulations=self.num_simulations, rng=rng,
-                      **self.search_kwargs)
+        search, knobs = entry_point(play_knobs(self.search_kwargs))
+        return search(roots.model, num_simulations=self.num_simulations, rng=rng, **knobs)
 
     def choose(self, states, rng: np.random.Generator) -> np.ndarray:
         return self.search(states, rng).action
@@ -139,9 +141,9 @@ def reanalyze(buffer, sample, net, game, config, rng: np.random.Generator) -> in
     sims = config.search.num_simulations
     model = _learned_model(game, net, count, sims + 1)
     model.set_roots(sample.observations[rows], sample.legal_masks[rows])
-    out = search(model, num_simulations=sims, rng=rng, gumbel=config.search.gumbel,
-                 max_considered_actions=config.search.max_considered_actions,
-                 dirichlet_fraction=0.0, temperature=1.0)
+    out = run_search(model, gumbel=config.search.gumbel, num_simulations=sims, rng=rng,
+                     gumbel_knobs=dict(max_considered_actions=config.search.max_considered_actions),
+                     puct_knobs=dict(dirichlet_fraction=0.0, temperature=1.0))
     return buffer.update_targets(sample.indices[rows], sample.game_ids[rows],
                                  policies=out.policy, root_values=out.root_value)
 

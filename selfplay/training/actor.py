@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from engine import search
+from selfplay.algorithms import run_search
 from selfplay.training.trajectory import Trajectory
 
 
@@ -125,16 +125,18 @@ class Actor:
         full = cfg.full_search_fraction >= 1 or self.rng.random() < cfg.full_search_fraction
         simulations = scfg.num_simulations if full else min(cfg.fast_simulations,
                                                             scfg.num_simulations)
-        out = search(self.model, num_simulations=simulations, rng=self.rng,
-                     gumbel=scfg.gumbel, max_considered_actions=scfg.max_considered_actions,
-                     gumbel_scale=scfg.gumbel_scale,
-                     pb_c_init=scfg.pb_c_init, pb_c_base=scfg.pb_c_base,
-                     dirichlet_alpha=scfg.dirichlet_alpha,
-                     # A fast search is for playing, as KataGo's: no root noise.
-                     dirichlet_fraction=scfg.dirichlet_fraction if full else 0.0,
-                     temperature=1.0, solver=scfg.solver, q_bounds=self.q_bounds,
-                     # Forced playouts explore the noise, so they go with it: full searches.
-                     forced_playouts=scfg.forced_playouts if full else 0.0)
+        out = run_search(
+            self.model, gumbel=scfg.gumbel, num_simulations=simulations, rng=self.rng,
+            solver=scfg.solver,
+            gumbel_knobs=dict(max_considered_actions=scfg.max_considered_actions,
+                              gumbel_scale=scfg.gumbel_scale, q_bounds=self.q_bounds),
+            puct_knobs=dict(pb_c_init=scfg.pb_c_init, pb_c_base=scfg.pb_c_base,
+                            dirichlet_alpha=scfg.dirichlet_alpha,
+                            # A fast search is for playing, as KataGo's: no root noise.
+                            dirichlet_fraction=scfg.dirichlet_fraction if full else 0.0,
+                            temperature=1.0,
+                            # Forced playouts explore the noise, so they go with it: full searches.
+                            forced_playouts=scfg.forced_playouts if full else 0.0))
         finished = []
         resign_values = resignation_values(out, scfg.gumbel)
         for row, state in enumerate(self.states):

@@ -1,4 +1,4 @@
-"""KataGo's forced playouts with policy target pruning (``search(forced_playouts=k)``): every
+"""KataGo's forced playouts with policy target pruning (``puct_search(forced_playouts=k)``): every
 root move gets at least sqrt(k P N) visits, and the policy target takes back the visits that
 PUCT would not have given. By hand on a one-ply tree, then on tic-tac-toe with the solver."""
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import games
-from engine import search, search_states
-from engine.search import pruned_visits
+from engine import gumbel_search, puct_search, search_states
+from engine.puct import pruned_visits
 from tests.engine.fixtures import ExplicitTreeModel
 
 PRIORS = [0.5, 0.3, 0.2]
@@ -26,8 +26,8 @@ def one_ply():
 
 
 def run(**kwargs):
-    return search(ExplicitTreeModel(one_ply(), 3, capacity=SIMS + 1), num_simulations=SIMS,
-                  rng=np.random.default_rng(0), dirichlet_fraction=0.0, **kwargs)
+    return puct_search(ExplicitTreeModel(one_ply(), 3, capacity=SIMS + 1), num_simulations=SIMS,
+                       rng=np.random.default_rng(0), dirichlet_fraction=0.0, **kwargs)
 
 
 @pytest.mark.parametrize("leaves", [1, 16])
@@ -78,12 +78,12 @@ def test_off_is_the_search_of_before_and_bad_values_are_refused():
     np.testing.assert_array_equal(a.visit_counts, b.visit_counts)
     np.testing.assert_array_equal(a.policy, b.policy)
     model = ExplicitTreeModel(one_ply(), 3)
-    with pytest.raises(ValueError, match="forced_playouts needs PUCT"):
-        search(model, num_simulations=8, rng=np.random.default_rng(0), gumbel=True,
-               forced_playouts=2.0)
+    with pytest.raises(TypeError, match="forced_playouts"):  # a PUCT knob: not Gumbel's
+        gumbel_search(model, num_simulations=8, rng=np.random.default_rng(0),
+                      forced_playouts=2.0)
     for bad in (-1.0, float("nan"), float("inf")):
         with pytest.raises(ValueError, match="forced_playouts must be"):
-            search(model, num_simulations=8, rng=np.random.default_rng(0), forced_playouts=bad)
+            puct_search(model, num_simulations=8, rng=np.random.default_rng(0), forced_playouts=bad)
 
 
 def test_a_proven_win_is_still_the_whole_target():

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 import games
-from engine import search, search_states
+from engine import gumbel_search, search_states
 from games.minimax import Minimax, reachable_states
 from tests.engine.fixtures import ExplicitTreeModel
 
-GUMBEL = dict(gumbel=True, gumbel_scale=0.0, max_considered_actions=2)
+GUMBEL = dict(gumbel_scale=0.0, max_considered_actions=2)
 
 
 def trap():
@@ -32,8 +32,8 @@ def test_per_node_rescaling_locks_onto_a_hair_and_fixed_bounds_do_not():
     # Fixed bounds: the gap is 51 * 2.5e-6 in logits, pi' stays the prior, r1 is visited
     # second and A is seen to lose.
     for bounds, action, r1_visited in ((None, 0, False), ((-1.0, 1.0), 1, True)):
-        out = search(ExplicitTreeModel(trap(), 2), num_simulations=16,
-                     rng=np.random.default_rng(0), q_bounds=bounds, **GUMBEL)
+        out = gumbel_search(ExplicitTreeModel(trap(), 2), num_simulations=16,
+                            rng=np.random.default_rng(0), q_bounds=bounds, **GUMBEL)
         tree = out.tree
         node_a = tree.children_index[0, 0, 0]
         assert out.visit_counts[0].tolist() == [8, 8]
@@ -44,14 +44,14 @@ def test_per_node_rescaling_locks_onto_a_hair_and_fixed_bounds_do_not():
 
 def test_q_bounds_default_is_the_rescaling_of_before_and_bad_bounds_are_refused():
     model = ExplicitTreeModel(trap(), 2)
-    a = search(model, num_simulations=16, rng=np.random.default_rng(0), **GUMBEL)
-    b = search(ExplicitTreeModel(trap(), 2), num_simulations=16, rng=np.random.default_rng(0),
-               q_bounds=None, **GUMBEL)
+    a = gumbel_search(model, num_simulations=16, rng=np.random.default_rng(0), **GUMBEL)
+    b = gumbel_search(ExplicitTreeModel(trap(), 2), num_simulations=16,
+                      rng=np.random.default_rng(0), q_bounds=None, **GUMBEL)
     np.testing.assert_array_equal(a.policy, b.policy)
     for bad in ((1.0, -1.0), (0.0, 0.0), (0.0, np.inf), (1.0,), "ab"):
         with pytest.raises(ValueError, match="q_bounds"):
-            search(model, num_simulations=4, rng=np.random.default_rng(0), q_bounds=bad,
-                   **GUMBEL)
+            gumbel_search(model, num_simulations=4, rng=np.random.default_rng(0), q_bounds=bad,
+                          **GUMBEL)
 
 
 def losing_moves_chosen(game, positions, oracle, **kwargs) -> int:

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import games
-from engine import KnownRulesModel, MixedEvaluator, RolloutEvaluator, keep_subtree, search, search_states
+from engine import KnownRulesModel, MixedEvaluator, RolloutEvaluator, keep_subtree, puct_search, \
+    search_states
 
 
 class ObservationEvaluator:
@@ -128,12 +129,12 @@ def test_subtree_reuse_with_known_rules_keeps_the_child_state(connect4):
     model = KnownRulesModel(connect4, 2, 201, RolloutEvaluator(7), np.random.default_rng(0))
     for row in range(2):
         model.set_root(row, connect4.state_from_actions([3]))
-    out = search(model, num_simulations=100, rng=np.random.default_rng(0), temperature=0.0,
-                 dirichlet_fraction=0.0)
+    out = puct_search(model, num_simulations=100, rng=np.random.default_rng(0), temperature=0.0,
+                      dirichlet_fraction=0.0)
     kept = keep_subtree(out.tree, out.action, model, max_kept_nodes=100)
     for row in range(2):
         expected = connect4.state_from_actions([3, int(out.action[row])])
         assert model.root_state(row).history() == expected.history()
-    more = search(model, num_simulations=100, rng=np.random.default_rng(1), tree=kept,
-                  temperature=0.0, dirichlet_fraction=0.0)
+    more = puct_search(model, num_simulations=100, rng=np.random.default_rng(1), tree=kept,
+                       temperature=0.0, dirichlet_fraction=0.0)
     assert (more.tree.node_visits[:, 0] >= 101).all()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import games
-from engine import KnownRulesModel, RolloutEvaluator, search, search_states
+from engine import KnownRulesModel, RolloutEvaluator, gumbel_search, puct_search, search_states
 from games.minimax import Minimax, reachable_states
 from tests.engine.fixtures import ExplicitTreeModel, three_move_game
 
@@ -39,21 +39,21 @@ def _connect4_model(moves_per_row, sims, seed=0):
 
 
 def test_one_leaf_per_step_is_the_search_of_before():
-    for gumbel in (False, True):
-        a = search(ExplicitTreeModel(three_move_game(), 2), num_simulations=50,
-                   rng=np.random.default_rng(0), gumbel=gumbel, **ANALYSIS)
-        b = search(ExplicitTreeModel(three_move_game(), 2), num_simulations=50,
-                   rng=np.random.default_rng(0), gumbel=gumbel, leaves_per_step=1, **ANALYSIS)
-        np.testing.assert_array_equal(a.visit_counts, b.visit_counts)
-        np.testing.assert_array_equal(a.root_value, b.root_value)
+    # (leaves_per_step is PUCT's knob: Gumbel search is always one leaf per step)
+    a = puct_search(ExplicitTreeModel(three_move_game(), 2), num_simulations=50,
+                    rng=np.random.default_rng(0), **ANALYSIS)
+    b = puct_search(ExplicitTreeModel(three_move_game(), 2), num_simulations=50,
+                    rng=np.random.default_rng(0), leaves_per_step=1, **ANALYSIS)
+    np.testing.assert_array_equal(a.visit_counts, b.visit_counts)
+    np.testing.assert_array_equal(a.root_value, b.root_value)
 
 
 @pytest.mark.parametrize("leaves", [2, 8, 32])
 def test_many_leaves_per_step_keep_the_count_and_never_evaluate_a_leaf_twice(leaves):
     sims = 200
     model = _connect4_model([[], [3], [3, 3, 2]], sims)
-    out = search(model, num_simulations=sims, rng=np.random.default_rng(0),
-                 leaves_per_step=leaves, **ANALYSIS)
+    out = puct_search(model, num_simulations=sims, rng=np.random.default_rng(0),
+                      leaves_per_step=leaves, **ANALYSIS)
     np.testing.assert_array_equal(out.visit_counts.sum(axis=1), [sims] * 3)
     np.testing.assert_array_equal(out.tree.node_visits[:, 0], sims + 1)
     assert (out.tree.num_nodes <= sims + 1).all()  # a new node per simulation, or a terminal
@@ -85,8 +85,8 @@ def test_many_leaves_per_step_still_find_the_best_moves():
 
 
 def test_a_three_move_game_still_converges_to_minimax_with_virtual_loss():
-    out = search(ExplicitTreeModel(three_move_game(), 2), num_simulations=400,
-                 rng=np.random.default_rng(0), leaves_per_step=8, **ANALYSIS)
+    out = puct_search(ExplicitTreeModel(three_move_game(), 2), num_simulations=400,
+                      rng=np.random.default_rng(0), leaves_per_step=8, **ANALYSIS)
     assert out.action[0] == 1 and abs(out.root_value[0]) < 0.15
 
 
@@ -94,7 +94,7 @@ def test_bad_leaves_per_step():
     model = ExplicitTreeModel(three_move_game(), 2)
     for bad in (0, -1, 1.5, True):
         with pytest.raises(ValueError, match="leaves_per_step"):
-            search(model, num_simulations=4, rng=np.random.default_rng(0), leaves_per_step=bad)
-    with pytest.raises(ValueError, match="needs PUCT"):
-        search(model, num_simulations=4, rng=np.random.default_rng(0), gumbel=True,
-               leaves_per_step=4)
+            puct_search(model, num_simulations=4, rng=np.random.default_rng(0), leaves_per_step=bad)
+    with pytest.raises(TypeError, match="leaves_per_step"):  # a PUCT knob: not Gumbel's
+        gumbel_search(model, num_simulations=4, rng=np.random.default_rng(0),
+                      leaves_per_step=4)

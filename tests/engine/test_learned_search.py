@@ -8,7 +8,7 @@ import pytest
 import torch
 from torch import nn
 
-from engine import RootOutput, SearchModel, StepOutput, keep_subtree, search
+from engine import RootOutput, SearchModel, StepOutput, gumbel_search, keep_subtree, puct_search
 from networks import InitialInference, LearnedModel, MuZeroNet, RecurrentInference
 
 torch.set_num_threads(1)
@@ -137,12 +137,12 @@ def check_hand(out, k, scale=1.0):
 
 @pytest.mark.parametrize("k", range(1, 7))
 def test_numpy_model_hand_computed_puct_with_rewards_discount_and_min_max(k):
-    out = search(TabularModel(), num_simulations=k, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(TabularModel(), num_simulations=k, rng=np.random.default_rng(0), **PLAIN)
     check_hand(out, k)
 
 
 def test_hand_computed_tree_after_six_simulations():
-    out = search(TabularModel(), num_simulations=6, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(TabularModel(), num_simulations=6, rng=np.random.default_rng(0), **PLAIN)
     tree = out.tree
     # Edge statistics sit on the parent: rewards as predicted, the discount on every edge.
     s2 = tree.children_index[0, 0, 1]
@@ -157,11 +157,11 @@ def test_hand_computed_tree_after_six_simulations():
 def test_min_max_normalisation_makes_puct_scale_free():
     # Rewards and values times 10: min-max normalised Q gives the same tree and 10x the values;
     # raw Q (what bounded values use) lets the immediate reward of a0 drown the exploration term.
-    out = search(TabularModel(scale=10.0), num_simulations=6, rng=np.random.default_rng(0),
-                 **PLAIN)
+    out = puct_search(TabularModel(scale=10.0), num_simulations=6, rng=np.random.default_rng(0),
+                      **PLAIN)
     check_hand(out, 6, scale=10.0)
-    raw = search(TabularModel(scale=10.0), num_simulations=6, rng=np.random.default_rng(0),
-                 min_max_q=False, **PLAIN)
+    raw = puct_search(TabularModel(scale=10.0), num_simulations=6, rng=np.random.default_rng(0),
+                      min_max_q=False, **PLAIN)
     assert raw.visit_counts[0].tolist() == [6, 0]
 
 
@@ -170,7 +170,7 @@ def test_learned_model_with_hand_set_net_gives_the_same_numbers(k):
     model = learned()
     assert isinstance(model, SearchModel)
     assert model.values_bounded is False  # single agent: min-max normalisation by default
-    out = search(model, num_simulations=k, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=k, rng=np.random.default_rng(0), **PLAIN)
     check_hand(out, k)
     # The latents are the one-hot states of the nodes: node 1 is s1, the first expansion.
     assert model.latents[0, 1].tolist() == [0.0, 1.0, 0.0, 0.0]
@@ -178,7 +178,7 @@ def test_learned_model_with_hand_set_net_gives_the_same_numbers(k):
 
 def test_learned_model_scaled_is_scale_free_too():
     model = learned(net=TabularNet(scale=10.0))
-    out = search(model, num_simulations=6, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=6, rng=np.random.default_rng(0), **PLAIN)
     check_hand(out, 6, scale=10.0)
 
 
@@ -188,7 +188,7 @@ def test_two_player_learned_model_flips_the_sign_across_turns():
     model = LearnedModel(TabularNet(), 1, 8, num_players=2)
     model.set_roots(one_hot_states([0]))
     assert model.values_bounded is True
-    out = search(model, num_simulations=3, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=3, rng=np.random.default_rng(0), **PLAIN)
     assert out.tree.children_discount[0, 0].tolist() == [-1.0, -1.0]
     assert out.q_values[0].tolist() == pytest.approx([1.0, -1.0])  # a0: reward 1 - V(s1) 0
 
@@ -201,8 +201,8 @@ def test_gumbel_search_through_the_learned_model():
     net = TabularNet(transitions, rewards, np.zeros(5), np.zeros((5, 4)))
     model = LearnedModel(net, 6, 17, discount=GAMMA)
     model.set_roots(one_hot_states([0] * 6, 5))
-    out = search(model, num_simulations=16, rng=np.random.default_rng(0), gumbel=True,
-                 max_considered_actions=4)
+    out = gumbel_search(model, num_simulations=16, rng=np.random.default_rng(0),
+                        max_considered_actions=4)
     assert (out.action == 2).all()
     assert (out.policy.argmax(axis=1) == 2).all()
     np.testing.assert_allclose(out.policy.sum(axis=1), 1.0)
@@ -216,8 +216,8 @@ def test_root_mask_only_at_the_root():
     net = TabularNet(logits=logits)
     legal = np.array([[False, True], [True, True]])
     model = learned(2, 32, net=net, legal=legal)
-    for gumbel in (False, True):
-        out = search(model, num_simulations=20, rng=np.random.default_rng(1), gumbel=gumbel)
+    for search in (puct_search, gumbel_search):
+        out = search(model, num_simulations=20, rng=np.random.default_rng(1))
         tree = out.tree
         assert out.visit_counts[0, 0] == 0 and out.policy[0, 0] == 0.0 and out.action[0] == 1
         assert out.visit_counts[1, 0] > 0
@@ -246,7 +246,7 @@ def test_batch_independence_with_a_muzero_net(shape):
     def run(observations, batch=4):
         model = LearnedModel(net, batch, 31)
         model.set_roots(observations, legal[:batch])
-        return search(model, num_simulations=30, rng=np.random.default_rng(0), **PLAIN)
+        return puct_search(model, num_simulations=30, rng=np.random.default_rng(0), **PLAIN)
 
     a, b, alone = run(obs), run(other), run(obs[:1], batch=1)
     np.testing.assert_array_equal(a.visit_counts[0], b.visit_counts[0])
@@ -260,7 +260,7 @@ def test_keep_subtree_moves_the_latents_with_the_tree():
     net = small_muzero((2, 3, 3), 3)
     model = LearnedModel(net, 2, 64, num_players=2)
     model.set_roots(np.random.default_rng(0).random((2, 2, 3, 3), np.float32))
-    out = search(model, num_simulations=20, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=20, rng=np.random.default_rng(0), **PLAIN)
     tree = out.tree
     before = model.latents.clone()
     # The subtree of each row's chosen child, in ascending node order = its new indices.
@@ -279,7 +279,7 @@ def test_keep_subtree_moves_the_latents_with_the_tree():
                                    before[b, expected[b]], rtol=0, atol=0)
     kept_visits = kept.node_visits[:, 0].copy()
     kept_root = model.latents[:, 0].clone()
-    more = search(model, num_simulations=10, rng=np.random.default_rng(1), tree=kept, **PLAIN)
+    more = puct_search(model, num_simulations=10, rng=np.random.default_rng(1), tree=kept, **PLAIN)
     # The kept roots are searched on, not represented afresh (root() is not called for them).
     assert (more.tree.node_visits[:, 0] == kept_visits + 10).all()
     assert torch.equal(model.latents[:, 0], kept_root)

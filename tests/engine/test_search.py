@@ -4,7 +4,8 @@ Gumbel, determinism, batch independence, subtree reuse."""
 import numpy as np
 import pytest
 
-from engine import considered_visit_schedule, keep_subtree, masked_softmax, search
+from engine import considered_visit_schedule, gumbel_search, keep_subtree, masked_softmax, \
+    puct_search
 from tests.engine.fixtures import ExplicitTreeModel, bandit, three_move_game
 
 PLAIN = dict(pb_c_base=None, pb_c_init=1.0, dirichlet_fraction=0.0, temperature=0.0)
@@ -15,7 +16,8 @@ def test_bandit_hand_computed_visits_and_value():
     # Sim 3: arm0 1+0.5*sqrt3/3=1.289 < arm1 0.667+0.866. Sim 4: arm0 1.333 > arm1 0+0.5.
     # Root mean of (0, 1, 1, 0, 1) = 0.6.
     model = ExplicitTreeModel(bandit(), 2)
-    out = search(model, num_simulations=4, rng=np.random.default_rng(0), min_max_q=False, **PLAIN)
+    out = puct_search(model, num_simulations=4, rng=np.random.default_rng(0), min_max_q=False,
+                      **PLAIN)
     assert out.visit_counts.tolist() == [[3, 1]]
     assert out.root_value[0] == pytest.approx(0.6)
     assert out.q_values[0].tolist() == [1.0, 0.0]
@@ -25,7 +27,7 @@ def test_bandit_hand_computed_visits_and_value():
 def test_three_move_game_hand_computed():
     # Sims: L (expand, v 0), R (terminal draw), L-l (P0 wins: L's mean -0.5), L-r.
     model = ExplicitTreeModel(three_move_game(), 2)
-    out = search(model, num_simulations=4, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=4, rng=np.random.default_rng(0), **PLAIN)
     assert out.visit_counts.tolist() == [[3, 1]]
     assert out.root_value[0] == pytest.approx(0.0)
     tree = out.tree
@@ -38,8 +40,8 @@ def test_three_move_game_hand_computed():
 
 def test_three_move_game_converges_to_minimax():
     model = ExplicitTreeModel(three_move_game(), 2)
-    out = search(model, num_simulations=400, rng=np.random.default_rng(0),
-                 dirichlet_fraction=0.0, temperature=0.0)
+    out = puct_search(model, num_simulations=400, rng=np.random.default_rng(0),
+                      dirichlet_fraction=0.0, temperature=0.0)
     assert out.action[0] == 1  # R, the draw
     assert out.visit_counts[0, 1] > 0.8 * 400
     assert abs(out.root_value[0]) < 0.1
@@ -54,7 +56,7 @@ def test_signs_single_agent_discount():
              "a": {"value": 0.0, "edges": {0: ("b", 1.0, 0.5)}},
              "b": {}}
     model = ExplicitTreeModel(nodes, 1, values_bounded=False)
-    out = search(model, num_simulations=3, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=3, rng=np.random.default_rng(0), **PLAIN)
     assert out.q_values[0, 0] == pytest.approx(1.0 + 0.5 * 2 / 3)
     a = out.tree.children_index[0, 0, 0]
     assert out.tree.node_value[0, a] == pytest.approx(2 / 3)
@@ -67,8 +69,8 @@ def test_masks_illegal_actions_never_visited_even_with_huge_logits():
                       "edges": {1: ("x", 0.0, 1.0), 2: ("y", 1.0, 1.0)}},
              "x": {}, "y": {}}
     model = ExplicitTreeModel(nodes, 3, values_bounded=False)
-    for gumbel in (False, True):
-        out = search(model, num_simulations=30, rng=np.random.default_rng(1), gumbel=gumbel)
+    for search in (puct_search, gumbel_search):
+        out = search(model, num_simulations=30, rng=np.random.default_rng(1))
         assert out.visit_counts[0, 0] == 0
         assert out.policy[0, 0] == 0.0
         assert out.action[0] in (1, 2)
@@ -83,7 +85,7 @@ def test_masked_softmax_no_legal_action_gives_no_nan():
 
 def test_terminal_nodes_are_not_expanded_past_the_end():
     model = ExplicitTreeModel(bandit(), 2)
-    out = search(model, num_simulations=50, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=50, rng=np.random.default_rng(0), **PLAIN)
     # Only the two arms are ever created; every other simulation revisits a terminal node.
     assert model.steps == 2
     assert out.tree.num_nodes[0] == 3
@@ -94,7 +96,7 @@ def test_terminal_nodes_are_not_expanded_past_the_end():
 def test_terminal_root_gives_no_action():
     nodes = {"root": {"value": 0.0, "legal": [False, False]}}
     model = ExplicitTreeModel(nodes, 2)
-    out = search(model, num_simulations=5, rng=np.random.default_rng(0))
+    out = puct_search(model, num_simulations=5, rng=np.random.default_rng(0))
     assert out.action[0] == -1
     assert out.visit_counts.sum() == 0
     assert np.isfinite(out.policy).all()
@@ -102,12 +104,12 @@ def test_terminal_root_gives_no_action():
 
 def test_temperature_zero_plays_most_visited_and_one_samples():
     model = ExplicitTreeModel(three_move_game(), 2, batch_size=64)
-    out = search(model, num_simulations=40, rng=np.random.default_rng(0),
-                 dirichlet_fraction=0.0, temperature=1.0)
+    out = puct_search(model, num_simulations=40, rng=np.random.default_rng(0),
+                      dirichlet_fraction=0.0, temperature=1.0)
     assert set(out.action.tolist()) == {0, 1}  # both moves get drawn over 64 rows
     np.testing.assert_allclose(out.action_policy, out.policy)
-    greedy = search(ExplicitTreeModel(three_move_game(), 2), num_simulations=40,
-                    rng=np.random.default_rng(0), dirichlet_fraction=0.0, temperature=0.0)
+    greedy = puct_search(ExplicitTreeModel(three_move_game(), 2), num_simulations=40,
+                         rng=np.random.default_rng(0), dirichlet_fraction=0.0, temperature=0.0)
     assert greedy.action[0] == np.argmax(greedy.visit_counts[0])
 
 
@@ -116,8 +118,8 @@ def test_dirichlet_noise_changes_visits_but_keeps_masks():
                       "edges": {a: (f"t{a}", 0.0, 1.0) for a in range(4)}}}
     nodes.update({f"t{a}": {} for a in range(4)})
     model = ExplicitTreeModel(nodes, 5, batch_size=8, values_bounded=False)
-    out = search(model, num_simulations=20, rng=np.random.default_rng(0), dirichlet_alpha=0.3,
-                 dirichlet_fraction=0.9, temperature=0.0)
+    out = puct_search(model, num_simulations=20, rng=np.random.default_rng(0), dirichlet_alpha=0.3,
+                      dirichlet_fraction=0.9, temperature=0.0)
     assert out.visit_counts[:, 4].sum() == 0
     assert len({tuple(v) for v in out.visit_counts.tolist()}) > 1  # rows got different noise
 
@@ -125,15 +127,15 @@ def test_dirichlet_noise_changes_visits_but_keeps_masks():
 def test_same_seed_same_result_and_batch_independence():
     def run(batch, seed):
         model = ExplicitTreeModel(three_move_game(), 2, batch_size=batch)
-        return search(model, num_simulations=30, rng=np.random.default_rng(seed),
-                      dirichlet_fraction=0.25, temperature=1.0)
+        return puct_search(model, num_simulations=30, rng=np.random.default_rng(seed),
+                           dirichlet_fraction=0.25, temperature=1.0)
 
     a, b = run(4, 7), run(4, 7)
     np.testing.assert_array_equal(a.visit_counts, b.visit_counts)
     np.testing.assert_array_equal(a.action, b.action)
     # Same world in every row: a row's search (without noise) does not depend on the others.
     model = ExplicitTreeModel(three_move_game(), 2, batch_size=5)
-    out = search(model, num_simulations=30, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=30, rng=np.random.default_rng(0), **PLAIN)
     assert (out.visit_counts == out.visit_counts[0]).all()
 
 
@@ -150,8 +152,8 @@ def test_gumbel_finds_the_good_arm_and_improved_policy():
     nodes = {"root": {"value": 0.0, "edges": {a: (f"t{a}", float(a == 5), 1.0) for a in range(8)}}}
     nodes.update({f"t{a}": {} for a in range(8)})
     model = ExplicitTreeModel(nodes, 8, batch_size=16, values_bounded=False)
-    out = search(model, num_simulations=16, rng=np.random.default_rng(3), gumbel=True,
-                 max_considered_actions=8)
+    out = gumbel_search(model, num_simulations=16, rng=np.random.default_rng(3),
+                        max_considered_actions=8)
     assert (out.action == 5).all()
     assert (out.policy.argmax(axis=1) == 5).all()
     np.testing.assert_allclose(out.policy.sum(axis=1), 1.0)
@@ -160,8 +162,8 @@ def test_gumbel_finds_the_good_arm_and_improved_policy():
 
 def test_keep_subtree_reroots_the_chosen_child():
     model = ExplicitTreeModel(three_move_game(), 2, batch_size=2)
-    out = search(model, num_simulations=20, rng=np.random.default_rng(0), node_capacity=64,
-                 **PLAIN)
+    out = puct_search(model, num_simulations=20, rng=np.random.default_rng(0), node_capacity=64,
+                      **PLAIN)
     tree = out.tree
     l_node = tree.children_index[0, 0, 0]
     l_visits = tree.node_visits[0, l_node]
@@ -176,13 +178,14 @@ def test_keep_subtree_reroots_the_chosen_child():
     assert kept.num_nodes[0] == 1 + (l_children_visits > 0).sum()
     assert kept.node_terminal[1, 0]
     # The next search continues from the kept statistics.
-    more = search(model, num_simulations=5, rng=np.random.default_rng(0), tree=kept, **PLAIN)
+    more = puct_search(model, num_simulations=5, rng=np.random.default_rng(0), tree=kept, **PLAIN)
     assert more.visit_counts[0].sum() == l_visits - 1 + 5
 
 
 def test_keep_subtree_drops_rows_that_do_not_fit():
     model = ExplicitTreeModel(three_move_game(), 2)
-    out = search(model, num_simulations=20, rng=np.random.default_rng(0), node_capacity=64, **PLAIN)
+    out = puct_search(model, num_simulations=20, rng=np.random.default_rng(0), node_capacity=64,
+                      **PLAIN)
     kept = keep_subtree(out.tree, np.array([0]), model, max_kept_nodes=1)
     assert kept.num_nodes[0] == 0  # evaluated afresh next time
 
@@ -190,4 +193,4 @@ def test_keep_subtree_drops_rows_that_do_not_fit():
 def test_bad_arguments():
     model = ExplicitTreeModel(bandit(), 2)
     with pytest.raises(ValueError, match="num_simulations"):
-        search(model, num_simulations=0, rng=np.random.default_rng(0))
+        puct_search(model, num_simulations=0, rng=np.random.default_rng(0))

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import games
-from engine import KnownRulesModel, RolloutEvaluator, keep_subtree, search, search_states
+from engine import KnownRulesModel, RolloutEvaluator, gumbel_search, keep_subtree, puct_search, \
+    search_states
 from games.minimax import Minimax, reachable_states
 from tests.engine.fixtures import ExplicitTreeModel, three_move_game
 
@@ -76,8 +77,8 @@ def test_three_move_game_proven_draw_by_hand():
     # Sims: L (expand), R (terminal draw: proven, edge 0), L-l (P0 wins: proven, P1's edge -1),
     # L-r (P1 wins: edge +1, L proven won for P1, so the root's edge L is proven lost). Every
     # root edge is proven: the root is a proven draw, worth max(-1, 0) = 0.
-    out = search(exact(ExplicitTreeModel(three_move_game(), 2)), num_simulations=4,
-                 rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(exact(ExplicitTreeModel(three_move_game(), 2)), num_simulations=4,
+                      rng=np.random.default_rng(0), **PLAIN)
     tree = out.tree
     assert out.visit_counts.tolist() == [[3, 1]]
     assert out.proven[0] == 0.0 and out.root_value[0] == 0.0
@@ -89,29 +90,29 @@ def test_three_move_game_proven_draw_by_hand():
     assert out.policy[0].tolist() == [0.0, 1.0]
     # The simulations after the proof go to R only, and cost no model step.
     model = exact(ExplicitTreeModel(three_move_game(), 2))
-    more = search(model, num_simulations=20, rng=np.random.default_rng(0), **PLAIN)
+    more = puct_search(model, num_simulations=20, rng=np.random.default_rng(0), **PLAIN)
     assert more.visit_counts.tolist() == [[3, 17]] and model.steps == 4
     assert more.root_value[0] == 0.0 and more.proven[0] == 0.0
 
 
 def test_three_move_game_without_the_solver_is_unchanged():
-    out = search(ExplicitTreeModel(three_move_game(), 2), num_simulations=4,
-                 rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(ExplicitTreeModel(three_move_game(), 2), num_simulations=4,
+                      rng=np.random.default_rng(0), **PLAIN)
     assert np.isnan(out.proven[0])
     assert not out.tree.node_proven.any()
     assert out.policy[0].tolist() == [0.75, 0.25]
 
 
 def test_solver_default_follows_the_model_and_true_needs_exact_terminals():
-    plain = search(ExplicitTreeModel(three_move_game(), 2), num_simulations=4,
-                   rng=np.random.default_rng(0), **PLAIN)
+    plain = puct_search(ExplicitTreeModel(three_move_game(), 2), num_simulations=4,
+                        rng=np.random.default_rng(0), **PLAIN)
     assert np.isnan(plain.proven[0])  # no exact_terminals: off
-    on = search(exact(ExplicitTreeModel(three_move_game(), 2)), num_simulations=4,
-                rng=np.random.default_rng(0), **PLAIN)
+    on = puct_search(exact(ExplicitTreeModel(three_move_game(), 2)), num_simulations=4,
+                     rng=np.random.default_rng(0), **PLAIN)
     assert on.proven[0] == 0.0  # exact_terminals: on by default
     with pytest.raises(ValueError, match="exact"):
-        search(ExplicitTreeModel(three_move_game(), 2), num_simulations=4,
-               rng=np.random.default_rng(0), solver=True)
+        puct_search(ExplicitTreeModel(three_move_game(), 2), num_simulations=4,
+                    rng=np.random.default_rng(0), solver=True)
     game = games.make("tictactoe")
     model = KnownRulesModel(game, 1, 8, RolloutEvaluator(9), np.random.default_rng(0))
     assert model.exact_terminals  # known rules of a two-player game
@@ -133,10 +134,10 @@ def test_forced_win_is_proven_and_played(tictactoe, oracle, moves, plies, sims, 
     assert oracle.value(state) == 1.0 and shortest_forced_win(state) == plies
     # Gumbel with fixed Q bounds: with per-node rescaling its interior selection locks onto one
     # child and, from [4, 1], never expands the win in one below (test_gumbel_bounds.py).
-    kwargs = {"puct": {}, "gumbel": {"gumbel": True, "q_bounds": (-1.0, 1.0)},
-              "leaves16": {"leaves_per_step": 16}}[mode]
+    kwargs = {"puct": ANALYSIS, "gumbel": {"gumbel": True, "q_bounds": (-1.0, 1.0)},
+              "leaves16": {"leaves_per_step": 16, **ANALYSIS}}[mode]
     out = search_states(tictactoe, [state], num_simulations=sims, rng=np.random.default_rng(0),
-                        **ANALYSIS, **kwargs)
+                        **kwargs)
     player = state.current_player()
     assert out.proven[0] == 1.0 and out.root_value[0] == 1.0
     assert oracle.action_value(state, int(out.action[0]), player) == 1.0
@@ -144,7 +145,7 @@ def test_forced_win_is_proven_and_played(tictactoe, oracle, moves, plies, sims, 
     assert set(np.flatnonzero(out.policy[0])) <= winning  # the target only on winning moves
     assert out.policy[0].sum() == pytest.approx(1.0)
     plain = search_states(tictactoe, [state], num_simulations=sims,
-                          rng=np.random.default_rng(0), solver=False, **ANALYSIS, **kwargs)
+                          rng=np.random.default_rng(0), solver=False, **kwargs)
     assert np.isnan(plain.proven[0]) and plain.root_value[0] < 1.0
 
 
@@ -204,9 +205,9 @@ def test_proven_draw(tictactoe, oracle):
 def test_proven_lost_moves_get_no_policy_mass(tictactoe):
     # O to move must block at 2 ([0, 4, 1]: X threatens 0-1-2): every other move loses at once.
     state = tictactoe.state_from_actions([0, 4, 1])
-    for kwargs in ({}, {"gumbel": True}, {"temperature": 1.0, "dirichlet_fraction": 0.25}):
+    for kwargs in (ANALYSIS, {"gumbel": True}, {"temperature": 1.0, "dirichlet_fraction": 0.25}):
         out = search_states(tictactoe, [state] * 8, num_simulations=200,
-                            rng=np.random.default_rng(0), **{**ANALYSIS, **kwargs})
+                            rng=np.random.default_rng(0), **kwargs)
         tree = out.tree
         lost_seen = 0
         for row in range(8):
@@ -225,14 +226,14 @@ def test_tree_reuse_carries_the_proof(tictactoe):
     state = tictactoe.state_from_actions([4, 1])
     model = KnownRulesModel(tictactoe, 1, 1201, RolloutEvaluator(9), np.random.default_rng(0))
     model.set_root(0, state)
-    out = search(model, num_simulations=600, rng=np.random.default_rng(0), **ANALYSIS)
+    out = puct_search(model, num_simulations=600, rng=np.random.default_rng(0), **ANALYSIS)
     assert out.proven[0] == 1.0
     tree = keep_subtree(out.tree, out.action, model, max_kept_nodes=600)
     assert tree.node_proven[0, 0] and tree.node_value[0, 0] == -1.0  # O to move, lost
     steps = []
     model.step = (lambda step: lambda *a: steps.append(1) or step(*a))(model.step)
-    after = search(model, num_simulations=50, rng=np.random.default_rng(1), tree=tree,
-                   **ANALYSIS)
+    after = puct_search(model, num_simulations=50, rng=np.random.default_rng(1), tree=tree,
+                        **ANALYSIS)
     assert after.proven[0] == -1.0 and not steps  # proven already: no model step needed
     tree = keep_subtree(after.tree, after.action, model, max_kept_nodes=600)
     assert tree.node_proven[0, 0] and tree.node_value[0, 0] == 1.0  # X again, won
@@ -242,8 +243,9 @@ def test_solver_off_is_the_search_of_before(tictactoe):
     # solver=False on known rules == the same model with no exact_terminals (solver None off),
     # PUCT with noise and sampling, Gumbel, leaf batching: bit for bit.
     states = [tictactoe.state_from_actions(m) for m in ([], [4], [4, 1], [8, 7, 5], [0, 4, 1])]
-    for kwargs in ({"temperature": 1.0}, {"gumbel": True}, {"leaves_per_step": 8},
-                   {"gumbel": True, "q_bounds": None}):
+    for search, kwargs in ((puct_search, {"temperature": 1.0}), (gumbel_search, {}),
+                           (puct_search, {"leaves_per_step": 8}),
+                           (gumbel_search, {"q_bounds": None})):
         def run(wrap, **extra):
             model = KnownRulesModel(tictactoe, len(states), 301, RolloutEvaluator(9),
                                     np.random.default_rng(0))
@@ -280,9 +282,9 @@ def _node_states(tree, row, root):
 
 
 SWEEPS = {
-    "puct": dict(num_simulations=100),
+    "puct": dict(num_simulations=100, **ANALYSIS),
     "gumbel": dict(num_simulations=100, gumbel=True, max_considered_actions=4),
-    "leaves16": dict(num_simulations=100, leaves_per_step=16),
+    "leaves16": dict(num_simulations=100, leaves_per_step=16, **ANALYSIS),
     "noisy": dict(num_simulations=60, evaluator=NoisyEvaluator(), temperature=1.0,
                   dirichlet_fraction=0.25),
 }
@@ -292,7 +294,6 @@ SWEEPS = {
 def test_no_proven_value_is_ever_wrong(tictactoe, oracle, sweep):
     kwargs = dict(SWEEPS[sweep])
     evaluator = kwargs.pop("evaluator", None)
-    kwargs = {**ANALYSIS, **kwargs}
     positions = reachable_states(tictactoe)
     sample = set(np.random.default_rng(0).choice(len(positions), 400, replace=False).tolist())
     rng = np.random.default_rng(1)
@@ -331,8 +332,8 @@ def test_no_proven_value_is_wrong_across_moves_with_tree_reuse(tictactoe, oracle
         fresh = range(games_at_once) if tree is None else np.flatnonzero(tree.num_nodes == 0)
         for row in fresh:
             model.set_root(row, states[row])
-        out = search(model, num_simulations=150, rng=rng, tree=tree, temperature=1.0,
-                     dirichlet_fraction=0.25)
+        out = puct_search(model, num_simulations=150, rng=rng, tree=tree, temperature=1.0,
+                          dirichlet_fraction=0.25)
         for row in np.flatnonzero(~np.isnan(out.proven)):
             checked += 1
             assert out.proven[row] == oracle.value(states[row]), states[row].history()

@@ -136,14 +136,14 @@ class RowByRow(ObservationEvaluator):
 
 def _search_connect4(evaluator, seed=0):
     import games
-    from engine import KnownRulesModel, search
+    from engine import KnownRulesModel, puct_search
 
     game = games.make("connect4")
     model = KnownRulesModel(game, 4, 65, evaluator, np.random.default_rng(seed))
     for row, moves in enumerate(([], [3], [3, 3], [0, 6, 1])):
         model.set_root(row, game.state_from_actions(moves))
-    return search(model, num_simulations=64, rng=np.random.default_rng(seed),
-                  dirichlet_fraction=0.0, temperature=0.0)
+    return puct_search(model, num_simulations=64, rng=np.random.default_rng(seed),
+                       dirichlet_fraction=0.0, temperature=0.0)
 
 
 def test_the_cache_changes_no_search_result_and_saves_evaluations():

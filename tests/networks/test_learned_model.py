@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from engine import SearchModel, search
+from engine import SearchModel, puct_search
 from networks import LearnedModel, MuZeroNet, consistency_loss
 from networks.evaluator import BF16_MIN_BATCH, cpu_has_fast_bf16
 from networks.muzero import encode_actions
@@ -114,8 +114,8 @@ def test_set_roots_for_some_rows_and_bad_input():
     with pytest.raises(ValueError, match="rows"):
         model.set_roots(obs(FLAT, 1), rows=[3])
     with pytest.raises(ValueError, match="node_capacity"):
-        search(model_for(FLAT, capacity=4), num_simulations=6, node_capacity=8,
-               rng=np.random.default_rng(0))
+        puct_search(model_for(FLAT, capacity=4), num_simulations=6, node_capacity=8,
+                    rng=np.random.default_rng(0))
     with pytest.raises(ValueError, match="num_players"):
         LearnedModel(make_net(MuZeroNet, FLAT), 3, 5, num_players=3)
     with pytest.raises(ValueError, match="node_capacity"):
@@ -129,7 +129,7 @@ def test_finished_rows_are_not_run_through_the_network():
     model = LearnedModel(make_net(MuZeroNet, FLAT), 2, 6)
     legal = np.array([[True, True, True], [False, False, False]])
     model.set_roots(obs(FLAT, 2), legal)
-    out = search(model, num_simulations=5, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=5, rng=np.random.default_rng(0), **PLAIN)
     assert out.action.tolist()[1] == -1 and out.visit_counts[1].sum() == 0
     assert model.latents[1].abs().sum() == 0
 
@@ -138,7 +138,7 @@ def test_buffer_is_preallocated_once_and_on_the_device():
     model = model_for(BOARD, batch=4, capacity=41)
     latents, pointer = model.latents, model.latents.data_ptr()
     for seed in range(3):
-        search(model, num_simulations=40, rng=np.random.default_rng(seed), **PLAIN)
+        puct_search(model, num_simulations=40, rng=np.random.default_rng(seed), **PLAIN)
     assert model.latents is latents and model.latents.data_ptr() == pointer
     assert model.latents.device == torch.device("cpu") == model.device
     assert all(p.device == model.device for p in model.net.parameters())
@@ -150,12 +150,12 @@ def test_search_leaves_global_torch_state_and_the_training_mode_alone():
     net = make_net(MuZeroNet, BOARD).train()
     model = LearnedModel(net, 2, 11)
     model.set_roots(obs(BOARD, 2))
-    out = search(model, num_simulations=10, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=10, rng=np.random.default_rng(0), **PLAIN)
     assert net.training and torch.is_grad_enabled() and torch.get_num_threads() == threads
     # eval mode inside: the result equals that of a net already in eval mode
     model_eval = LearnedModel(make_net(MuZeroNet, BOARD), 2, 11)
     model_eval.set_roots(obs(BOARD, 2))
-    again = search(model_eval, num_simulations=10, rng=np.random.default_rng(0), **PLAIN)
+    again = puct_search(model_eval, num_simulations=10, rng=np.random.default_rng(0), **PLAIN)
     np.testing.assert_array_equal(out.visit_counts, again.visit_counts)
 
 
@@ -182,7 +182,7 @@ def test_bf16_autocast_is_close_to_fp32_and_auto_keeps_small_batches_and_mlps_fp
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
 def test_cuda_keeps_tensors_on_the_device_and_returns_numpy():
     model = model_for(BOARD, device="cuda")
-    out = search(model, num_simulations=8, rng=np.random.default_rng(0), **PLAIN)
+    out = puct_search(model, num_simulations=8, rng=np.random.default_rng(0), **PLAIN)
     assert model.latents.is_cuda and next(model.net.parameters()).is_cuda
     assert isinstance(out.root_value, np.ndarray)
 

@@ -86,7 +86,7 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     halving's forced visits to the losing moves, far below the win; a player resigning on it
     would resign won games. The chosen move's Q is the win. (The solver, off here, would prove
     this root and make its value exact; unproven positions keep the bias.)"""
-    from engine import search
+    from engine import gumbel_search
     from selfplay.training.actor import resignation_values
 
     game, config, net = _setup(overrides=["search.gumbel=true", "search.num_simulations=16",
@@ -96,8 +96,8 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     won = [0, 3, 1, 4]
     actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
     actor.roots.set_roots([game.state_from_actions(won) for _ in range(actor.batch_size)])
-    out = search(actor.model, num_simulations=16, rng=np.random.default_rng(1), gumbel=True,
-                 solver=False)
+    out = gumbel_search(actor.model, num_simulations=16, rng=np.random.default_rng(1),
+                        solver=False)
     assert (out.root_value < 0.5).all()  # what resignation read before: every game resigned
     assert (out.action == 2).all()
     np.testing.assert_allclose(resignation_values(out, gumbel=True), 1.0)

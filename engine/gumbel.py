@@ -1,0 +1,111 @@
+"""Gumbel search (Gumbel MuZero, Danihelka et al. 2022): Gumbel-top-m sampling at the root,
+sequential halving over the sampled actions, deterministic selection inside the tree, and the
+completed-Q improved policy as the target."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from . import kernels
+from .search import Roots, SearchOutput, considered_visit_schedule, kept_on, output, simulate, \
+    solver_allowed, start
+from .tree import Tree
+from .types import SearchModel
+
+
+def gumbel_search(
+    model: SearchModel,
+    *,
+    num_simulations: int,
+    rng: np.random.Generator,
+    tree: Tree | None = None,
+    node_capacity: int | None = None,
+    max_considered_actions: int = 16,
+    gumbel_scale: float = 1.0,
+    c_visit: float = 50.0,
+    c_scale: float = 1.0,
+    q_bounds: tuple[float, float] | None = None,
+    solver: bool | None = None,
+) -> SearchOutput:
+    """Searches the model's B roots with Gumbel MuZero's rules, ``num_simulations`` each.
+
+    There is no root noise (the Gumbel draws explore) and no temperature: the move is the
+    considered action with the best g + logits + sigma(completed Q) among the most visited.
+
+    Args:
+      model: the world (known rules or a learned model), see ``engine.types.SearchModel``; its
+        batch size B and number of actions A shape everything below.
+      num_simulations: simulations per root.
+      rng: the only source of randomness (the Gumbel draws, [B, A] per search).
+      tree: a tree with every row empty (sequential halving assumes unvisited root edges), for
+        a caller that watches the tree while it fills; None makes one.
+      node_capacity: nodes per row when a new tree is made (default: the model's
+        ``node_capacity`` if it has one, else ``num_simulations + 1``).
+      max_considered_actions: m, actions sampled without replacement at the root (Gumbel
+        MuZero: 16; all legal ones where fewer).
+      gumbel_scale: scale of the Gumbel draws (0 = deterministic top-m by prior).
+      c_visit, c_scale: sigma(q) = (c_visit + max visits) * c_scale * q (Gumbel MuZero: 50, 1).
+      q_bounds: fixed bounds (lo, hi) for the rescaling of the completed Q to [0, 1] at the
+        root and inside the tree, e.g. (-1, 1) for board games; None rescales over each node's
+        own Q values (mctx), which turns a tiny gap between noisy Q values into a full unit.
+      solver: MCTS-Solver, as in ``engine.puct_search``: at a root proven won (drawn, lost) the
+        action, ``policy`` and ``action_policy`` keep only the edges proven at that value (the
+        improved policy renormalised over them); at an unproven root the proven-lost edges get
+        no mass. None = on exactly where the model's terminals are exact.
+
+    Returns:
+      A SearchOutput: ``action`` [B], ``visit_counts`` [B, A], ``policy`` [B, A] (the improved
+      policy softmax(logits + sigma(completed Q))), ``action_policy`` [B, A] (one-hot on the
+      action), ``root_value`` [B], ``raw_root_value`` [B], ``q_values`` [B, A], ``proven``
+      [B] and the ``tree``; row i depends only on row i of the model and of the random draws.
+    """
+    if tree is not None and np.any(tree.num_nodes > 0):
+        raise ValueError("Gumbel search starts from fresh roots; pass tree=None (sequential "
+                         "halving assumes unvisited root edges)")
+    q_lo, q_hi = _check_q_bounds(q_bounds)
+    roots = start(model, num_simulations=num_simulations, tree=tree,
+                  node_capacity=node_capacity, solver=solver)
+    batch, num_actions = roots.prior.shape
+    draws = gumbel_scale * rng.gumbel(size=(batch, num_actions))
+    num_considered = np.minimum(max_considered_actions, roots.tree.legal[:, 0, :].sum(axis=1))
+    schedules = [considered_visit_schedule(int(m), num_simulations) for m in num_considered]
+    root = kernels.RootInputs(roots.prior, draws, np.zeros(batch, np.int64), roots.active)
+    gumbel = kernels.GumbelKnobs(float(c_visit), float(c_scale), q_lo, q_hi)
+    simulate(model, roots, num_simulations, root, kernels.MODE_GUMBEL, kernels.NO_PUCT, gumbel,
+             schedules)
+    return _output(roots, root, gumbel)
+
+
+def _check_q_bounds(q_bounds) -> tuple[float, float]:
+    """``q_bounds`` as the kernels take them: (0, 0) for per-node rescaling."""
+    if q_bounds is None:
+        return 0.0, 0.0
+    try:
+        lo, hi = (float(x) for x in q_bounds)
+    except (TypeError, ValueError):
+        raise ValueError(f"q_bounds must be None or a pair (lo, hi), got {q_bounds!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"q_bounds must be finite with lo < hi, got {q_bounds!r}")
+    return lo, hi
+
+
+def _output(roots: Roots, root: kernels.RootInputs, gumbel: kernels.GumbelKnobs
+            ) -> SearchOutput:
+    """The improved policy and the move (kept on the solver's allowed edges)."""
+    tree, active = roots.tree, roots.active
+    batch, num_actions = root.prior.shape
+    policy = np.zeros((batch, num_actions))
+    action = np.empty(batch, np.int64)
+    kernels.gumbel_root_result(tree.arrays(), root, gumbel, policy, action)
+    allowed, narrowed = solver_allowed(roots)
+    if narrowed.any():
+        rows = np.flatnonzero(narrowed)
+        kept = kept_on(policy[rows], allowed[rows], tree.children_prior[rows, 0, :])
+        policy[rows] = kept / np.maximum(kept.sum(axis=1, keepdims=True), 1e-300)
+        off = rows[~allowed[rows, action[rows]]]
+        action[off] = np.argmax(policy[off], axis=1)
+    action_policy = np.zeros((batch, num_actions))
+    action_policy[np.flatnonzero(active), action[active]] = 1.0
+    return output(roots, action, policy, action_policy)
