@@ -177,13 +177,13 @@ def test_forced_playouts_go_to_full_searches_and_need_puct(monkeypatch):
                                           "selfplay.full_search_fraction=0.5",
                                           "selfplay.fast_simulations=2"])
     calls = []
-    real = actor_module.search
+    real = actor_module.run_search
 
     def spy(model, **kwargs):
-        calls.append((kwargs["num_simulations"], kwargs["forced_playouts"]))
+        calls.append((kwargs["num_simulations"], kwargs["puct_knobs"]["forced_playouts"]))
         return real(model, **kwargs)
 
-    monkeypatch.setattr(actor_module, "search", spy)
+    monkeypatch.setattr(actor_module, "run_search", spy)
     _play_games(Actor(game, net, config.search, config.selfplay, np.random.default_rng(0)), 4)
     assert {8: 2.0, 2: 0.0} == dict(calls) and len(set(calls)) == 2
     with pytest.raises(ConfigError, match="forced_playouts = 2 needs PUCT"):
