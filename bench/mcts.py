@@ -23,38 +23,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from engine import RootOutput, StepOutput, puct_search, search_states  # noqa: E402
+from engine import puct_search, search_states  # noqa: E402
+from tests.engine.fixtures import LinearModel  # noqa: E402
 
 
-class TinyLinearModel:
+def TinyLinearModel(batch_size, num_actions, capacity, dim=16, seed=0):
     """A learned-model stand-in: latent [D] per node, one matmul per step, numpy only."""
-
-    def __init__(self, batch_size, num_actions, capacity, dim=16, seed=0):
-        rng = np.random.default_rng(seed)
-        self.batch_size = batch_size
-        self.num_actions = num_actions
-        self.values_bounded = False
-        self.latent = np.zeros((batch_size, capacity, dim), np.float32)
-        self.w = rng.normal(0, 0.3, (dim, dim)).astype(np.float32)
-        self.embed = rng.normal(0, 0.3, (num_actions, dim)).astype(np.float32)
-        self.w_policy = rng.normal(0, 0.3, (dim, num_actions)).astype(np.float32)
-        self.w_value = rng.normal(0, 0.3, dim).astype(np.float32)
-        self.w_reward = rng.normal(0, 0.3, dim).astype(np.float32)
-        self.latent[:, 0] = rng.normal(0, 1, (batch_size, dim))
-
-    def root(self, rows):
-        h = self.latent[rows, 0]
-        return RootOutput(prior_logits=h @ self.w_policy, value=np.tanh(h @ self.w_value),
-                          legal_mask=np.ones((len(rows), self.num_actions), bool))
-
-    def step(self, rows, nodes, actions, children):
-        h = np.tanh(self.latent[rows, nodes] @ self.w + self.embed[actions])
-        self.latent[rows, children] = h
-        return StepOutput(reward=h @ self.w_reward, discount=np.full(len(rows), 0.997),
-                          prior_logits=h @ self.w_policy, value=np.tanh(h @ self.w_value))
-
-    def reindex(self, rows, old_nodes, new_nodes):
-        self.latent[rows, new_nodes] = self.latent[rows, old_nodes]
+    return LinearModel(batch_size, num_actions, capacity, dim, seed, scale=0.3, discount=0.997,
+                       dtype=np.float32)
 
 
 def median_rate(fn, work, repeats):

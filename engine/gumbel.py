@@ -98,7 +98,7 @@ def _output(roots: Roots, root: kernels.RootInputs, gumbel: kernels.GumbelKnobs
     batch, num_actions = root.prior.shape
     policy = np.zeros((batch, num_actions))
     action = np.empty(batch, np.int64)
-    kernels.gumbel_root_result(tree.arrays(), root, gumbel, policy, action)
+    kernels.gumbel_root_result(tree.arrays(), tuple(root), tuple(gumbel), policy, action)
     allowed, narrowed = solver_allowed(roots)
     if narrowed.any():
         rows = np.flatnonzero(narrowed)

@@ -5,13 +5,17 @@ step, whatever B is. The formulas follow MuZero (PUCT with c(s) = c1 + log((N + 
 and Gumbel MuZero (sequential halving at the root, deterministic selection inside the tree,
 completed Q with the mixed value).
 
-The kernels take their inputs as a few named tuples, one per group (numba compiles a
-``typing.NamedTuple`` of arrays or scalars as a record with typed fields, in nopython mode):
-the tree's arrays (:class:`TreeArrays`), the root's inputs (:class:`RootInputs`), each rule's
+The kernels called from Python take their inputs as a few groups, one plain tuple each, whose
+fields (and their order) a ``typing.NamedTuple`` here names: the tree's arrays
+(:class:`TreeArrays`, ``Tree.arrays()``), the root's inputs (:class:`RootInputs`), each rule's
 knobs (:class:`PuctKnobs`, :class:`GumbelKnobs`), the solver's (:class:`SolverKnobs`), leaf
-batching's virtual loss (:class:`VirtualLoss`) and what a model step said (:class:`StepArrays`).
-Every field of a group must keep its type from call to call (floats as float, flags as bool),
-or numba compiles the kernel again for the new types.
+batching's virtual loss (:class:`VirtualLoss`) and what a model step said (:class:`StepArrays`);
+the caller passes ``tuple(record)`` and the kernel unpacks it into locals. Plain tuples because
+numba types a tuple of arrays in its C dispatcher but a NamedTuple in Python on every call,
+which costs more than the kernel itself at small batches; locals, and inner helpers that take
+arrays, because nopython code indexing arrays through a tuple in its inner loops runs slower.
+Every field must keep its type from call to call (floats as float, flags as bool), or numba
+compiles the kernel again for the new types.
 
 MCTS-Solver (Winands, Bjornsson and Saito 2008), where the model's terminals are exact
 (``solver``): a terminal node is proven with its value 0; a node with a child whose edge value
@@ -39,7 +43,8 @@ COLLISION = -2
 
 
 class TreeArrays(NamedTuple):
-    """The arrays of an ``engine.tree.Tree``, in its field order (``Tree.arrays()``)."""
+    """The arrays of an ``engine.tree.Tree``, in its field order (``Tree.arrays()`` is the plain
+    tuple)."""
 
     node_visits: np.ndarray  # [B, N] int32
     node_value: np.ndarray  # [B, N] float64
@@ -111,16 +116,16 @@ class StepArrays(NamedTuple):
     terminal: np.ndarray  # [K] bool
 
 
-def no_virtual_loss() -> VirtualLoss:
+def no_virtual_loss() -> tuple:
     """``select``'s ``virtual`` outside leaf batching."""
-    return VirtualLoss(False, np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.int32),
-                       np.zeros((1, 1, 1), np.int32))
+    return tuple(VirtualLoss(False, np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.int32),
+                             np.zeros((1, 1, 1), np.int32)))
 
 
-NO_PUCT = PuctKnobs(0.0, 0.0, False, 0.0)
+NO_PUCT = tuple(PuctKnobs(0.0, 0.0, False, 0.0))
 """``select``'s ``puct`` under Gumbel (never read)."""
 
-NO_GUMBEL = GumbelKnobs(0.0, 0.0, 0.0, 0.0)
+NO_GUMBEL = tuple(GumbelKnobs(0.0, 0.0, 0.0, 0.0))
 """``select``'s ``gumbel`` under PUCT (never read)."""
 
 
@@ -132,11 +137,11 @@ def _normalize(q, lo, hi, use_min_max):
 
 
 @numba.njit(cache=True)
-def _edge_q(t, b, node, a, fallback):
-    c = t.children_index[b, node, a]
+def _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fallback):
+    c = children_index[b, node, a]
     if c < 0:
         return fallback
-    return t.children_reward[b, node, a] + t.children_discount[b, node, a] * t.node_value[b, c]
+    return children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c]
 
 
 FORCED = 1e200
@@ -148,11 +153,11 @@ that a node whose every edge is ruled out still picks one."""
 
 
 @numba.njit(cache=True, inline="always")
-def _solver_floor(t, b, node, win_value):
+def _solver_floor(node_value, node_proven, b, node, win_value):
     """What the solver rules out below ``node``: a child edge proven below the node's exact
     value where the node is proven (strict), an edge proven lost (-win_value) elsewhere."""
-    if t.node_proven[b, node]:
-        return t.node_value[b, node], True
+    if node_proven[b, node]:
+        return node_value[b, node], True
     return -win_value, False
 
 
@@ -163,39 +168,40 @@ def _ruled_out(q, floor, strict):
 
 
 @numba.njit(cache=True)
-def _puct_action(t, b, node, prior_row, puct, virtual, solver, forced_k):
+def _puct_action(node_visits, node_value, node_proven, children_index, children_prior,
+                 children_reward, children_discount, legal, q_min_max, use_min_max, b, node,
+                 prior_row, pb_c_init, pb_c_base, use_virtual, node_virtual, edge_virtual,
+                 solver, win_value, forced_k):
     """The PUCT edge of ``node``; with ``forced_k > 0`` (the root, KataGo's forced playouts) an
     open edge with fewer than sqrt(forced_k * P * N) visits, N the node's visits below it, comes
     first (the one with the highest prior among such edges)."""
-    node_visits, node_proven, children_index = t.node_visits, t.node_proven, t.children_index
-    use_min_max, use_virtual = puct.min_max_q, virtual.enabled
     num_actions = children_index.shape[2]
-    floor, strict = _solver_floor(t, b, node, solver.win_value)
+    floor, strict = _solver_floor(node_value, node_proven, b, node, win_value)
     parent_visits = node_visits[b, node]
     if use_virtual:
-        parent_visits += virtual.node_virtual[b, node]
-    pb_c = puct.pb_c_init
-    if puct.pb_c_base > 0.0:
-        pb_c += math.log((parent_visits + puct.pb_c_base + 1.0) / puct.pb_c_base)
+        parent_visits += node_virtual[b, node]
+    pb_c = pb_c_init
+    if pb_c_base > 0.0:
+        pb_c += math.log((parent_visits + pb_c_base + 1.0) / pb_c_base)
     explore = pb_c * math.sqrt(parent_visits)
     forced_scale = forced_k * max(parent_visits - 1, 0)
     # First-play urgency: an unvisited edge is worth the node's current mean value.
-    fpu = t.node_value[b, node]
-    lo = t.q_min_max[b, 0]
-    hi = t.q_min_max[b, 1]
+    fpu = node_value[b, node]
+    lo = q_min_max[b, 0]
+    hi = q_min_max[b, 1]
     best = -np.inf
     best_a = -1
     for a in range(num_actions):
-        if not t.legal[b, node, a]:
+        if not legal[b, node, a]:
             continue
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
-        q = _edge_q(t, b, node, a, fpu)
-        ruled = solver.enabled and c >= 0 and node_proven[b, c] and _ruled_out(q, floor, strict)
-        if use_virtual and virtual.edge_virtual[b, node, a] > 0:
+        q = _edge_q(node_value, children_index, children_reward, children_discount, b, node, a, fpu)
+        ruled = solver and c >= 0 and node_proven[b, c] and _ruled_out(q, floor, strict)
+        if use_virtual and edge_virtual[b, node, a] > 0:
             # Leaves in flight below this edge count as visits that lost (the lowest Q seen, or
             # -1 where values are bounded), so that the next descent of this step looks elsewhere.
-            vl = virtual.edge_virtual[b, node, a]
+            vl = edge_virtual[b, node, a]
             worst = lo if use_min_max and lo <= hi else -1.0
             q = (q * visits + worst * vl) / (visits + vl)
             visits += vl
@@ -211,7 +217,8 @@ def _puct_action(t, b, node, prior_row, puct, virtual, solver, forced_k):
 
 
 @numba.njit(cache=True)
-def completed_q(t, b, node, prior_row, gumbel, out):
+def completed_q(node_visits, node_value, raw_value, children_index, children_prior,
+                children_reward, children_discount, legal, b, node, prior_row, q_lo, q_hi, out):
     """Gumbel MuZero's completed Q of ``node``'s edges, rescaled to [0, 1].
 
     Unvisited edges take the mixed value v_mix (raw value blended with the prior-weighted Q of
@@ -219,10 +226,6 @@ def completed_q(t, b, node, prior_row, gumbel, out):
     bounds [q_lo, q_hi] where q_hi > q_lo (clipped to them). Writes ``out`` [A] and returns the
     largest edge visit count.
     """
-    node_visits, node_value, raw_value = t.node_visits, t.node_value, t.raw_value
-    children_index, legal = t.children_index, t.legal
-    children_reward, children_discount = t.children_reward, t.children_discount
-    q_lo, q_hi = gumbel.q_lo, gumbel.q_hi
     num_actions = children_index.shape[2]
     sum_visits = 0.0
     weighted_q = 0.0
@@ -266,14 +269,18 @@ def completed_q(t, b, node, prior_row, gumbel, out):
 
 
 @numba.njit(cache=True)
-def improved_logits(t, b, node, prior_row, gumbel, out):
+def improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
+                    children_reward, children_discount, legal, b, node, prior_row, c_visit,
+                    c_scale, q_lo, q_hi, out):
     """out[a] = logit(a) + sigma(completed Q(a)) on legal edges, -inf elsewhere (Gumbel MuZero's
     improved policy logits, sigma(q) = (c_visit + max visits) * c_scale * q)."""
-    num_actions = t.children_index.shape[2]
-    max_visits = completed_q(t, b, node, prior_row, gumbel, out)
-    sigma = (gumbel.c_visit + max_visits) * gumbel.c_scale
+    num_actions = children_index.shape[2]
+    max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
+                             children_reward, children_discount, legal, b, node, prior_row, q_lo,
+                             q_hi, out)
+    sigma = (c_visit + max_visits) * c_scale
     for a in range(num_actions):
-        if t.legal[b, node, a]:
+        if legal[b, node, a]:
             out[a] = math.log(max(prior_row[a], 1e-30)) + sigma * out[a]
         else:
             out[a] = -np.inf
@@ -295,24 +302,27 @@ def softmax_legal(logits, out):
 
 
 @numba.njit(cache=True)
-def _gumbel_interior_action(t, b, node, prior_row, gumbel, scratch, solver):
+def _gumbel_interior_action(node_visits, node_value, raw_value, node_proven, children_index,
+                            children_prior, children_reward, children_discount, legal, b, node,
+                            prior_row, c_visit, c_scale, q_lo, q_hi, scratch, solver, win_value):
     """Deterministic selection inside the tree: argmax of pi'(a) - N(a) / (1 + sum N)."""
-    node_visits, children_index = t.node_visits, t.children_index
     num_actions = children_index.shape[2]
-    improved_logits(t, b, node, prior_row, gumbel, scratch)
+    improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
+                    children_reward, children_discount, legal, b, node, prior_row, c_visit,
+                    c_scale, q_lo, q_hi, scratch)
     softmax_legal(scratch, scratch)
     sum_visits = node_visits[b, node] - 1
     best = -np.inf
     best_a = -1
     for a in range(num_actions):
-        if not t.legal[b, node, a]:
+        if not legal[b, node, a]:
             continue
         c = children_index[b, node, a]
         visits = node_visits[b, c] if c >= 0 else 0
         score = scratch[a] - visits / (1.0 + sum_visits)
-        if solver.enabled and c >= 0 and t.node_proven[b, c] and _ruled_out(
-                t.children_reward[b, node, a] + t.children_discount[b, node, a]
-                * t.node_value[b, c], -solver.win_value, False):
+        if solver and c >= 0 and node_proven[b, c] and _ruled_out(
+                children_reward[b, node, a] + children_discount[b, node, a] * node_value[b, c],
+                -win_value, False):
             score = NOT_CHOSEN
         if score > best:
             best = score
@@ -321,57 +331,72 @@ def _gumbel_interior_action(t, b, node, prior_row, gumbel, scratch, solver):
 
 
 @numba.njit(cache=True)
-def gumbel_root_scores(t, b, prior_row, gumbel_row, gumbel, out):
+def gumbel_root_scores(node_visits, node_value, raw_value, children_index, children_prior,
+                       children_reward, children_discount, legal, b, prior_row, gumbel_row,
+                       c_visit, c_scale, q_lo, q_hi, out):
     """out[a] = g(a) + logit(a) + sigma(completed Q(a)) for the legal root edges, -inf elsewhere.
     Returns the largest root edge visit count."""
-    max_visits = improved_logits(t, b, 0, prior_row, gumbel, out)
+    max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
+                                 children_prior, children_reward, children_discount, legal, b, 0,
+                                 prior_row, c_visit, c_scale, q_lo, q_hi, out)
     for a in range(len(out)):
         out[a] += gumbel_row[a]
     return max_visits
 
 
 @numba.njit(cache=True)
-def select(t, root, mode, puct, gumbel, solver, virtual, out_node, out_action):
-    """One simulation's descent in each active row (``root.active``).
+def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_loss, out_node,
+           out_action):
+    """One simulation's descent in each active row.
 
-    Writes, per row, the node where the descent stopped and the action to expand from it
-    (``out_action = -1`` when it stopped at a terminal node, or with ``solver`` at a proven node
-    below the root; either is backed up as is). ``mode`` is MODE_PUCT (``puct`` read) or
-    MODE_GUMBEL (``gumbel`` read; ``root.considered_visit[b]`` is the sequential-halving visit
-    target at the root). With ``virtual.enabled`` (leaf batching, PUCT), the leaves in flight
-    count as lost visits and a descent that reaches a child still pending evaluation stops
-    there with ``out_action = COLLISION``. ``puct.forced_playouts > 0``: KataGo's forced
-    playouts at a PUCT root (``_puct_action``).
+    The groups (module docstring): ``tree`` (TreeArrays), ``root`` (RootInputs),
+    ``puct_knobs`` (PuctKnobs, read in MODE_PUCT), ``gumbel_knobs`` (GumbelKnobs, read in
+    MODE_GUMBEL), ``solver_knobs`` (SolverKnobs), ``virtual_loss`` (VirtualLoss). Writes, per
+    row, the node where the descent stopped and the action to expand from it
+    (``out_action = -1`` when it stopped at a terminal node, or with the solver at a proven node
+    below the root; either is backed up as is). ``considered_visit[b]`` is the
+    sequential-halving visit target at the root (Gumbel). With virtual loss (leaf batching,
+    PUCT), the leaves in flight count as lost visits and a descent that reaches a child still
+    ``pending`` evaluation stops there with ``out_action = COLLISION``. ``forced_playouts > 0``:
+    KataGo's forced playouts at a PUCT root (``_puct_action``).
     """
-    node_visits, node_terminal, node_proven = t.node_visits, t.node_terminal, t.node_proven
-    children_index = t.children_index
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    root_prior, gumbel, considered_visit, active = root
+    pb_c_init, pb_c_base, use_min_max, forced_k = puct_knobs
+    c_visit, c_scale, q_lo, q_hi = gumbel_knobs
+    solver, win_value = solver_knobs
+    use_virtual, pending, node_virtual, edge_virtual = virtual_loss
     batch, capacity, num_actions = children_index.shape
     scratch = np.empty(num_actions)
     scores = np.empty(num_actions)
     for b in range(batch):
         out_node[b] = -1
         out_action[b] = -1
-        if not root.active[b]:
+        if not active[b]:
             continue
         node = 0
         while True:
-            if virtual.enabled and virtual.pending[b, node]:
+            if use_virtual and pending[b, node]:
                 out_node[b] = node
                 out_action[b] = COLLISION
                 break
-            if node_terminal[b, node] or (solver.enabled and node > 0 and node_proven[b, node]):
+            if node_terminal[b, node] or (solver and node > 0 and node_proven[b, node]):
                 out_node[b] = node
                 out_action[b] = -1
                 break
-            prior_row = root.prior[b] if node == 0 else t.children_prior[b, node]
+            prior_row = root_prior[b] if node == 0 else children_prior[b, node]
             if mode == MODE_GUMBEL and node == 0:
-                gumbel_root_scores(t, b, prior_row, root.gumbel[b], gumbel, scores)
+                gumbel_root_scores(node_visits, node_value, raw_value, children_index,
+                                   children_prior, children_reward, children_discount, legal, b,
+                                   prior_row, gumbel[b], c_visit, c_scale, q_lo, q_hi, scores)
                 a = -1
                 best = -np.inf
                 for i in range(num_actions):
                     c = children_index[b, 0, i]
                     visits = node_visits[b, c] if c >= 0 else 0
-                    if visits == root.considered_visit[b] and scores[i] > best:
+                    if visits == considered_visit[b] and scores[i] > best:
                         best = scores[i]
                         a = i
                 if a < 0:  # schedule exhausted (fewer legal actions than planned): best overall
@@ -380,10 +405,17 @@ def select(t, root, mode, puct, gumbel, solver, virtual, out_node, out_action):
                             best = scores[i]
                             a = i
             elif mode == MODE_GUMBEL:
-                a = _gumbel_interior_action(t, b, node, prior_row, gumbel, scratch, solver)
+                a = _gumbel_interior_action(node_visits, node_value, raw_value, node_proven,
+                                            children_index, children_prior, children_reward,
+                                            children_discount, legal, b, node, prior_row,
+                                            c_visit, c_scale, q_lo, q_hi, scratch, solver,
+                                            win_value)
             else:
-                a = _puct_action(t, b, node, prior_row, puct, virtual, solver,
-                                 puct.forced_playouts if node == 0 else 0.0)
+                a = _puct_action(node_visits, node_value, node_proven, children_index,
+                                 children_prior, children_reward, children_discount, legal,
+                                 q_min_max, use_min_max, b, node, prior_row, pb_c_init,
+                                 pb_c_base, use_virtual, node_virtual, edge_virtual, solver,
+                                 win_value, forced_k if node == 0 else 0.0)
             if a < 0:  # no legal action at a non-terminal node: treat it as terminal
                 node_terminal[b, node] = True
                 out_node[b] = node
@@ -398,53 +430,60 @@ def select(t, root, mode, puct, gumbel, solver, virtual, out_node, out_action):
 
 
 @numba.njit(cache=True)
-def expand(t, rows, nodes, actions, step):
+def expand(tree, rows, nodes, actions, step):
     """Creates the children of K edges (``rows``, ``nodes``, ``actions``: [K] int64) from what
-    the model ``step`` said of them; returns their node indices [K]."""
+    the model said of them (``step``: StepArrays); returns their node indices [K]."""
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
     k_total = len(rows)
     children = np.empty(k_total, np.int64)
     for k in range(k_total):
-        children[k] = _allocate_child(t, rows[k], nodes[k], actions[k])
-    fill_children(t, rows, nodes, actions, children, step)
+        children[k] = _allocate_child(node_visits, node_value, parents, action_from_parent,
+                                      children_index, num_nodes, rows[k], nodes[k], actions[k])
+    fill_children(tree, rows, nodes, actions, children, step)
     return children
 
 
 @numba.njit(cache=True, inline="always")
-def _allocate_child(t, b, parent, a):
+def _allocate_child(node_visits, node_value, parents, action_from_parent, children_index,
+                    num_nodes, b, parent, a):
     """The next free node of row b as the child of (parent, a), with no visits yet."""
-    child = t.num_nodes[b]
-    t.num_nodes[b] += 1
-    t.children_index[b, parent, a] = child
-    t.parents[b, child] = parent
-    t.action_from_parent[b, child] = a
-    t.node_value[b, child] = 0.0
-    t.node_visits[b, child] = 0
+    child = num_nodes[b]
+    num_nodes[b] += 1
+    children_index[b, parent, a] = child
+    parents[b, child] = parent
+    action_from_parent[b, child] = a
+    node_value[b, child] = 0.0
+    node_visits[b, child] = 0
     return child
 
 
 @numba.njit(cache=True)
-def fill_children(t, rows, nodes, actions, children, step):
-    """Writes what the model said about K new children: the edge's reward and discount, the
-    child's value, priors, legal actions and whether it is terminal."""
-    legal, children_prior = t.legal, t.children_prior
-    terminal, child_legal, prior = step.terminal, step.legal, step.prior
+def fill_children(tree, rows, nodes, actions, children, step):
+    """Writes what the model said about K new children (``step``: StepArrays): the edge's
+    reward and discount, the child's value, priors, legal actions and whether it is terminal."""
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    reward, discount, prior, value, child_legal, terminal = step
     num_actions = children_prior.shape[2]
     for k in range(len(rows)):
         b = rows[k]
         parent = nodes[k]
         a = actions[k]
         child = children[k]
-        t.children_reward[b, parent, a] = step.reward[k]
-        t.children_discount[b, parent, a] = step.discount[k]
-        t.node_terminal[b, child] = terminal[k]
-        t.raw_value[b, child] = 0.0 if terminal[k] else step.value[k]
+        children_reward[b, parent, a] = reward[k]
+        children_discount[b, parent, a] = discount[k]
+        node_terminal[b, child] = terminal[k]
+        raw_value[b, child] = 0.0 if terminal[k] else value[k]
         for i in range(num_actions):
             legal[b, child, i] = child_legal[k, i] and not terminal[k]
             children_prior[b, child, i] = prior[k, i]
 
 
 @numba.njit(cache=True)
-def backup(t, leaves, solver):
+def backup(tree, leaves, solver_knobs):
     """Backs the leaf values up to the roots; ``leaves[b] = -1`` skips row b.
 
     A new leaf contributes its evaluator value (0 at a terminal node); the value turns into each
@@ -453,10 +492,10 @@ def backup(t, leaves, solver):
     (its mean stays that value), and a parent is proven as soon as its children allow it (see
     the module docstring).
     """
-    node_visits, node_value, node_proven = t.node_visits, t.node_value, t.node_proven
-    parents, children_reward, children_discount = t.parents, t.children_reward, t.children_discount
-    q_min_max = t.q_min_max
-    use_solver = solver.enabled
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    solver, win_value = solver_knobs
     batch = len(leaves)
     for b in range(batch):
         node = leaves[b]
@@ -464,13 +503,13 @@ def backup(t, leaves, solver):
             continue
         # A new leaf holds its evaluator value; the only nodes revisited as leaves are terminal
         # ones, whose raw value is 0, and (solver) proven ones, which hold their exact value.
-        v = t.raw_value[b, node]
-        if use_solver and t.node_terminal[b, node] and not node_proven[b, node]:
+        v = raw_value[b, node]
+        if solver and node_terminal[b, node] and not node_proven[b, node]:
             node_proven[b, node] = True
             node_value[b, node] = 0.0
         while True:
             n = node_visits[b, node]
-            if use_solver and node_proven[b, node]:
+            if solver and node_proven[b, node]:
                 v = node_value[b, node]
             else:
                 node_value[b, node] = (node_value[b, node] * n + v) / (n + 1)
@@ -478,9 +517,10 @@ def backup(t, leaves, solver):
             parent = parents[b, node]
             if parent < 0:
                 break
-            a = t.action_from_parent[b, node]
-            if use_solver and node_proven[b, node] and not node_proven[b, parent]:
-                _try_prove(t, b, parent, a, solver.win_value)
+            a = action_from_parent[b, node]
+            if solver and node_proven[b, node] and not node_proven[b, parent]:
+                _try_prove(node_value, node_proven, children_index, children_reward,
+                           children_discount, legal, b, parent, a, win_value)
             v = children_reward[b, parent, a] + children_discount[b, parent, a] * v
             q = children_reward[b, parent, a] + children_discount[b, parent, a] * node_value[b, node]
             if q < q_min_max[b, 0]:
@@ -491,12 +531,11 @@ def backup(t, leaves, solver):
 
 
 @numba.njit(cache=True)
-def _try_prove(t, b, node, proven_action, win_value):
+def _try_prove(node_value, node_proven, children_index, children_reward, children_discount,
+               legal, b, node, proven_action, win_value):
     """Proves ``node`` after its child through ``proven_action`` was proven, where it can be:
     that edge reaches ``win_value`` (nothing beats it), or every legal edge is proven (the node
     is worth the best of them). A proven node's value is exact from then on."""
-    node_value, node_proven, children_index = t.node_value, t.node_proven, t.children_index
-    children_reward, children_discount = t.children_reward, t.children_discount
     c = children_index[b, node, proven_action]
     q = children_reward[b, node, proven_action] + children_discount[b, node, proven_action] \
         * node_value[b, c]
@@ -506,7 +545,7 @@ def _try_prove(t, b, node, proven_action, win_value):
         return
     best = -np.inf
     for a in range(children_index.shape[2]):
-        if not t.legal[b, node, a]:
+        if not legal[b, node, a]:
             continue
         c = children_index[b, node, a]
         if c < 0 or not node_proven[b, c]:
@@ -519,25 +558,31 @@ def _try_prove(t, b, node, proven_action, win_value):
 
 
 @numba.njit(cache=True)
-def gumbel_root_result(t, root, gumbel, out_policy, out_action):
+def gumbel_root_result(tree, root, gumbel_knobs, out_policy, out_action):
     """Gumbel MuZero's outputs per row: the improved policy softmax(logits + sigma(completed Q))
     and the action, the best g + logits + sigma(Q) among the most visited root edges."""
-    node_visits, children_index = t.node_visits, t.children_index
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    root_prior, gumbel, _, active = root
+    c_visit, c_scale, q_lo, q_hi = gumbel_knobs
     batch, capacity, num_actions = children_index.shape
     scores = np.empty(num_actions)
     for b in range(batch):
         out_action[b] = -1
         out_policy[b, :] = 0.0
-        if not root.active[b]:
+        if not active[b]:
             continue
-        max_visits = improved_logits(t, b, 0, root.prior[b], gumbel, scores)
+        max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
+                                     children_prior, children_reward, children_discount, legal,
+                                     b, 0, root_prior[b], c_visit, c_scale, q_lo, q_hi, scores)
         softmax_legal(scores, out_policy[b])
         best = -np.inf
         for a in range(num_actions):
             c = children_index[b, 0, a]
             visits = node_visits[b, c] if c >= 0 else 0
-            if t.legal[b, 0, a] and visits == max_visits:
-                s = root.gumbel[b, a] + scores[a]
+            if legal[b, 0, a] and visits == max_visits:
+                s = gumbel[b, a] + scores[a]
                 if s > best:
                     best = s
                     out_action[b] = a
@@ -546,14 +591,17 @@ def gumbel_root_result(t, root, gumbel, out_policy, out_action):
 # --- leaf batching: several leaves per tree per step, with virtual loss ----------------------
 
 @numba.njit(cache=True)
-def reserve_leaves(t, virtual, out_node, out_action, out_leaf):
+def reserve_leaves(tree, virtual_loss, out_node, out_action, out_leaf):
     """Turns one ``select`` descent per row (with virtual loss) into a leaf in flight.
 
     An unexpanded edge gets its child node now, marked pending (its evaluation comes with the
     step's batch); a terminal node is its own leaf. Either way the path up to the root takes one
     virtual visit. ``out_leaf[b]`` is the leaf, or -1 (inactive row or collision). Returns the
     number of edges reserved."""
-    parents, node_virtual = t.parents, virtual.node_virtual
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    use_virtual, pending, node_virtual, edge_virtual = virtual_loss
     batch = len(out_node)
     reserved = 0
     for b in range(batch):
@@ -563,10 +611,11 @@ def reserve_leaves(t, virtual, out_node, out_action, out_leaf):
         if node < 0 or a == COLLISION:
             continue
         if a >= 0:
-            leaf = _allocate_child(t, b, node, a)
-            t.children_reward[b, node, a] = 0.0
-            t.children_discount[b, node, a] = 0.0
-            virtual.pending[b, leaf] = True
+            leaf = _allocate_child(node_visits, node_value, parents, action_from_parent,
+                                   children_index, num_nodes, b, node, a)
+            children_reward[b, node, a] = 0.0
+            children_discount[b, node, a] = 0.0
+            pending[b, leaf] = True
             reserved += 1
         else:
             leaf = node
@@ -577,6 +626,6 @@ def reserve_leaves(t, virtual, out_node, out_action, out_leaf):
             parent = parents[b, child]
             if parent < 0:
                 break
-            virtual.edge_virtual[b, parent, t.action_from_parent[b, child]] += 1
+            edge_virtual[b, parent, action_from_parent[b, child]] += 1
             child = parent
     return reserved

@@ -103,7 +103,8 @@ def puct_search(
     if leaves_per_step > 1:
         _simulate_in_batches(model, roots, num_simulations, int(leaves_per_step), root, puct)
     else:
-        simulate(model, roots, num_simulations, root, kernels.MODE_PUCT, puct, kernels.NO_GUMBEL)
+        simulate(model, roots, num_simulations, root, kernels.MODE_PUCT, puct,
+                 kernels.NO_GUMBEL)
     return _output(roots, root_prior, puct, temperature, rng)
 
 
@@ -124,13 +125,14 @@ def _simulate_in_batches(model, roots: Roots, num_simulations: int, leaves_per_s
     """PUCT simulations, up to ``leaves_per_step`` leaves per tree per model call (see
     ``puct_search``): descend with virtual loss, reserve the leaves, evaluate the new ones in
     one batch, then remove the virtual loss and back every leaf up in the order it was found."""
-    tree, solver = roots.tree, roots.solver
-    t = tree.arrays()
+    tree = roots.tree
+    # The kernels' groups as plain tuples (see engine.kernels).
+    t, solver, puct_args = tree.arrays(), tuple(roots.solver), tuple(puct)
     batch, capacity, num_actions = tree.children_index.shape
-    virtual = kernels.VirtualLoss(True, np.zeros((batch, capacity), bool),
-                                  np.zeros((batch, capacity), np.int32),
-                                  np.zeros((batch, capacity, num_actions), np.int32))
-    pending = virtual.pending
+    loss = kernels.VirtualLoss(True, np.zeros((batch, capacity), bool),
+                               np.zeros((batch, capacity), np.int32),
+                               np.zeros((batch, capacity, num_actions), np.int32))
+    virtual, pending = tuple(loss), loss.pending
     done = np.zeros(batch, np.int64)
     out_node = np.empty(batch, np.int64)
     out_action = np.empty(batch, np.int64)
@@ -140,8 +142,8 @@ def _simulate_in_batches(model, roots: Roots, num_simulations: int, leaves_per_s
             return
         leaves = []
         for _ in range(leaves_per_step):
-            kernels.select(t, root._replace(active=open_rows), kernels.MODE_PUCT, puct,
-                           kernels.NO_GUMBEL, solver, virtual, out_node, out_action)
+            kernels.select(t, tuple(root._replace(active=open_rows)), kernels.MODE_PUCT,
+                           puct_args, kernels.NO_GUMBEL, solver, virtual, out_node, out_action)
             leaf = np.empty(batch, np.int64)
             kernels.reserve_leaves(t, virtual, out_node, out_action, leaf)
             found = leaf >= 0
@@ -159,8 +161,8 @@ def _simulate_in_batches(model, roots: Roots, num_simulations: int, leaves_per_s
             kernels.fill_children(t, rows, nodes, actions, children,
                                   step_arrays(step, num_actions))
             pending[rows, children] = False
-        virtual.node_virtual[:] = 0
-        virtual.edge_virtual[:] = 0
+        loss.node_virtual[:] = 0
+        loss.edge_virtual[:] = 0
         for leaf in leaves:
             kernels.backup(t, leaf, solver)
 

@@ -107,20 +107,23 @@ def start(model: SearchModel, *, num_simulations: int, tree: Tree | None,
 
 
 def simulate(model: SearchModel, roots: Roots, num_simulations: int, root: kernels.RootInputs,
-             mode: int, puct: kernels.PuctKnobs, gumbel: kernels.GumbelKnobs,
+             mode: int, puct: tuple, gumbel: tuple,
              schedules: list[tuple[int, ...]] | None = None) -> None:
     """``num_simulations`` simulations in every active row, one model step each: descend by
     ``mode``'s rule, expand the leaf, back its value up. ``schedules[b][k]`` (Gumbel) is
     written to ``root.considered_visit[b]`` before simulation k."""
-    tree, solver = roots.tree, roots.solver
-    t = tree.arrays()
+    tree = roots.tree
+    # The kernels' groups as plain tuples (see engine.kernels), made once per search.
+    t, root_args, solver = tree.arrays(), tuple(root), tuple(roots.solver)
+    puct_args, gumbel_args = tuple(puct), tuple(gumbel)
     out_node = np.empty(tree.batch_size, np.int64)
     out_action = np.empty(tree.batch_size, np.int64)
     no_virtual = kernels.no_virtual_loss()
     for sim in range(num_simulations):
         if schedules is not None:
             root.considered_visit[:] = [s[sim] for s in schedules]
-        kernels.select(t, root, mode, puct, gumbel, solver, no_virtual, out_node, out_action)
+        kernels.select(t, root_args, mode, puct_args, gumbel_args, solver, no_virtual, out_node,
+                       out_action)
         leaves = out_node.copy()
         rows = np.flatnonzero(out_action >= 0)
         if len(rows):
@@ -133,18 +136,19 @@ def simulate(model: SearchModel, roots: Roots, num_simulations: int, root: kerne
         kernels.backup(t, leaves, solver)
 
 
-def step_arrays(step, num_actions: int) -> kernels.StepArrays:
-    """A model step's outputs as the kernels take them (priors softmaxed over the legal
-    actions; no mask: all legal, no terminal flags: none terminal)."""
+def step_arrays(step, num_actions: int) -> tuple:
+    """A model step's outputs as the kernels take them, a plain tuple in ``kernels.StepArrays``'
+    order (priors softmaxed over the legal actions; no mask: all legal, no terminal flags: none
+    terminal)."""
     k = len(step.reward)
     child_legal = (np.ones((k, num_actions), bool) if step.legal_mask is None
                    else np.asarray(step.legal_mask, bool))
     terminal = (np.zeros(k, bool) if step.terminal is None
                 else np.asarray(step.terminal, bool))
     prior = masked_softmax(np.asarray(step.prior_logits), child_legal)
-    return kernels.StepArrays(np.asarray(step.reward, np.float64),
-                              np.asarray(step.discount, np.float64), prior,
-                              np.asarray(step.value, np.float64), child_legal, terminal)
+    return tuple(kernels.StepArrays(np.asarray(step.reward, np.float64),
+                                    np.asarray(step.discount, np.float64), prior,
+                                    np.asarray(step.value, np.float64), child_legal, terminal))
 
 
 def _evaluate_roots(model: SearchModel, tree: Tree) -> None:

@@ -13,8 +13,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from .kernels import TreeArrays
-
 UNEXPANDED = -1
 """children_index of an edge whose child has not been created."""
 
@@ -73,12 +71,13 @@ class Tree:
         tree.q_min_max[:, 1] = -np.inf
         return tree
 
-    def arrays(self) -> TreeArrays:
-        """The tree's arrays as the kernels take them (the same arrays, not copies)."""
-        return TreeArrays(self.node_visits, self.node_value, self.raw_value, self.node_terminal,
-                          self.node_proven, self.parents, self.action_from_parent,
-                          self.children_index, self.children_prior, self.children_reward,
-                          self.children_discount, self.legal, self.num_nodes, self.q_min_max)
+    def arrays(self) -> tuple:
+        """The tree's arrays as the kernels take them: a plain tuple in the order of this
+        class's fields, which ``engine.kernels.TreeArrays`` names (the arrays, not copies)."""
+        return (self.node_visits, self.node_value, self.raw_value, self.node_terminal,
+                self.node_proven, self.parents, self.action_from_parent, self.children_index,
+                self.children_prior, self.children_reward, self.children_discount, self.legal,
+                self.num_nodes, self.q_min_max)
 
     def child_visits(self, node: int = 0) -> np.ndarray:
         """[B, A] int64: visit counts of the edges of ``node`` in every row."""

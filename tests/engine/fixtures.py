@@ -83,21 +83,24 @@ def three_move_game():
 
 class LinearModel:
     """A learned-model stand-in with unbounded values: a latent [D] per node, one tanh layer per
-    step, no terminals (as ``bench/mcts.py``'s), all actions legal; seeded, numpy only."""
+    step, no terminals, all actions legal; seeded, numpy only (``bench/mcts.py`` times the
+    search with it)."""
 
     values_bounded = False
 
     def __init__(self, batch_size: int = 3, num_actions: int = 5, capacity: int = 64,
-                 dim: int = 8, seed: int = 0):
+                 dim: int = 8, seed: int = 0, *, scale: float = 0.5, discount: float = 0.9,
+                 dtype=np.float64):
         rng = np.random.default_rng(seed)
         self.batch_size = batch_size
         self.num_actions = num_actions
-        self.w = rng.normal(0, 0.5, (dim, dim))
-        self.embed = rng.normal(0, 0.5, (num_actions, dim))
-        self.w_policy = rng.normal(0, 0.5, (dim, num_actions))
-        self.w_value = rng.normal(0, 0.5, dim)
-        self.w_reward = rng.normal(0, 0.5, dim)
-        self.latent = np.zeros((batch_size, capacity, dim))  # [B, N, D]
+        self.discount = discount
+        self.w = rng.normal(0, scale, (dim, dim)).astype(dtype)
+        self.embed = rng.normal(0, scale, (num_actions, dim)).astype(dtype)
+        self.w_policy = rng.normal(0, scale, (dim, num_actions)).astype(dtype)
+        self.w_value = rng.normal(0, scale, dim).astype(dtype)
+        self.w_reward = rng.normal(0, scale, dim).astype(dtype)
+        self.latent = np.zeros((batch_size, capacity, dim), dtype)  # [B, N, D]
         self.latent[:, 0] = rng.normal(0, 1, (batch_size, dim))
 
     def root(self, rows):
@@ -108,7 +111,7 @@ class LinearModel:
     def step(self, rows, nodes, actions, children):
         h = np.tanh(self.latent[rows, nodes] @ self.w + self.embed[actions])
         self.latent[rows, children] = h
-        return StepOutput(reward=h @ self.w_reward, discount=np.full(len(rows), 0.9),
+        return StepOutput(reward=h @ self.w_reward, discount=np.full(len(rows), self.discount),
                           prior_logits=h @ self.w_policy, value=np.tanh(h @ self.w_value))
 
     def reindex(self, rows, old_nodes, new_nodes):

@@ -92,3 +92,15 @@ def test_entry_point_gives_what_search_gave(case):
     for field, expected in case["expected"].items():
         np.testing.assert_array_equal(getattr(out, field), np.array(expected, dtype=float),
                                       err_msg=f"{case['name']}: {field}")
+
+
+def test_the_kernels_tree_group_is_the_trees_fields_in_order():
+    import dataclasses
+
+    from engine import Tree
+    from engine.kernels import TreeArrays
+
+    tree = Tree.empty(2, 5, 3)
+    names = [f.name for f in dataclasses.fields(Tree)]
+    assert list(TreeArrays._fields) == names
+    assert all(a is getattr(tree, n) for a, n in zip(tree.arrays(), names, strict=True))
