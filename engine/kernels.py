@@ -5,6 +5,18 @@ step, whatever B is. The formulas follow MuZero (PUCT with c(s) = c1 + log((N + 
 and Gumbel MuZero (sequential halving at the root, deterministic selection inside the tree,
 completed Q with the mixed value).
 
+The kernels called from Python take their inputs as a few groups, one plain tuple each, whose
+fields (and their order) a ``typing.NamedTuple`` here names: the tree's arrays
+(:class:`TreeArrays`, ``Tree.arrays()``), the root's inputs (:class:`RootInputs`), each rule's
+knobs (:class:`PuctKnobs`, :class:`GumbelKnobs`), the solver's (:class:`SolverKnobs`), leaf
+batching's virtual loss (:class:`VirtualLoss`) and what a model step said (:class:`StepArrays`);
+the caller passes ``tuple(record)`` and the kernel unpacks it into locals. Plain tuples because
+numba types a tuple of arrays in its C dispatcher but a NamedTuple in Python on every call,
+which costs more than the kernel itself at small batches; locals, and inner helpers that take
+arrays, because nopython code indexing arrays through a tuple in its inner loops runs slower.
+Every field must keep its type from call to call (floats as float, flags as bool), or numba
+compiles the kernel again for the new types.
+
 MCTS-Solver (Winands, Bjornsson and Saito 2008), where the model's terminals are exact
 (``solver``): a terminal node is proven with its value 0; a node with a child whose edge value
 reaches ``win_value`` (the best value there is: 1 where values are bounded) is proven with it; a
@@ -18,6 +30,7 @@ proven root it never picks an edge proven below the root's value.
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numba
 import numpy as np
@@ -29,11 +42,91 @@ COLLISION = -2
 """``select``'s out_action (with virtual loss) where the descent reached a leaf in flight."""
 
 
-def no_virtual_loss() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What ``select`` takes for ``pending``, ``node_virtual`` and ``edge_virtual`` when
-    ``use_virtual`` is False (never indexed)."""
-    return (np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.int32),
-            np.zeros((1, 1, 1), np.int32))
+class TreeArrays(NamedTuple):
+    """The arrays of an ``engine.tree.Tree``, in its field order (``Tree.arrays()`` is the plain
+    tuple)."""
+
+    node_visits: np.ndarray  # [B, N] int32
+    node_value: np.ndarray  # [B, N] float64
+    raw_value: np.ndarray  # [B, N] float64
+    node_terminal: np.ndarray  # [B, N] bool
+    node_proven: np.ndarray  # [B, N] bool
+    parents: np.ndarray  # [B, N] int32
+    action_from_parent: np.ndarray  # [B, N] int32
+    children_index: np.ndarray  # [B, N, A] int32
+    children_prior: np.ndarray  # [B, N, A] float64
+    children_reward: np.ndarray  # [B, N, A] float64
+    children_discount: np.ndarray  # [B, N, A] float64
+    legal: np.ndarray  # [B, N, A] bool
+    num_nodes: np.ndarray  # [B] int32
+    q_min_max: np.ndarray  # [B, 2] float64
+
+
+class RootInputs(NamedTuple):
+    """What a search decides at its roots before the first simulation."""
+
+    prior: np.ndarray  # [B, A] float64, the root priors selection uses (noised for PUCT)
+    gumbel: np.ndarray  # [B, A] float64, Gumbel draws (scaled; zeros under PUCT)
+    considered_visit: np.ndarray  # [B] int64, sequential halving's root visit target (Gumbel)
+    active: np.ndarray  # [B] bool, rows that search (a legal move, root not terminal)
+
+
+class PuctKnobs(NamedTuple):
+    """PUCT's selection: c(s) = pb_c_init + log((N + pb_c_base + 1) / pb_c_base)."""
+
+    pb_c_init: float
+    pb_c_base: float  # 0 = AlphaZero's constant c_puct = pb_c_init
+    min_max_q: bool  # normalise Q by the tree's min and max (MuZero)
+    forced_playouts: float  # KataGo's k at the root, 0 = off
+
+
+class GumbelKnobs(NamedTuple):
+    """Gumbel MuZero's sigma(q) = (c_visit + max visits) * c_scale * q, and the rescaling of Q."""
+
+    c_visit: float
+    c_scale: float
+    q_lo: float  # fixed bounds of the completed Q where q_hi > q_lo,
+    q_hi: float  # else (0, 0): each node's own Q values
+
+
+class SolverKnobs(NamedTuple):
+    """MCTS-Solver (module docstring)."""
+
+    enabled: bool
+    win_value: float  # the best value there is: an edge worth it proves its parent at once
+
+
+class VirtualLoss(NamedTuple):
+    """Leaf batching's leaves in flight (PUCT); ``enabled`` False = never indexed."""
+
+    enabled: bool
+    pending: np.ndarray  # [B, N] bool, a node reserved but not evaluated yet
+    node_virtual: np.ndarray  # [B, N] int32, leaves in flight below the node
+    edge_virtual: np.ndarray  # [B, N, A] int32, leaves in flight below the edge
+
+
+class StepArrays(NamedTuple):
+    """A model step's outputs for K new children, as the kernels take them."""
+
+    reward: np.ndarray  # [K] float64
+    discount: np.ndarray  # [K] float64
+    prior: np.ndarray  # [K, A] float64, softmaxed over the legal actions
+    value: np.ndarray  # [K] float64
+    legal: np.ndarray  # [K, A] bool
+    terminal: np.ndarray  # [K] bool
+
+
+def no_virtual_loss() -> tuple:
+    """``select``'s ``virtual`` outside leaf batching."""
+    return tuple(VirtualLoss(False, np.zeros((1, 1), np.bool_), np.zeros((1, 1), np.int32),
+                             np.zeros((1, 1, 1), np.int32)))
+
+
+NO_PUCT = tuple(PuctKnobs(0.0, 0.0, False, 0.0))
+"""``select``'s ``puct`` under Gumbel (never read)."""
+
+NO_GUMBEL = tuple(GumbelKnobs(0.0, 0.0, 0.0, 0.0))
+"""``select``'s ``gumbel`` under PUCT (never read)."""
 
 
 @numba.njit(cache=True, inline="always")
@@ -252,23 +345,29 @@ def gumbel_root_scores(node_visits, node_value, raw_value, children_index, child
 
 
 @numba.njit(cache=True)
-def select(node_visits, node_value, raw_value, node_terminal, node_proven, children_index,
-           children_prior, children_reward, children_discount, legal, q_min_max, root_prior,
-           gumbel, considered_visit, active, mode, use_min_max, pb_c_init, pb_c_base, c_visit,
-           c_scale, q_lo, q_hi, solver, win_value, out_node, out_action, use_virtual, pending,
-           node_virtual, edge_virtual, forced_k):
+def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_loss, out_node,
+           out_action):
     """One simulation's descent in each active row.
 
-    Writes, per row, the node where the descent stopped and the action to expand from it
-    (``out_action = -1`` when it stopped at a terminal node, or with ``solver`` at a proven node
+    The groups (module docstring): ``tree`` (TreeArrays), ``root`` (RootInputs),
+    ``puct_knobs`` (PuctKnobs, read in MODE_PUCT), ``gumbel_knobs`` (GumbelKnobs, read in
+    MODE_GUMBEL), ``solver_knobs`` (SolverKnobs), ``virtual_loss`` (VirtualLoss). Writes, per
+    row, the node where the descent stopped and the action to expand from it
+    (``out_action = -1`` when it stopped at a terminal node, or with the solver at a proven node
     below the root; either is backed up as is). ``considered_visit[b]`` is the
-    sequential-halving visit target at the root (Gumbel mode). ``q_lo``, ``q_hi``: fixed
-    bounds for Gumbel's rescaling of Q where q_hi > q_lo. With ``use_virtual`` (leaf batching,
-    PUCT), the leaves in flight count as lost visits (``node_virtual``, ``edge_virtual``) and a
-    descent that reaches a child still ``pending`` evaluation stops there with
-    ``out_action = COLLISION``. ``forced_k > 0``: KataGo's forced playouts at a PUCT root
-    (``_puct_action``).
+    sequential-halving visit target at the root (Gumbel). With virtual loss (leaf batching,
+    PUCT), the leaves in flight count as lost visits and a descent that reaches a child still
+    ``pending`` evaluation stops there with ``out_action = COLLISION``. ``forced_playouts > 0``:
+    KataGo's forced playouts at a PUCT root (``_puct_action``).
     """
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    root_prior, gumbel, considered_visit, active = root
+    pb_c_init, pb_c_base, use_min_max, forced_k = puct_knobs
+    c_visit, c_scale, q_lo, q_hi = gumbel_knobs
+    solver, win_value = solver_knobs
+    use_virtual, pending, node_virtual, edge_virtual = virtual_loss
     batch, capacity, num_actions = children_index.shape
     scratch = np.empty(num_actions)
     scores = np.empty(num_actions)
@@ -331,18 +430,18 @@ def select(node_visits, node_value, raw_value, node_terminal, node_proven, child
 
 
 @numba.njit(cache=True)
-def expand(node_visits, node_value, raw_value, node_terminal, parents, action_from_parent,
-           children_index, children_prior, children_reward, children_discount, legal, num_nodes,
-           rows, nodes, actions, reward, discount, prior, value, child_legal, terminal):
-    """Creates the children of K edges; returns their node indices [K]."""
+def expand(tree, rows, nodes, actions, step):
+    """Creates the children of K edges (``rows``, ``nodes``, ``actions``: [K] int64) from what
+    the model said of them (``step``: StepArrays); returns their node indices [K]."""
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
     k_total = len(rows)
     children = np.empty(k_total, np.int64)
     for k in range(k_total):
         children[k] = _allocate_child(node_visits, node_value, parents, action_from_parent,
                                       children_index, num_nodes, rows[k], nodes[k], actions[k])
-    fill_children(raw_value, node_terminal, children_prior, children_reward, children_discount,
-                  legal, rows, nodes, actions, children, reward, discount, prior, value,
-                  child_legal, terminal)
+    fill_children(tree, rows, nodes, actions, children, step)
     return children
 
 
@@ -361,11 +460,13 @@ def _allocate_child(node_visits, node_value, parents, action_from_parent, childr
 
 
 @numba.njit(cache=True)
-def fill_children(raw_value, node_terminal, children_prior, children_reward, children_discount,
-                  legal, rows, nodes, actions, children, reward, discount, prior, value,
-                  child_legal, terminal):
-    """Writes what the model said about K new children: the edge's reward and discount, the
-    child's value, priors, legal actions and whether it is terminal."""
+def fill_children(tree, rows, nodes, actions, children, step):
+    """Writes what the model said about K new children (``step``: StepArrays): the edge's
+    reward and discount, the child's value, priors, legal actions and whether it is terminal."""
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    reward, discount, prior, value, child_legal, terminal = step
     num_actions = children_prior.shape[2]
     for k in range(len(rows)):
         b = rows[k]
@@ -382,9 +483,7 @@ def fill_children(raw_value, node_terminal, children_prior, children_reward, chi
 
 
 @numba.njit(cache=True)
-def backup(node_visits, node_value, raw_value, node_terminal, node_proven, parents,
-           action_from_parent, children_index, children_reward, children_discount, legal,
-           q_min_max, leaves, solver, win_value):
+def backup(tree, leaves, solver_knobs):
     """Backs the leaf values up to the roots; ``leaves[b] = -1`` skips row b.
 
     A new leaf contributes its evaluator value (0 at a terminal node); the value turns into each
@@ -393,6 +492,10 @@ def backup(node_visits, node_value, raw_value, node_terminal, node_proven, paren
     (its mean stays that value), and a parent is proven as soon as its children allow it (see
     the module docstring).
     """
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    solver, win_value = solver_knobs
     batch = len(leaves)
     for b in range(batch):
         node = leaves[b]
@@ -455,11 +558,14 @@ def _try_prove(node_value, node_proven, children_index, children_reward, childre
 
 
 @numba.njit(cache=True)
-def gumbel_root_result(node_visits, node_value, raw_value, children_index, children_prior,
-                       children_reward, children_discount, legal, root_prior, gumbel, active,
-                       c_visit, c_scale, q_lo, q_hi, out_policy, out_action):
+def gumbel_root_result(tree, root, gumbel_knobs, out_policy, out_action):
     """Gumbel MuZero's outputs per row: the improved policy softmax(logits + sigma(completed Q))
     and the action, the best g + logits + sigma(Q) among the most visited root edges."""
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    root_prior, gumbel, _, active = root
+    c_visit, c_scale, q_lo, q_hi = gumbel_knobs
     batch, capacity, num_actions = children_index.shape
     scores = np.empty(num_actions)
     for b in range(batch):
@@ -485,15 +591,17 @@ def gumbel_root_result(node_visits, node_value, raw_value, children_index, child
 # --- leaf batching: several leaves per tree per step, with virtual loss ----------------------
 
 @numba.njit(cache=True)
-def reserve_leaves(node_visits, node_value, parents, action_from_parent, children_index,
-                   children_reward, children_discount, num_nodes, pending, node_virtual,
-                   edge_virtual, out_node, out_action, out_leaf):
+def reserve_leaves(tree, virtual_loss, out_node, out_action, out_leaf):
     """Turns one ``select`` descent per row (with virtual loss) into a leaf in flight.
 
     An unexpanded edge gets its child node now, marked pending (its evaluation comes with the
     step's batch); a terminal node is its own leaf. Either way the path up to the root takes one
     virtual visit. ``out_leaf[b]`` is the leaf, or -1 (inactive row or collision). Returns the
     number of edges reserved."""
+    (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
+     children_index, children_prior, children_reward, children_discount, legal, num_nodes,
+     q_min_max) = tree
+    use_virtual, pending, node_virtual, edge_virtual = virtual_loss
     batch = len(out_node)
     reserved = 0
     for b in range(batch):

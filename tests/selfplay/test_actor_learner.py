@@ -87,7 +87,7 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     halving's forced visits to the losing moves, far below the win; a player resigning on it
     would resign won games. The chosen move's Q is the win. (The solver, off here, would prove
     this root and make its value exact; unproven positions keep the bias.)"""
-    from engine import search
+    from engine import gumbel_search
     from selfplay.training.actor import resignation_values
 
     game, config, net = _setup(overrides=["search.gumbel=true", "search.num_simulations=16",
@@ -97,8 +97,8 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     won = [0, 3, 1, 4]
     actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
     actor.roots.set_roots([game.state_from_actions(won) for _ in range(actor.batch_size)])
-    out = search(actor.model, num_simulations=16, rng=np.random.default_rng(1), gumbel=True,
-                 solver=False)
+    out = gumbel_search(actor.model, num_simulations=16, rng=np.random.default_rng(1),
+                        solver=False)
     assert (out.root_value < 0.5).all()  # what resignation read before: every game resigned
     assert (out.action == 2).all()
     np.testing.assert_allclose(resignation_values(out, gumbel=True), 1.0)
@@ -175,13 +175,13 @@ def test_forced_playouts_go_to_full_searches_and_need_puct(monkeypatch):
                                           "selfplay.full_search_fraction=0.5",
                                           "selfplay.fast_simulations=2"])
     calls = []
-    real = actor_module.search
+    real = actor_module.run_search
 
     def spy(model, **kwargs):
-        calls.append((kwargs["num_simulations"], kwargs["forced_playouts"]))
+        calls.append((kwargs["num_simulations"], kwargs["puct_knobs"]["forced_playouts"]))
         return real(model, **kwargs)
 
-    monkeypatch.setattr(actor_module, "search", spy)
+    monkeypatch.setattr(actor_module, "run_search", spy)
     _play_games(Actor(game, net, config.search, config.selfplay, np.random.default_rng(0)), 4)
     assert {8: 2.0, 2: 0.0} == dict(calls) and len(set(calls)) == 2
     with pytest.raises(ConfigError, match="forced_playouts = 2 needs PUCT"):
