@@ -1,5 +1,5 @@
-"""Self-play on a Ray cluster (``run.backend = "ray"``): the same source face as ``local`` and
-``process`` (``collect``, ``publish``, ``allow``, ``close``), with ``ray.actors`` actors.
+"""Self-play on a Ray cluster (``run.backend = "ray"``): the same ``SelfPlaySource`` face as
+``local`` and ``process`` (selfplay.sources.protocol), with ``ray.actors`` actors.
 
 Roles. Each ``SelfPlayActor`` is a Ray actor that owns B games (``selfplay.num_parallel_games``)
 and plays them in lockstep exactly as the local actor does (it wraps ``LocalSelfPlay``). The
@@ -40,8 +40,10 @@ import numpy as np
 import ray
 import torch
 
+from selfplay.sources.local import LocalSelfPlay
+from selfplay.sources.metrics import merge_cache_metrics
+from selfplay.sources.weights import cpu_weights
 from selfplay.training.actor import ResignStats
-from selfplay.sources.local import merge_cache_metrics
 from selfplay.training.trajectory import Trajectory
 
 
@@ -55,7 +57,6 @@ class SelfPlayActor:
                  weights: dict, version: int, seed: list[int], threads: int):
         import games
         from selfplay.model_io import network_from_spec
-        from selfplay.sources.local import LocalSelfPlay
 
         torch.set_num_threads(threads)
         if ray.get_runtime_context().was_current_actor_reconstructed:
@@ -119,7 +120,7 @@ def connect(address: str | None, num_cpus: int | None = None) -> bool:
 
 
 class RaySelfPlay:
-    """``ray.actors`` SelfPlayActors behind the self-play source face (see the module docstring).
+    """``ray.actors`` SelfPlayActors behind the ``SelfPlaySource`` face (see the module docstring).
 
     Args:
       game_name, game_options: the game, as ``games.make`` takes it (actors build their own).
@@ -138,7 +139,7 @@ class RaySelfPlay:
         self.max_weight_lag = settings.max_weight_lag
         self.max_restarts = settings.max_restarts
         self.version = version
-        self.weights = ray.put(_cpu_weights(net.state_dict()))
+        self.weights = ray.put(cpu_weights(net.state_dict()))
         # Ray re-runs a restarted actor's constructor with its first arguments: their object
         # must outlive every later version, or a restart would fail.
         self.first_weights = self.weights
@@ -191,7 +192,7 @@ class RaySelfPlay:
     def publish(self, weights: dict, version: int) -> None:
         """One immutable object for ``version``; the next calls carry it. Waits for the calls
         whose weights are more than ``max_weight_lag`` versions behind."""
-        self.weights = ray.put(_cpu_weights(weights))
+        self.weights = ray.put(cpu_weights(weights))
         self.version = version
         while True:
             stale = [a.call for a in self.actors
@@ -298,7 +299,3 @@ def object_store_bytes() -> int | None:
         return int(reply.store_stats.object_store_bytes_used)
     except Exception:  # noqa: BLE001 - a metric, never a reason to stop training
         return None
-
-
-def _cpu_weights(weights: dict) -> dict:
-    return {k: v.detach().cpu().clone() for k, v in weights.items()}

@@ -36,7 +36,7 @@ from selfplay.config import TrainConfig, config_to_dict
 from selfplay.training.learner import Learner
 from selfplay.model_io import build_network, network_spec, torch_device
 from selfplay.replay.buffer import ReplayBuffer
-from selfplay.sources.local import make_source
+from selfplay.sources import make_source
 
 BUFFER_FILE = "buffer.npz"
 RECENT_EPISODES = 100  # single-player runs report the mean return of the last this many episodes

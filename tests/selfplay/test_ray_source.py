@@ -18,7 +18,7 @@ from selfplay.checkpoint import latest_checkpoint, load_checkpoint
 from selfplay.cli import main
 from selfplay.config import load_config
 from selfplay.model_io import build_network, network_spec
-from selfplay.sources.local import RAY_MISSING
+from selfplay.sources import RAY_MISSING
 from selfplay.training.trainer import train
 
 TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4",

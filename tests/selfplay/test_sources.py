@@ -1,13 +1,16 @@
 """Self-play sources: in-process and in a second process, behind the same face."""
 
+import importlib
+import inspect
 import time
 
 import numpy as np
+import pytest
 
 import games
 from selfplay.config import load_config
 from selfplay.model_io import build_network, network_spec
-from selfplay.sources.local import LocalSelfPlay, ProcessSelfPlay
+from selfplay.sources import LocalSelfPlay, ProcessSelfPlay, SelfPlaySource
 
 TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4"]
 
@@ -121,3 +124,37 @@ def test_missing_package_tells_a_missing_extra_from_a_broken_import():
     assert not missing_package(ImportError("x", name="rayon"), "ray")
     assert not missing_package(ImportError("x", name="selfplay.sources.ray"), "ray")
     assert not missing_package(ImportError("cannot import name"), "ray")  # name is None
+
+
+def _protocol_members() -> dict[str, object]:
+    return {name: value for name, value in vars(SelfPlaySource).items()
+            if not name.startswith("_") and (callable(value) or isinstance(value, property))}
+
+
+@pytest.mark.parametrize("module, name", [("selfplay.sources.local", "LocalSelfPlay"),
+                                          ("selfplay.sources.process", "ProcessSelfPlay"),
+                                          ("selfplay.sources.ray", "RaySelfPlay")])
+def test_every_backend_has_the_source_protocol_s_members_and_signatures(module, name):
+    if module.endswith(".ray"):
+        pytest.importorskip("ray", reason="Ray is not installed (pip install 'zeroplay[ray]')")
+    backend = getattr(importlib.import_module(module), name)
+    members = _protocol_members()
+    assert set(members) == {"resign_stats", "collect", "publish", "allow", "metrics", "close"}
+    for member, declared in members.items():
+        implemented = getattr(backend, member, None)
+        assert implemented is not None, f"{name} has no {member}"
+        if isinstance(declared, property):
+            assert isinstance(implemented, property), f"{name}.{member} is not a property"
+            continue
+        expected = [(p.name, p.kind) for p in inspect.signature(declared).parameters.values()]
+        actual = [(p.name, p.kind) for p in inspect.signature(implemented).parameters.values()]
+        assert actual == expected, f"{name}.{member}{inspect.signature(implemented)}"
+
+
+def test_a_local_source_is_a_self_play_source_at_run_time():
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, TINY)
+    source = LocalSelfPlay(game, build_network(game, config, seed=0), config,
+                           np.random.default_rng(0))
+    assert isinstance(source, SelfPlaySource)
+    assert not isinstance(object(), SelfPlaySource)
