@@ -41,8 +41,8 @@ class LearnedModel:
     .value_scalar)``; ``networks.MuZeroNet`` has them.
 
     Use: ``set_roots(observations, legal_mask)`` with the B current observations (one call for
-    all rows, or a subset with ``rows=``), then ``engine.search(model, ...)``. The roots' legal
-    masks restrict the root only; inside the tree every action is allowed and no node is terminal
+    all rows, or a subset with ``rows=``), then ``engine.puct_search(model, ...)`` or
+    ``engine.gumbel_search(model, ...)``. The roots' legal masks restrict the root only; inside the tree every action is allowed and no node is terminal
     (the model learns what happens after the end, MuZero's absorbing states).
 
     Every call runs under ``torch.inference_mode()`` with the net in eval mode (batch norm uses
@@ -58,7 +58,7 @@ class LearnedModel:
         net: the network (see above). Moved to ``device`` in place, as ``nn.Module.to`` does.
         batch_size: B, the roots searched at once.
         node_capacity: N, nodes per tree: simulations + 1, more to keep subtrees between moves.
-            ``engine.search`` makes its trees this size.
+            the search makes its trees this size.
         num_players: 1 (single agent: discount ``discount``) or 2 (alternating two-player
             zero-sum: discount ``-discount``).
         discount: the environment's discount gamma in [0, 1] (board games: 1).

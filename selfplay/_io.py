@@ -1,4 +1,4 @@
-"""Atomic file writes, shared by checkpoints and replay buffers (DESIGN.md "Checkpoints").
+"""Atomic file writes, shared by checkpoints and replay buffers (docs/architecture.md#contracts).
 
 A write goes to a hidden temporary file in the target's directory (``.<name>.<random>.tmp``),
 which is flushed, fsynced and renamed over the target with ``os.replace``; the directory is then

@@ -1,4 +1,4 @@
-"""Training checkpoints: atomic writes, safe loads, clear errors (DESIGN.md "Checkpoints").
+"""Training checkpoints: atomic writes, safe loads, clear errors (docs/architecture.md#contracts).
 
 A checkpoint is one torch file holding a plain dict: tensors, containers and str/int/float/bool/
 None only, so that ``torch.load(path, weights_only=True)`` reads it without unpickling code.

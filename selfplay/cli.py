@@ -21,7 +21,7 @@ _cmd_games, _cmd_analyze, _cmd_train = verbs.run_games, verbs.run_analyze, verbs
 _cmd_arena, _cmd_play, _cmd_eval = verbs.run_arena, verbs.run_play, verbs.run_eval
 _cmd_serve = verbs.run_serve
 
-DEFAULT_THREADS = 1  # intra-op threads: one is fastest for the small nets zeroplay ships (DESIGN.md)
+DEFAULT_THREADS = 1  # intra-op threads: one is fastest for the small nets zeroplay ships (docs/benchmarks.md#threads)
 
 DESCRIPTION = ("zeroplay learns games by self-play, AlphaZero-style with a game's rules or "
                "MuZero-style inside a learned model, and plays, rates and analyses the "

@@ -1,4 +1,4 @@
-"""The ValueError-family errors selfplay raises for user mistakes (DESIGN.md "Errors").
+"""The ValueError-family errors selfplay raises for user mistakes (docs/architecture.md#contracts).
 
 The CLI prints any ``ValueError`` as one line and exits 2; these subclasses let callers and tests
 tell the kinds apart. Every message says what was expected and what arrived, on one line.

@@ -4,8 +4,8 @@ A search here is ``zeroplay analyze``'s: the searcher comes from ``selfplay.aren
 result from ``selfplay.commands.analyze.analyze_lines``, so a fixed-simulation request answers exactly what
 ``zeroplay analyze`` prints for the same position, seed and simulations. What this module adds:
 
-- the search fills a tree made here (handed to ``engine.search`` through the searcher's search
-  keywords, the same empty tree the search would make), so that another thread can read the
+- the search fills a tree made here (handed to ``engine.puct_search`` or ``engine.gumbel_search``
+  through the searcher's search keywords, the same empty tree the search would make), so that another thread can read the
   root's visits, value and principal variation while it grows;
 - a stop: the searcher's leaf evaluator (known rules) or its network's modules (a learned model)
   check an event at every simulation step and end the search with :class:`SearchStopped`.

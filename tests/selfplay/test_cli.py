@@ -1,5 +1,5 @@
 """The `zeroplay` command line: a tiny subprocess smoke run of every verb, and user mistakes as
-one line on stderr with exit code 2 (DESIGN.md "Errors")."""
+one line on stderr with exit code 2 (docs/architecture.md#contracts)."""
 
 import json
 import os
