@@ -42,8 +42,9 @@ class LearnedModel:
 
     Use: ``set_roots(observations, legal_mask)`` with the B current observations (one call for
     all rows, or a subset with ``rows=``), then ``engine.puct_search(model, ...)`` or
-    ``engine.gumbel_search(model, ...)``. The roots' legal masks restrict the root only; inside the tree every action is allowed and no node is terminal
-    (the model learns what happens after the end, MuZero's absorbing states).
+    ``engine.gumbel_search(model, ...)``. The roots' legal masks restrict the root only; inside
+    the tree every action is allowed and no node is terminal (the model learns what happens
+    after the end, MuZero's absorbing states).
 
     Every call runs under ``torch.inference_mode()`` with the net in eval mode (batch norm uses
     its running statistics, so row i's result never depends on row j); a net left in training
