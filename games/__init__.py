@@ -5,9 +5,9 @@
 >>> state = game.new_initial_state()
 """
 
-from .base import TERMINAL, Game, State, StatePool, Symmetry
+from .base import TERMINAL, EpisodicGame, Game, State, StatePool, Symmetry
 from .pool import play_actions
 from .registry import available, make
 
-__all__ = ["Game", "State", "StatePool", "Symmetry", "TERMINAL", "available", "make",
+__all__ = ["EpisodicGame", "Game", "State", "StatePool", "Symmetry", "TERMINAL", "available", "make",
            "play_actions"]

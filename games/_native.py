@@ -85,6 +85,7 @@ class NativeState:
     _rollout: ClassVar
 
     __slots__ = ("_game", "_data")
+    truncated = False  # a board game ends by its rules only (games.base.State)
 
     def __init__(self, game: "NativeGame", data: np.ndarray):
         self._game = game
@@ -209,6 +210,10 @@ class NativeGame:
     num_players = 2
     zero_sum = True
     discount = 1.0
+    # Board positions: one float32 observation each, one fixed start (games.base.Game).
+    frame_stack = 1
+    observation_storage = np.float32
+    seeded_episodes = False
 
     def _initial_row(self) -> np.ndarray:
         """[1, W] the initial position in the row layout."""
@@ -220,6 +225,9 @@ class NativeGame:
 
     def new_initial_state(self) -> NativeState:
         return self.state_class(self, self._initial_row())
+
+    def check_cloneable(self) -> None:
+        """A state is one array row: its copy is exact."""
 
     def new_pool(self, capacity: int) -> NativePool:
         return NativePool(self, capacity)

@@ -12,6 +12,12 @@ Conventions (DESIGN.md "Contracts"):
 - ``returns()`` has one value per player; for zero-sum games it sums to zero. For single-player
   games (Gymnasium) it is the undiscounted return so far, and ``rewards()`` the last step's.
 - ``observation(player)`` is a float32 array of ``observation_shape`` from ``player``'s point of view.
+
+Every game declares how its episodes start and end and how its observations are kept, so that
+callers read these facts rather than probe for them: ``frame_stack``, ``observation_storage``,
+``seeded_episodes`` and ``check_cloneable()`` on the game, ``truncated`` on a state. A board game
+has one frame per observation kept as float32, a fixed initial position, states that clone
+exactly and games that end only by the rules; environments (games.adapters.gymnasium) differ.
 """
 
 from __future__ import annotations
@@ -81,6 +87,11 @@ class State(Protocol):
     def history(self) -> list[int]:
         """The actions played from the initial state."""
 
+    @property
+    def truncated(self) -> bool:
+        """The episode was cut (by a time limit) rather than ended by the rules: the value of a
+        truncated state is not 0, so targets bootstrap there. False for board games."""
+
     def __str__(self) -> str:
         """The board drawn as text."""
 
@@ -137,11 +148,34 @@ class Game(Protocol):
     zero_sum: bool
     symmetries: tuple[Symmetry, ...]  # not including the identity
     discount: float  # 1.0 for board games
+    frame_stack: int  # frames per observation ([frame_stack, H, W]); 1: not stacked frames
+    # The numpy dtype (np.float32, np.uint8) observations keep exactly in a replay buffer.
+    observation_storage: type
+    # True: ``new_initial_state(seed=k)`` starts the episode seeded k and ``episode_seed(i)`` is
+    # the seed of a run's i-th episode (environments, see EpisodicGame). False: one fixed start.
+    seeded_episodes: bool
 
     def new_initial_state(self) -> State: ...
+
+    def check_cloneable(self) -> None:
+        """Raises ValueError (saying to use a learned model) unless states clone exactly, as
+        known-rules search needs; returns at once for games whose states do by construction."""
 
     def new_pool(self, capacity: int) -> StatePool:
         """``capacity`` slots of this game's states, for batched known-rules search."""
 
     def state_from_actions(self, actions: list[int]) -> State:
         """Plays ``actions`` from the initial state; ValueError naming the first bad action."""
+
+
+@runtime_checkable
+class EpisodicGame(Game, Protocol):
+    """A game with ``seeded_episodes``: each episode is drawn from a seed (an environment)."""
+
+    seed: int  # the episode seed of new_initial_state() and the root of episode_seed
+
+    def new_initial_state(self, seed: int | None = None) -> State:
+        """The start of the episode seeded ``seed`` (default: the game's ``seed``)."""
+
+    def episode_seed(self, index: int) -> int:
+        """The seed of episode ``index`` of a run seeded with the game's ``seed``."""

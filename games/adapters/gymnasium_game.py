@@ -717,6 +717,7 @@ class GymnasiumGame:
     num_players = 1
     zero_sum = False
     symmetries: tuple[Symmetry, ...] = ()
+    seeded_episodes = True  # games.base.EpisodicGame
 
     def __init__(self, name: str, *, seed: int = 0, discount: float = DEFAULT_DISCOUNT,
                  max_episode_steps: int | None = None, **options):

@@ -184,6 +184,8 @@ class PettingZooState:
     Implements games.base.State. Player ``i`` is the env's ``possible_agents[i]``.
     """
 
+    truncated = False  # a classic game ends by its rules (go at the move cap: by the score)
+
     def __init__(self, game: "PettingZooGame", env, history: list[int]):
         self._game = game
         self._env = env
@@ -310,6 +312,9 @@ class PettingZooGame:
     zero_sum = True
     symmetries: tuple[Symmetry, ...] = ()
     discount = 1.0
+    frame_stack = 1
+    observation_storage = np.float32
+    seeded_episodes = False  # a classic game has one fixed start
 
     def __init__(self, env_name: str, *, clone: str = "copy", **env_kwargs):
         self._facts = _check_env_name(env_name)
@@ -381,6 +386,9 @@ class PettingZooGame:
         if self.clone_method == "replay":
             return self._fresh_state()
         return PettingZooState(self, _copy_env(self._template), [])
+
+    def check_cloneable(self) -> None:
+        """Either clone method is exact: a deep copy of the env, or a replay of the history."""
 
     def new_pool(self, capacity: int) -> ObjectStatePool:
         return ObjectStatePool(self, capacity)

@@ -97,7 +97,7 @@ class Actor:
                                             search_config.num_simulations + 1, search_config, rng)
         self.model = self.roots.model
         self.q_bounds = gumbel_q_bounds(game, search_config)
-        self.frames = getattr(game, "frame_stack", 1) > 1
+        self.frames = game.frame_stack > 1
         self.states = [self._new_state() for _ in range(self.batch_size)]
         self.records = [self._new_record() for _ in range(self.batch_size)]
         self.resign_stats = ResignStats()
@@ -107,7 +107,7 @@ class Actor:
     def _new_state(self):
         """A new game; an environment episode (Gymnasium) is seeded from the actor's stream,
         so every episode differs and a run's seed fixes them all."""
-        if hasattr(self.game, "episode_seed"):
+        if self.game.seeded_episodes:
             return self.game.new_initial_state(seed=int(self.rng.integers(2**31 - 1)))
         return self.game.new_initial_state()
 
@@ -163,7 +163,7 @@ class Actor:
             record.full_search.append(full)
             state.apply_action(action)
             terminal = state.is_terminal()
-            truncated = terminal and bool(getattr(state, "truncated", False))
+            truncated = terminal and state.truncated
             # The reward of the step for the player who acted: a board game's outcome at its end.
             if terminal and game.num_players > 1:
                 record.rewards.append(float(state.returns()[player]))

@@ -214,9 +214,8 @@ class Trainer:
         self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
                                    self.game.num_actions, prioritized=config.buffer.prioritized,
                                    priority_exponent=config.buffer.priority_exponent,
-                                   observation_dtype=getattr(self.game, "observation_storage",
-                                                             np.float32),
-                                   frame_stack=getattr(self.game, "frame_stack", 1),
+                                   observation_dtype=self.game.observation_storage,
+                                   frame_stack=self.game.frame_stack,
                                    repeated_positions=config.buffer.repeated_positions)
         self.history: list[tuple[int, Path]] = []  # (step, path) of the run's checkpoints
         self.results: list[PairResult] = []  # every arena match of the run

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import games
-from games import TERMINAL, Game, State, StatePool, Symmetry
+from games import TERMINAL, EpisodicGame, Game, State, StatePool, Symmetry
 
 GAMES = {
     "tictactoe": dict(name="tictactoe"),
@@ -84,6 +84,27 @@ def check_static_facts(game: Game) -> None:
                                       np.arange(game.num_actions))
     assert isinstance(game.new_initial_state(), State)
     assert isinstance(game.new_pool(2), StatePool)
+    check_declared_protocols(game)
+
+
+def check_declared_protocols(game: Game) -> None:
+    """The facts callers read rather than probe for are declared by every game and state."""
+    for name in ("frame_stack", "observation_storage", "seeded_episodes", "check_cloneable"):
+        assert hasattr(game, name), f"{type(game).__name__} does not declare {name}"
+    assert isinstance(game.frame_stack, int) and game.frame_stack >= 1
+    if game.frame_stack > 1:
+        assert game.observation_shape[0] == game.frame_stack
+    assert np.dtype(game.observation_storage) in (np.float32, np.uint8)
+    assert isinstance(game.seeded_episodes, bool)
+    assert isinstance(game, EpisodicGame) or not game.seeded_episodes
+    if game.seeded_episodes:
+        seed = game.episode_seed(1)
+        assert isinstance(seed, int) and seed == game.episode_seed(1) != game.episode_seed(2)
+        assert game.new_initial_state(seed=seed).history() == []
+    assert game.check_cloneable() is None
+    state = game.new_initial_state()
+    assert hasattr(state, "truncated"), f"{type(state).__name__} does not declare truncated"
+    assert state.truncated is False
 
 
 def check_random_playouts(game: Game, num_playouts: int, seed: int) -> None:
@@ -109,6 +130,7 @@ def check_random_playouts(game: Game, num_playouts: int, seed: int) -> None:
             assert observation.shape == game.observation_shape
             assert observation.dtype == np.float32 and np.isfinite(observation).all()
             assert state.history() == actions
+            assert state.truncated is False  # only an ended episode may have been cut
             # Illegal actions raise and change nothing: out of range, and a few unmasked ones.
             illegal = np.flatnonzero(~mask)
             for action in [-1, num_actions] + rng.permutation(illegal)[:3].tolist():
@@ -140,6 +162,7 @@ def check_random_playouts(game: Game, num_playouts: int, seed: int) -> None:
         if num_players == 1:
             assert returns[0] == pytest.approx(total)
         assert state.rewards().shape == (num_players,)
+        assert isinstance(state.truncated, bool)
         assert isinstance(str(state), str) and str(state)
         # The rules are deterministic: replaying the history gives the same game.
         assert_same_state(game.state_from_actions(actions), state, num_players)
