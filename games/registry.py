@@ -4,7 +4,7 @@
 
 Native games are imported when first made, so that importing games stays cheap (no numba, no
 gymnasium). Names with the prefix ``pettingzoo:`` go to games.adapters.pettingzoo_game; names
-with ``gym:``, ``minatar:`` or ``atari:`` to games.adapters.gymnasium_game.
+with ``gym:``, ``minatar:`` or ``atari:`` to games.adapters.gymnasium.
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ def available() -> list[str]:
 # (name prefixes, module, class, whether the class takes the whole name or what follows the ':')
 _ADAPTERS = (
     ((PETTINGZOO_PREFIX,), "games.adapters.pettingzoo_game", "PettingZooGame", False),
-    (GYMNASIUM_PREFIXES, "games.adapters.gymnasium_game", "GymnasiumGame", True),
+    (GYMNASIUM_PREFIXES, "games.adapters.gymnasium", "GymnasiumGame", True),
 )
 
 

@@ -16,8 +16,8 @@ gymnasium = pytest.importorskip("gymnasium")
 
 import games  # noqa: E402
 from games import TERMINAL  # noqa: E402
-from games.adapters.gymnasium_game import (  # noqa: E402
-    MINATAR_GAMES, GymnasiumGame, _sticky_uniform, examples)
+from games.adapters.gymnasium import MINATAR_GAMES, GymnasiumGame, examples  # noqa: E402
+from games.adapters.gymnasium.atari import _sticky_uniform  # noqa: E402
 
 from .test_conformance import check_game_conformance  # noqa: E402
 

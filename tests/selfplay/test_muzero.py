@@ -186,7 +186,7 @@ def test_alphazero_searches_cartpole_with_its_real_simulator(tmp_path):
 
 
 def test_a_game_whose_state_cannot_be_cloned_asks_for_muzero(monkeypatch, capfd, tmp_path):
-    from games.adapters import gymnasium_game
+    from games.adapters import gymnasium as gymnasium_game
 
     def refuse(self, steps=24):
         raise ValueError(f"{self.name}: a clone does not replay the same future; use --algo muzero")
