@@ -36,9 +36,7 @@ def check_game(game) -> None:
     """Known-rules search needs states that clone exactly (environments say so themselves)."""
     if game.num_players > 2:
         raise ValueError(f"alphazero here serves 1 or 2 players; {game.name} has {game.num_players}")
-    check = game.check_cloneable
-    if check is not None:
-        check()  # a one-line ValueError that says to use --algo muzero
+    game.check_cloneable()  # a one-line ValueError that says to use --algo muzero
 
 
 def build_network(game, config, *, seed: int) -> AlphaZeroNet:

@@ -25,7 +25,7 @@ class GameFamily:
 
 
 def game_families() -> list[GameFamily]:
-    from games.adapters.gymnasium_game import MINATAR_GAMES
+    from games.adapters.gymnasium import MINATAR_GAMES
 
     return [
         GameFamily("gym:<id>", "any discrete-action Gymnasium environment, e.g. gym:CartPole-v1",

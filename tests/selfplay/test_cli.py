@@ -80,7 +80,7 @@ def test_games_lists_the_native_games():
 def test_games_names_the_three_families_with_their_extras():
     import importlib.util
 
-    from games.adapters.gymnasium_game import MINATAR_GAMES
+    from games.adapters.gymnasium import MINATAR_GAMES
 
     done = zeroplay("games")
     assert done.returncode == 0, done.stderr
