@@ -19,9 +19,9 @@ rest. Each game supplies four kernels on ``(data [N, W], slots [K] int64, ...)``
   outcome for the player to move there (0 where the game is over), slots unchanged.
 
 Each game writes its own short loop over the slots around its step function: a shared kernel
-taking the step function as an argument is neither cached by numba nor cheap to call (~9 µs).
-Inner loops are written out too: in numba a helper call with an array argument costs ~15 ns,
-more than a line scan of a small board.
+taking the step function as an argument is neither cached by numba nor cheap to call.
+Inner loops are written out too: in numba a helper call with an array argument costs more than
+a line scan of a small board.
 """
 
 from __future__ import annotations

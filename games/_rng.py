@@ -1,6 +1,6 @@
 """A small counter-based PRNG for numba kernels (splitmix64), shared by the native games.
 
-Kernels never take a ``numpy.random.Generator``: numba's call overhead with one is ~8 µs.
+Kernels never take a ``numpy.random.Generator``: numba's call overhead with one dwarfs a move's work.
 Python draws one seed per call from the caller's Generator (:func:`draw_seed`) and the kernel
 runs splitmix64 from it, so the same Generator state gives the same result.
 
@@ -21,7 +21,7 @@ _MIX2 = np.uint64(0x94D049BB133111EB)
 def draw_seed(rng: np.random.Generator) -> int:
     """One seed in [0, 2**63) for a kernel call, drawn from the caller's Generator.
 
-    ``random_raw`` costs 0.2 µs where ``rng.integers(2**63)`` costs 1.2; the shift keeps the
+    ``random_raw`` is several times cheaper than ``rng.integers(2**63)``; the shift keeps the
     seed an int64, so that kernels compile for one seed type.
     """
     return rng.bit_generator.random_raw() >> 1

@@ -2,7 +2,7 @@
 
 Each state owns its *unwrapped* env; a clone makes a new instance without running the
 constructor and deep-copies its ``__dict__`` (spaces, spec and renderer shared), with numpy
-random generators copied through their bit-generator state (4x faster than deepcopy). That
+random generators copied through their bit-generator state (much faster than deepcopy). That
 bypasses ``EzPickle``'s ``__reduce__``, which would rebuild a fresh, reset env and silently
 lose the state. The time limit is the adapter's, not a ``TimeLimit`` wrapper's.
 """

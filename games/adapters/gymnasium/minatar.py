@@ -61,7 +61,7 @@ class MinAtarBackend:
 
     def reset(self, seed: int):
         # MinAtar's Environment.seed(k) would install RandomState(k) (a Mersenne Twister, slow
-        # to copy); the same RandomState API on PCG64 copies 10x faster.
+        # to copy); the same RandomState API on PCG64 copies much faster.
         rng = np.random.RandomState(np.random.PCG64(seed))
         environment = copy.deepcopy(self._template, self._memo(self._template, rng))
         environment.reset()
