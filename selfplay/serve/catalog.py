@@ -12,7 +12,7 @@ from pathlib import Path
 
 import games
 from selfplay.checkpoint import list_checkpoints, load_checkpoint
-from selfplay.training.trainer import GAMES_FILE, METRICS_FILE
+from selfplay.training.run_folder import GAMES_FILE, METRICS_FILE
 
 BOARD_GAMES = ("tictactoe", "connect4", "gomoku", "othello")  # drawn by the page
 MCTS = "mcts"  # the agent id of pure MCTS (random rollouts)

@@ -2,7 +2,6 @@
 retention keeps exactly what it promises and `--resume` works after a prune, and every CLI verb
 sets torch's thread count in its one set-up place."""
 
-import contextlib
 import json
 import math
 import os
@@ -120,25 +119,28 @@ def test_cosine_budget_anneals_over_the_steps_budget_across_a_resume(tmp_path):
 
 
 def test_the_budget_share_counts_a_resumed_runs_earlier_time(monkeypatch):
-    from types import SimpleNamespace
-
-    from selfplay.training.trainer import Trainer
+    from selfplay.training.budget import Budget
+    monkeypatch.setattr(time, "monotonic", lambda: 1_000.0)
+    # resumed after 30 minutes for 60 more
+    budget = Budget("local", probe=lambda: 0.0)
+    budget.start(minutes=60, steps=None, step=0, elapsed_before=1_800.0)
     monkeypatch.setattr(time, "monotonic", lambda: 1_000.0 + 600.0)  # 10 minutes in
-    # resumed after 30 minutes for 60 more: 40 of the 90 minutes gone
-    run = SimpleNamespace(start=1_000.0, deadline=1_000.0 + 3_600.0, elapsed_before=1_800.0,
-                          max_steps=None)
-    assert Trainer._budget_spent_share(run) == pytest.approx(40 / 90)
+    # 40 of the 90 minutes gone
+    assert budget.spent_share(0) == pytest.approx(40 / 90)
     # with a step budget too, the further of the two
-    run.max_steps, run.start_step, run.learner = 100, 50, SimpleNamespace(step=120)
-    assert Trainer._budget_spent_share(run) == pytest.approx(120 / 150)
-    run.deadline, run.learner.step = None, 0
-    assert Trainer._budget_spent_share(run) == 0.0
+    budget.max_steps, budget.start_step = 100, 50
+    assert budget.spent_share(120) == pytest.approx(120 / 150)
+    budget.deadline = None
+    assert budget.spent_share(0) == 0.0
 
 
-def test_the_arena_estimate_times_searches_no_cache_has_answered_before(tmp_path, monkeypatch):
+def test_the_arena_estimate_times_searches_no_cache_has_answered_before(monkeypatch):
     # A player whose search costs 10 ms per position its own cache has not seen: timing the same
     # positions twice with one player would read ~0 s the second time.
-    from selfplay.training.trainer import Trainer
+    import games
+    from selfplay import algorithms
+    from selfplay.model_io import build_network
+    from selfplay.training.budget import time_arena_search
 
     class CachingPlayer:
         def __init__(self, *args, **kwargs):
@@ -151,12 +153,41 @@ def test_the_arena_estimate_times_searches_no_cache_has_answered_before(tmp_path
             return [0] * len(states)
 
     config = load_config("tictactoe", None, [*TINY, "run.arena_games=20"])
-    trainer = Trainer("tictactoe", config, tmp_path, progress=False)
-    trainer.gate_net = trainer.net
-    trainer.clock = lambda phase: contextlib.nullcontext()
-    monkeypatch.setattr(trainer.algorithm, "player", CachingPlayer)
+    game = games.make("tictactoe")
+    algorithm = algorithms.get(config.run.algorithm)
+    monkeypatch.setattr(algorithm, "player", CachingPlayer)
+    net = build_network(game, config, seed=0)
     # 10 openings of 2 random plies (72 such positions): most of them distinct
-    assert trainer._time_arena_search() >= 0.01 * 6
+    assert time_arena_search(game, algorithm, net, config, step=0) >= 0.01 * 6
+
+
+def test_the_budget_stops_for_its_steps_or_to_leave_the_final_save_and_arena_their_time(
+        monkeypatch):
+    from selfplay.training.budget import Budget
+    now = [1_000.0]
+    monkeypatch.setattr(time, "monotonic", lambda: now[0])
+    probes = []
+    budget = Budget("process", probe=lambda: probes.append(1) or 0.5)
+    budget.start(minutes=None, steps=10, step=20, elapsed_before=0.0)
+    assert not budget.spent(29, lambda: 1, game_length=9.0)
+    assert budget.spent(30, lambda: 1, game_length=9.0)
+    assert not probes  # a step budget never estimates the final arena
+
+    budget.start(minutes=1, steps=None, step=0, elapsed_before=0.0)
+    budget.save_took(3.0)
+    # the reserve: closing a process source (2 s), twice the last save (6 s), the final arena
+    now[0] = 1_000.0 + 60 - 8.5
+    assert not budget.spent(5, lambda: 0, game_length=9.0)
+    assert budget.spent(5, lambda: 0, game_length=None) is False
+    # before any arena of its own: the probe's search (0.5 s) * 2 sides * 9 plies per match
+    assert budget.arena_seconds(2, game_length=None) is None and not probes
+    assert budget.arena_seconds(2, game_length=9.0) == pytest.approx(18.0)
+    assert budget.spent(5, lambda: 1, game_length=9.0)  # 8 s + 9 s > 8.5 s left
+    assert len(probes) == 1  # timed once
+    budget.arena_took(2, 1.0)  # measured: 0.5 s a match, estimates go by it
+    assert budget.arena_seconds(3, game_length=9.0) == pytest.approx(1.5)
+    assert budget.seconds_left() == pytest.approx(8.5) and budget.total_seconds == 60
+    assert budget.elapsed() == pytest.approx(60 - 8.5)
 
 
 def test_minutes_bound_the_whole_run_final_arena_included(tmp_path):

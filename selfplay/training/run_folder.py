@@ -1,0 +1,229 @@
+"""A training run's folder, and the one place that writes it.
+
+What a run folder holds::
+
+    ckpt_<step>.pt   checkpoints (selfplay/checkpoint.py), written atomically; the newest lists
+                     the run's checkpoints and carries its arena results, time and positions
+    buffer.npz       the replay buffer as of the newest checkpoint
+    metrics.jsonl    one JSON object per logged step (``step``, ``time``, scalars)
+    games.jsonl      the arena's games and sampled self-play games, for replay (zeroplay serve)
+    tb/              TensorBoard scalars, when tensorboard is installed
+
+A fresh run refuses a folder that already holds a run (it would overwrite its checkpoints and
+buffer); ``--resume`` continues the newest checkpoint with its buffer. Retention
+(``run.keep_checkpoints`` / ``run.keep_every``) prunes the checkpoints nobody needs.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from selfplay.arena.matches import PairResult
+from selfplay.checkpoint import (Checkpoint, checkpoint_path, latest_checkpoint, load_checkpoint,
+                                 prune_checkpoints, save_checkpoint)
+from selfplay.config import TrainConfig, config_to_dict
+from selfplay.replay.buffer import ReplayBuffer
+
+__all__ = ["BUFFER_FILE", "GAMES_FILE", "METRICS_FILE", "TRAINED_WEIGHTS_KEY", "Resumed",
+           "RunFolder", "Snapshot"]
+
+BUFFER_FILE = "buffer.npz"
+METRICS_FILE = "metrics.jsonl"  # one JSON object per logged step (``step``, ``time``, scalars)
+GAMES_FILE = "games.jsonl"  # the arena's games and sampled self-play games, for replay
+TENSORBOARD_DIR = "tb"
+TRAINED_WEIGHTS_KEY = "trained_model_state"  # checkpoint extra: the net's own weights where model_state holds their average (learner.ema_decay)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """What one checkpoint of the run holds besides the run's fixed facts (config, game,
+    network spec)."""
+
+    step: int
+    network_version: int
+    model_state: dict  # the weights that play (the average under learner.ema_decay)
+    optimizer_state: dict
+    trained_state: dict | None  # the net's own weights where model_state is their average, else None
+    elapsed_seconds: float  # wall time of the whole run, earlier runs it resumes included
+    positions: int  # self-play positions (frames) of the whole run
+    arena_results: tuple[PairResult, ...]  # every arena match of the run
+
+
+@dataclass(frozen=True)
+class Resumed:
+    """What a resumed run takes from its folder."""
+
+    checkpoint: Checkpoint  # the newest: weights, optimiser state, step, network version
+    trained_state: dict | None  # as Snapshot.trained_state
+    buffer: ReplayBuffer | None  # the saved replay buffer; None where the folder has none
+    arena_results: list[PairResult]  # of the pruned checkpoints too
+    elapsed_seconds: float
+    positions: int
+
+
+class RunFolder:
+    """A run's folder: resume-or-refuse, checkpoints with the buffer, retention, logs.
+
+    Args:
+      path: the folder (made when the run opens it).
+      config: the run's TrainConfig (kept in every checkpoint; its retention rules prune).
+      game, game_options: the game's name and the options it was made with.
+      network_spec: the network's plain description (``model_io.network_spec``); a resume with
+        another one is refused.
+
+    ``history`` lists the run's checkpoints, ``(step, path)`` by step, pruned ones included:
+    their arena results still count in the ratings.
+    """
+
+    def __init__(self, path: str | Path, config: TrainConfig, *, game: str, game_options: dict,
+                 network_spec: dict):
+        self.path = Path(path)
+        self.config = config
+        self.game = game
+        self.game_options = dict(game_options)
+        self.network_spec = network_spec
+        self.history: list[tuple[int, Path]] = []
+        self.results_saved = 0  # arena results the newest checkpoint file holds
+        self._logs: _Logs | None = None
+
+    # --- resume or refuse --------------------------------------------------------------------
+
+    def open(self, resume: bool) -> Resumed | None:
+        """Makes the folder; with ``resume`` reads its newest checkpoint and buffer, without it
+        refuses a folder that holds a run. Writes nothing into the folder.
+
+        Raises:
+          ValueError: a fresh run into a run's folder, a resume without a checkpoint, or a
+            checkpoint of another game or network.
+        """
+        self.path.mkdir(parents=True, exist_ok=True)
+        existing = latest_checkpoint(self.path)
+        if existing is not None and not resume:
+            # A fresh run would overwrite this run's checkpoints and buffer.
+            raise ValueError(f"{str(self.path)!r} already holds a run (last checkpoint "
+                             f"{existing.name}); pass --resume to continue it, or another --run-dir")
+        if not resume:
+            return None
+        if existing is None:
+            raise ValueError(f"--resume: no checkpoint in {str(self.path)!r}")
+        checkpoint = load_checkpoint(existing, expected_game=self.game)
+        if checkpoint.network_spec != self.network_spec:
+            raise ValueError(f"--resume keeps the run's network "
+                             f"({checkpoint.network_spec['kwargs']}); the config asks for "
+                             f"{self.network_spec['kwargs']}")
+        extra = checkpoint.extra or {}
+        buffer_path = self.path / BUFFER_FILE
+        buffer = None
+        if buffer_path.exists():
+            buffer = ReplayBuffer.load(buffer_path,
+                                       repeated_positions=self.config.buffer.repeated_positions)
+        results = [PairResult(**r) for r in extra.get("arena_results", [])]
+        self.results_saved = len(results)
+        # Pruned checkpoints are gone from the disk; their results stay in the results.
+        self.history = [(s, self.path / name) for s, name in extra.get("checkpoints", [])
+                        if (self.path / name).exists()]
+        return Resumed(checkpoint=checkpoint, trained_state=extra.get(TRAINED_WEIGHTS_KEY),
+                       buffer=buffer, arena_results=results,
+                       elapsed_seconds=float(extra.get("elapsed_seconds", 0.0)),
+                       positions=int(extra.get("positions", self._logged_frames())))
+
+    def _logged_frames(self) -> int:
+        """The last ``selfplay/frames`` in the metrics (checkpoints written before they kept
+        the count), or 0."""
+        frames = 0
+        path = self.path / METRICS_FILE
+        if path.exists():
+            for line in path.read_text().splitlines():
+                try:
+                    frames = int(json.loads(line).get("selfplay/frames", frames))
+                except (ValueError, AttributeError):
+                    continue
+        return frames
+
+    # --- checkpoints -------------------------------------------------------------------------
+
+    def save_buffer(self, buffer: ReplayBuffer) -> None:
+        buffer.save(self.path / BUFFER_FILE)
+
+    def save_checkpoint(self, snapshot: Snapshot) -> Path:
+        """Writes the checkpoint of ``snapshot.step`` (atomically) and adds it to the history."""
+        path = checkpoint_path(self.path, snapshot.step)
+        if not self.history or self.history[-1][0] != snapshot.step:
+            self.history.append((snapshot.step, path))
+        trained = ({} if snapshot.trained_state is None
+                   else {TRAINED_WEIGHTS_KEY: snapshot.trained_state})
+        save_checkpoint(
+            path, model_state=snapshot.model_state, optimizer_state=snapshot.optimizer_state,
+            config=config_to_dict(self.config), game=self.game, game_options=self.game_options,
+            step=snapshot.step, network_version=snapshot.network_version,
+            network_spec=self.network_spec,
+            extra={"elapsed_seconds": snapshot.elapsed_seconds, "positions": snapshot.positions,
+                   "arena_results": [r.__dict__ for r in snapshot.arena_results],
+                   "checkpoints": [[s, p.name] for s, p in self.history],  # names in the folder
+                   **trained})
+        self.results_saved = len(snapshot.arena_results)
+        return path
+
+    def prune(self, keep_steps: tuple[int, ...]) -> None:
+        """Deletes the checkpoints retention lets go; ``keep_steps`` are kept besides (the ones
+        the next arena plays)."""
+        run = self.config.run
+        prune_checkpoints(self.path, keep_last=run.keep_checkpoints, keep_every=run.keep_every,
+                          keep_steps=keep_steps)
+
+    # --- logs ----------------------------------------------------------------------------------
+
+    def open_logs(self) -> None:
+        """Opens the metrics and games logs for appending (and TensorBoard's)."""
+        self._logs = _Logs(self.path)
+
+    def log_scalars(self, step: int, values: dict) -> None:
+        """One line of METRICS_FILE (with the wall time, for plots), and TensorBoard scalars."""
+        logs = self._open_logs()
+        if logs.writer is not None:
+            for key, value in values.items():
+                logs.writer.add_scalar(key, value, step)
+        record = {"step": step, "time": round(time.time(), 3), **values}
+        logs.metrics.write(json.dumps(record) + "\n")
+        logs.metrics.flush()
+
+    def log_game(self, step: int, kind: str, record: dict) -> None:
+        """One played game (``players``, ``actions``, ``returns``) into GAMES_FILE."""
+        logs = self._open_logs()
+        logs.games.write(json.dumps({"kind": kind, "step": step, "game": self.game,
+                                     "time": round(time.time(), 3), **record}) + "\n")
+        logs.games.flush()
+
+    def close_logs(self) -> None:
+        if self._logs is not None:
+            self._logs.close()
+            self._logs = None
+
+    def _open_logs(self) -> _Logs:
+        if self._logs is None:
+            raise RuntimeError(f"the logs of {str(self.path)!r} are not open (open_logs())")
+        return self._logs
+
+
+class _Logs:
+    """The open log files of a run folder."""
+
+    def __init__(self, path: Path):
+        self.writer = None
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self.writer = SummaryWriter(str(path / TENSORBOARD_DIR))
+        except ImportError:  # tensorboard is optional; scalars go to metrics.jsonl regardless
+            pass
+        self.metrics = open(path / METRICS_FILE, "a", encoding="utf-8")
+        self.games = open(path / GAMES_FILE, "a", encoding="utf-8")
+
+    def close(self) -> None:
+        if self.writer is not None:
+            self.writer.close()
+        self.metrics.close()
+        self.games.close()
