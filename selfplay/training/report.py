@@ -3,10 +3,15 @@ wall seconds of each phase of the loop, and the summary it ends with."""
 
 from __future__ import annotations
 
+import collections
 import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+
+import numpy as np
+
+RECENT_EPISODES = 100  # single-player runs report the mean return of the last this many episodes
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,38 @@ class TrainSummary:
                 f"{self.learner_samples_per_second:.0f} samples/s), loss {loss}{elo}; "
                 f"time: {phases}; buffer {self.buffer_positions} positions "
                 f"({self.buffer_bytes / 2**20:.0f} MiB){notes}; checkpoint {self.checkpoint}")
+
+
+class SelfPlayTally:
+    """What self-play has given the run: games and positions of this invocation, positions of
+    the earlier runs it resumes, and the returns of the last episodes (single-player games)."""
+
+    def __init__(self):
+        self.games = 0
+        self.positions = 0
+        self.positions_before = 0  # self-play positions (frames) of the earlier runs
+        self.recent_returns: collections.deque = collections.deque(maxlen=RECENT_EPISODES)
+
+    def add(self, trajectory, num_players: int) -> None:
+        self.games += 1
+        self.positions += len(trajectory)
+        if num_players == 1:
+            self.recent_returns.append(float(trajectory.returns[0]))
+
+    @property
+    def total_positions(self) -> int:
+        """Positions of the whole run, the earlier runs it resumes included."""
+        return self.positions_before + self.positions
+
+    @property
+    def game_length(self) -> float | None:
+        """Positions per game so far, or None before the first game."""
+        return self.positions / self.games if self.games else None
+
+    @property
+    def mean_return(self) -> float | None:
+        """Mean return of the last RECENT_EPISODES self-play episodes (single-player games)."""
+        return float(np.mean(self.recent_returns)) if self.recent_returns else None
 
 
 class Progress:

@@ -27,12 +27,13 @@ from selfplay.checkpoint import (Checkpoint, checkpoint_path, latest_checkpoint,
 from selfplay.config import TrainConfig, config_to_dict
 from selfplay.replay.buffer import ReplayBuffer
 
-__all__ = ["BUFFER_FILE", "GAMES_FILE", "METRICS_FILE", "TRAINED_WEIGHTS_KEY", "Resumed",
-           "RunFolder", "Snapshot"]
+__all__ = ["BUFFER_FILE", "GAMES_FILE", "METRICS_FILE", "SELFPLAY_GAMES_KEPT",
+           "TRAINED_WEIGHTS_KEY", "Resumed", "RunFolder", "Snapshot"]
 
 BUFFER_FILE = "buffer.npz"
 METRICS_FILE = "metrics.jsonl"  # one JSON object per logged step (``step``, ``time``, scalars)
 GAMES_FILE = "games.jsonl"  # the arena's games and sampled self-play games, for replay
+SELFPLAY_GAMES_KEPT = 2  # self-play games kept in GAMES_FILE per checkpoint interval
 TENSORBOARD_DIR = "tb"
 TRAINED_WEIGHTS_KEY = "trained_model_state"  # checkpoint extra: the net's own weights where model_state holds their average (learner.ema_decay)
 
@@ -46,7 +47,7 @@ class Snapshot:
     network_version: int
     model_state: dict  # the weights that play (the average under learner.ema_decay)
     optimizer_state: dict
-    trained_state: dict | None  # the net's own weights where model_state is their average, else None
+    trained_state: dict | None  # the net's own weights where model_state is their average
     elapsed_seconds: float  # wall time of the whole run, earlier runs it resumes included
     positions: int  # self-play positions (frames) of the whole run
     arena_results: tuple[PairResult, ...]  # every arena match of the run
@@ -87,6 +88,7 @@ class RunFolder:
         self.network_spec = network_spec
         self.history: list[tuple[int, Path]] = []
         self.results_saved = 0  # arena results the newest checkpoint file holds
+        self.selfplay_games_kept = 0  # in GAMES_FILE since the newest checkpoint
         self._logs: _Logs | None = None
 
     # --- resume or refuse --------------------------------------------------------------------
@@ -165,6 +167,7 @@ class RunFolder:
                    "checkpoints": [[s, p.name] for s, p in self.history],  # names in the folder
                    **trained})
         self.results_saved = len(snapshot.arena_results)
+        self.selfplay_games_kept = 0
         return path
 
     def prune(self, keep_steps: tuple[int, ...]) -> None:
@@ -196,6 +199,17 @@ class RunFolder:
         logs.games.write(json.dumps({"kind": kind, "step": step, "game": self.game,
                                      "time": round(time.time(), 3), **record}) + "\n")
         logs.games.flush()
+
+    def log_selfplay_game(self, step: int, trajectory) -> None:
+        """A two-player self-play game into GAMES_FILE, if it is one of the first
+        SELFPLAY_GAMES_KEPT since the newest checkpoint (a board game's self-play starts from
+        the initial position, so a few show how the net plays)."""
+        if self.selfplay_games_kept >= SELFPLAY_GAMES_KEPT or not len(trajectory):
+            return
+        self.selfplay_games_kept += 1
+        self.log_game(step, "selfplay", {
+            "players": ["self-play", "self-play"], "actions": trajectory.actions.tolist(),
+            "returns": [float(r) for r in trajectory.returns], "end": trajectory.end})
 
     def close_logs(self) -> None:
         if self._logs is not None:

@@ -10,7 +10,6 @@ is the backend's business (``selfplay.sources.local``), chosen by ``run.backend`
 
 from __future__ import annotations
 
-import collections
 import copy
 import signal
 import threading
@@ -28,12 +27,14 @@ from selfplay.sources.local import make_source
 from selfplay.training.budget import Budget, time_arena_search
 from selfplay.training.gating import CheckpointArena
 from selfplay.training.learner import Learner
-from selfplay.training.report import PhaseClock, Progress, TrainSummary
-from selfplay.training.run_folder import (BUFFER_FILE, GAMES_FILE, METRICS_FILE,  # noqa: F401 (the run's file names, as before)
-                                          TRAINED_WEIGHTS_KEY, RunFolder, Snapshot)
+from selfplay.training.report import PhaseClock, Progress, SelfPlayTally, TrainSummary
+from selfplay.training.run_folder import (BUFFER_FILE, GAMES_FILE, METRICS_FILE,
+                                          SELFPLAY_GAMES_KEPT, TRAINED_WEIGHTS_KEY, RunFolder,
+                                          Snapshot)
 
-RECENT_EPISODES = 100  # single-player runs report the mean return of the last this many episodes
-SELFPLAY_GAMES_KEPT = 2  # self-play games kept in GAMES_FILE per checkpoint interval
+# The run folder's names stay importable from here, as they were before it had a module.
+__all__ = ["BUFFER_FILE", "GAMES_FILE", "METRICS_FILE", "SELFPLAY_GAMES_KEPT",
+           "TRAINED_WEIGHTS_KEY", "TrainSummary", "Trainer", "train"]
 
 
 class Trainer:
@@ -62,13 +63,7 @@ class Trainer:
         self.net = build_network(self.game, config, seed=seed).to(torch_device(config.run.device))
         self.learner = Learner(self.net, config.learner, rng=np.random.default_rng([seed, 1]),
                                algorithm=self.algorithm, algorithm_config=config.muzero)
-        self.buffer = ReplayBuffer(config.buffer.capacity_positions, self.game.observation_shape,
-                                   self.game.num_actions, prioritized=config.buffer.prioritized,
-                                   priority_exponent=config.buffer.priority_exponent,
-                                   observation_dtype=getattr(self.game, "observation_storage",
-                                                             np.float32),
-                                   frame_stack=getattr(self.game, "frame_stack", 1),
-                                   repeated_positions=config.buffer.repeated_positions)
+        self.buffer = _new_buffer(self.game, config)
         # The weights the actors play: the learner's, or under gating the last that passed.
         self.gate_net = copy.deepcopy(self.net).eval()
         self.folder = RunFolder(run_dir, config, game=self.game.name,
@@ -83,14 +78,10 @@ class Trainer:
                                      note=self.progress.note)
         self.source = None  # self-play, while run() runs
         self.selfplay_lead = 0  # positions self-play may run ahead of the learner (fixed at start)
-        # counters: self-play of the earlier runs this one resumes, and of this invocation
-        self.positions_before = 0
-        self.games_played = self.positions = 0
+        self.selfplay = SelfPlayTally()
         self.owed_samples = 0.0  # samples the new positions paid for, not trained on yet
         self.learner_samples = 0
         self.last_metrics: dict = {}
-        self.recent_returns: collections.deque = collections.deque(maxlen=RECENT_EPISODES)
-        self.kept_selfplay_games = 0  # kept since the last checkpoint (SELFPLAY_GAMES_KEPT)
 
     # --- the run, top to bottom ----------------------------------------------------------
 
@@ -142,7 +133,7 @@ class Trainer:
         if resumed.buffer is not None:
             self.buffer = resumed.buffer
         self.arena.resume(resumed.arena_results, checkpoint.step)
-        self.positions_before = resumed.positions
+        self.selfplay.positions_before = resumed.positions
         # A resumed run must not replay the first run's random numbers.
         self.learner.rng = np.random.default_rng([self.config.run.seed, 1, self.learner.step])
         return resumed.elapsed_seconds
@@ -173,25 +164,12 @@ class Trainer:
             for trajectory in self.source.collect():
                 if len(trajectory):  # a resignation before the first move leaves no position
                     self.buffer.add_trajectory(trajectory, discount=self.game.discount)
-                if self.game.num_players == 1:
-                    self.recent_returns.append(float(trajectory.returns[0]))
-                else:
-                    self._keep_selfplay_game(trajectory)
-                self.games_played += 1
+                if self.game.num_players != 1:
+                    self.folder.log_selfplay_game(self.learner.step, trajectory)
+                self.selfplay.add(trajectory, self.game.num_players)
                 new_positions += len(trajectory)
-        self.positions += new_positions
         if self._buffer_ready():
             self.owed_samples += self.config.learner.samples_per_position * new_positions
-
-    def _keep_selfplay_game(self, trajectory) -> None:
-        """The first few games of each checkpoint interval, for replay (a board game's
-        self-play starts from the initial position)."""
-        if self.kept_selfplay_games >= SELFPLAY_GAMES_KEPT or not len(trajectory):
-            return
-        self.kept_selfplay_games += 1
-        self.folder.log_game(self.learner.step, "selfplay", {
-            "players": ["self-play", "self-play"], "actions": trajectory.actions.tolist(),
-            "returns": [float(r) for r in trajectory.returns], "end": trajectory.end})
 
     def _learn(self) -> None:
         """The training steps the new positions paid for; checkpoints on the way; publish."""
@@ -223,17 +201,18 @@ class Trainer:
 
     def _log_step(self) -> None:
         step, seconds = self.learner.step, max(self.budget.seconds(), 1e-9)
-        if self.recent_returns:
+        selfplay = self.selfplay
+        if selfplay.recent_returns:
             self.folder.log_scalars(step, {
-                "selfplay/episode_return": self.mean_return,
-                "selfplay/frames": self.positions_before + self.positions,
+                "selfplay/episode_return": selfplay.mean_return,
+                "selfplay/frames": selfplay.total_positions,
                 "run/minutes": (self.budget.elapsed_before + seconds) / 60})
         self.folder.log_scalars(step, {"buffer/positions": len(self.buffer),
                                        "buffer/bytes": self.buffer.nbytes})
         self.folder.log_scalars(step, {
             **{f"loss/{k}": v for k, v in self.last_metrics.items()},
-            "selfplay/positions_per_s": self.positions / seconds,
-            "selfplay/games": self.games_played,
+            "selfplay/positions_per_s": selfplay.positions / seconds,
+            "selfplay/games": selfplay.games,
             "learner/samples_per_s": self.learner.samples_per_second,
             "selfplay/resign_false_positive_rate": self.source.resign_stats.false_positive_rate,
             **self.source.metrics(),
@@ -245,14 +224,14 @@ class Trainer:
         if self.arena.due(self.learner.step):
             self._rate()
         self.folder.prune(self.arena.steps_to_keep())
-        self.kept_selfplay_games = 0
 
     def _final_checkpoint(self) -> None:
         if not self.folder.history or self.folder.history[-1][0] != self.learner.step:
             self._save()
         if self.learner.step not in self.arena.rated_steps:
             self._rate()
-        if len(self.arena.results) > self.folder.results_saved:  # the newest file holds them all, for --resume
+        # The newest file holds all the arena results, for --resume.
+        if len(self.arena.results) > self.folder.results_saved:
             self._save(buffer=False)
         self.folder.prune(self.arena.steps_to_keep())
 
@@ -267,13 +246,13 @@ class Trainer:
                 model_state=learner.play_state(), optimizer_state=learner.optimizer_state(),
                 trained_state=None if learner.average is None else self.net.state_dict(),
                 elapsed_seconds=self.budget.elapsed(),
-                positions=self.positions_before + self.positions,
+                positions=self.selfplay.total_positions,
                 arena_results=tuple(self.arena.results)))
             self.budget.save_took(self.budget.seconds() - started)
 
     def _rate(self) -> None:
         """Rates the newest checkpoint; one that passes its gate is what the actors play."""
-        if self.arena.rate(self.learner.step, self._game_length()):
+        if self.arena.rate(self.learner.step, self.selfplay.game_length):
             self.gate_net.load_state_dict(self.learner.play_state())
 
     # --- the budget ----------------------------------------------------------------------
@@ -281,14 +260,10 @@ class Trainer:
     def _budget_spent(self) -> bool:
         return self.budget.spent(self.learner.step,
                                  lambda: self.arena.final_matches(self.learner.step),
-                                 self._game_length())
+                                 self.selfplay.game_length)
 
     def _buffer_ready(self) -> bool:
         return len(self.buffer) >= max(self.config.learner.min_buffer_positions, 1)
-
-    def _game_length(self) -> float | None:
-        """Self-play positions per game so far, or None before the first game."""
-        return self.positions / self.games_played if self.games_played else None
 
     def _time_arena_search(self) -> float:
         with self.clock("arena"):
@@ -297,33 +272,39 @@ class Trainer:
 
     # --- reporting -----------------------------------------------------------------------
 
-    @property
-    def mean_return(self) -> float | None:
-        """Mean return of the last RECENT_EPISODES self-play episodes (single-player games)."""
-        return float(np.mean(self.recent_returns)) if self.recent_returns else None
-
     def _show_progress(self) -> None:
-        seconds = max(self.budget.seconds(), 1e-9)
-        done = self.learner.step - self.budget.start_step if self.budget.max_steps is not None else seconds
+        budget, selfplay = self.budget, self.selfplay
+        seconds = max(budget.seconds(), 1e-9)
+        done = self.learner.step - budget.start_step if budget.max_steps is not None else seconds
         if not self._buffer_ready():
-            self.progress.show(done, {"games": self.games_played, "buffer": len(self.buffer)})
+            self.progress.show(done, {"games": selfplay.games, "buffer": len(self.buffer)})
             return
         self.progress.show(done, {
-            "games": self.games_played, "pos/s": f"{self.positions / seconds:.0f}",
+            "games": selfplay.games, "pos/s": f"{selfplay.positions / seconds:.0f}",
             "step": self.learner.step,
             "loss": f"{self.last_metrics.get('loss', float('nan')):.3f}"})
 
     def _summary(self) -> TrainSummary:
-        seconds = self.budget.seconds()
+        seconds, selfplay = self.budget.seconds(), self.selfplay
         return TrainSummary(
             game=self.game.name, steps=self.learner.step, network_version=self.learner.version,
-            games=self.games_played, positions=self.positions, seconds=seconds,
-            positions_per_second=self.positions / seconds if seconds else 0.0,
+            games=selfplay.games, positions=selfplay.positions, seconds=seconds,
+            positions_per_second=selfplay.positions / seconds if seconds else 0.0,
             learner_samples_per_second=self.learner.samples_per_second,
             last_loss=self.last_metrics.get("loss"), checkpoint=str(self.folder.history[-1][1]),
             elo=self.arena.last_elo, phase_seconds=dict(self.clock.seconds),
-            notes=tuple(self.arena.notes), mean_return=self.mean_return,
+            notes=tuple(self.arena.notes), mean_return=selfplay.mean_return,
             buffer_positions=len(self.buffer), buffer_bytes=self.buffer.nbytes)
+
+
+def _new_buffer(game, config: TrainConfig) -> ReplayBuffer:
+    """An empty replay buffer for ``game`` as ``config.buffer`` sizes it."""
+    return ReplayBuffer(config.buffer.capacity_positions, game.observation_shape,
+                        game.num_actions, prioritized=config.buffer.prioritized,
+                        priority_exponent=config.buffer.priority_exponent,
+                        observation_dtype=getattr(game, "observation_storage", np.float32),
+                        frame_stack=getattr(game, "frame_stack", 1),
+                        repeated_positions=config.buffer.repeated_positions)
 
 
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,

@@ -5,6 +5,7 @@ sets torch's thread count in its one set-up place."""
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -86,6 +87,45 @@ def test_arenas_every_n_steps_play_the_last_rated_checkpoint_which_retention_kee
     results = load_checkpoint(tmp_path / "ckpt_000045.pt").extra["arena_results"]
     assert {r["second"] for r in results if r["first"] == "ckpt_000045.pt"} == {
         "ckpt_000000.pt", "ckpt_000035.pt"}
+
+
+def test_the_arena_plans_its_matches_from_the_results_and_skips_one_the_budget_cannot_fit(
+        tmp_path):
+    from types import SimpleNamespace
+
+    import games
+    from selfplay.arena.matches import PairResult
+    from selfplay.training.budget import Budget
+    from selfplay.training.gating import CheckpointArena
+    from selfplay.training.report import PhaseClock
+
+    config = load_config("tictactoe", None, [*TINY, "run.checkpoint_every_steps=5",
+                                             "run.arena_every_steps=15", "run.arena_games=2"])
+    logged, notes = [], []
+    folder = SimpleNamespace(history=[(s, tmp_path / f"ckpt_{s:06d}.pt") for s in (0, 5, 10)],
+                             log_scalars=lambda step, values: logged.append((step, values)))
+    budget = Budget("local", probe=lambda: 1.0)
+    arena = CheckpointArena(games.make("tictactoe"), config, folder, budget,
+                            PhaseClock(("arena",)), note=notes.append)
+    assert [arena.due(step) for step in (5, 10, 15, 30)] == [False, False, True, True]
+    assert arena.steps_to_keep() == (0, 0)  # nothing rated yet: the anchor is the last rated
+    assert arena.final_matches(10) == 1  # against the anchor only
+    arena.results = [PairResult("ckpt_000005.pt", "ckpt_000000.pt", 1, 0, 1)]
+    assert arena.steps_to_keep() == (0, 5)
+    assert arena.final_matches(10) == 2  # the last rated and the anchor
+    arena.rated_steps.add(10)
+    assert arena.final_matches(10) == 0  # nothing new to rate
+
+    folder.history.append((15, tmp_path / "ckpt_000015.pt"))
+    budget.start(minutes=1, steps=None, step=15, elapsed_before=0.0)
+    budget.arena_took(1, 100.0)  # two matches of 100 s do not fit in a minute
+    assert arena.rate(15, game_length=9.0) is False
+    assert 15 in arena.rated_steps and arena.results == [PairResult("ckpt_000005.pt",
+                                                                    "ckpt_000000.pt", 1, 0, 1)]
+    assert re.fullmatch(r"zeroplay train: arena for ckpt_000015.pt skipped: expected to take "
+                        r"200 s, \d+ s of the budget left", notes[0])
+    assert arena.notes == [notes[0][len("zeroplay train: "):]]
+    assert logged == [(15, {"arena/skipped": 1})]
 
 
 def test_arena_every_steps_must_be_a_multiple_of_the_checkpoint_interval():
