@@ -26,7 +26,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
-from selfplay.training.actor import Actor  # noqa: E402
+from selfplay.sources.actor import Actor  # noqa: E402
 from selfplay.checkpoint import load_checkpoint  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
 from selfplay.model_io import network_from_checkpoint  # noqa: E402

@@ -27,7 +27,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
-from selfplay.training.actor import Actor  # noqa: E402
+from selfplay.sources.actor import Actor  # noqa: E402
 from selfplay.config import apply_overrides, load_config  # noqa: E402
 from selfplay.model_io import build_network  # noqa: E402
 

@@ -10,7 +10,7 @@ _EXPORTS = {
     "train": "selfplay.training.trainer", "Trainer": "selfplay.training.trainer", "TrainSummary": "selfplay.training.trainer",
     "TrainConfig": "selfplay.config", "load_config": "selfplay.config",
     "default_config": "selfplay.config", "ConfigError": "selfplay.errors",
-    "Actor": "selfplay.training.actor", "Trajectory": "selfplay.training.trajectory",
+    "Actor": "selfplay.sources.actor", "Trajectory": "selfplay.trajectory",
     "Learner": "selfplay.training.learner", "ReplayBuffer": "selfplay.replay.buffer",
     "save_checkpoint": "selfplay.checkpoint", "load_checkpoint": "selfplay.checkpoint",
     "CheckpointError": "selfplay.errors",

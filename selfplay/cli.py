@@ -1,6 +1,6 @@
 """The `zeroplay` command line: builds the parser, seeds randomness (the one place that does),
 and turns user mistakes into one-line errors with exit code 2. What each verb does is in
-selfplay/commands/verbs.py."""
+selfplay/verbs.py."""
 
 from __future__ import annotations
 
@@ -11,9 +11,9 @@ import re
 import signal
 import sys
 
-from selfplay.commands import verbs
-from selfplay.commands.verbs import EXIT_USAGE, LOCAL_RAY
-from selfplay.commands.verbs import ray_overrides as _ray_overrides  # noqa: F401 (a tested name)
+from selfplay import verbs
+from selfplay.verbs import EXIT_USAGE, LOCAL_RAY
+from selfplay.verbs import ray_overrides as _ray_overrides  # noqa: F401 (a tested name)
 
 # Each verb's handler under the name build_parser looks up when it runs, so that a caller (a
 # test) can stand in for one.

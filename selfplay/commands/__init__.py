@@ -1,1 +1,1 @@
-"""The user's commands: each verb's handler, and analyse, evaluate against a benchmark, play."""
+"""The user's commands that are not training: analyse positions, evaluate against a benchmark, play."""

@@ -13,7 +13,7 @@ newer, so the window forward from any held position is always whole:
 :meth:`ReplayBuffer.windows` turns sampled positions into K-step unrolls with n-step value
 targets (``selfplay.replay.windows``). Finished games go in with one vectorised copy per
 array (:meth:`ReplayBuffer.add`, many games at once; :meth:`ReplayBuffer.add_game`, one;
-:meth:`ReplayBuffer.add_trajectory`, a ``selfplay.training.trajectory.Trajectory``).
+:meth:`ReplayBuffer.add_trajectory`, a ``selfplay.trajectory.Trajectory``).
 
 Sampling is with replacement, uniform, or proportional to ``priority ** priority_exponent``
 (prioritised replay, ``selfplay.replay.sampling``).
@@ -45,7 +45,7 @@ from selfplay.replay.repeats import RepeatIndex
 from selfplay.replay.rows import checked_rows
 from selfplay.replay.sampling import Batch
 from selfplay.replay.windows import Windows, next_actions, unroll
-from selfplay.training.trajectory import ENDS  # how a game ended, stored as its index
+from selfplay.trajectory import ENDS  # how a game ended, stored as its index
 
 __all__ = ["ENDS", "REPEATED_POSITIONS", "Batch", "ReplayBuffer", "ReplayError", "Windows"]
 
@@ -212,7 +212,7 @@ class ReplayBuffer:
                             priorities=priorities)[0])
 
     def add_trajectory(self, trajectory, *, discount: float = 1.0) -> int:
-        """Appends one ``selfplay.training.trajectory.Trajectory``; its value targets to the end are
+        """Appends one ``selfplay.trajectory.Trajectory``; its value targets to the end are
         discounted by ``discount`` (the game's). Returns the game's id."""
         return int(self.add(
             trajectory.observations, trajectory.legal_masks, trajectory.policies,

@@ -12,7 +12,7 @@ import numpy as np
 
 from selfplay.errors import ReplayError
 from selfplay.replay.columns import COLUMNS, RowFacts, shape_text
-from selfplay.training.trajectory import ENDS
+from selfplay.trajectory import ENDS
 
 __all__ = ["checked_rows"]
 

@@ -14,7 +14,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from selfplay.training.trajectory import ENDS
+from selfplay.trajectory import ENDS
 
 __all__ = ["Windows", "next_actions", "unroll"]
 

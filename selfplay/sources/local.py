@@ -12,8 +12,8 @@ import numpy as np
 
 from selfplay import algorithms
 from selfplay.sources.metrics import cache_metrics
-from selfplay.training.actor import Actor, ResignStats
-from selfplay.training.trajectory import Trajectory
+from selfplay.sources.actor import Actor, ResignStats
+from selfplay.trajectory import Trajectory
 
 
 class LocalSelfPlay:

@@ -15,8 +15,8 @@ import torch
 from selfplay.sources.local import LocalSelfPlay
 from selfplay.sources.metrics import merge_cache_metrics
 from selfplay.sources.weights import cpu_weights
-from selfplay.training.actor import ResignStats
-from selfplay.training.trajectory import Trajectory
+from selfplay.sources.actor import ResignStats
+from selfplay.trajectory import Trajectory
 
 
 def _actor_process(game_name, game_options, config, network_spec, weights, seed, threads, index,

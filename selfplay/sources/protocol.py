@@ -9,8 +9,8 @@ from __future__ import annotations
 
 from typing import Protocol, runtime_checkable
 
-from selfplay.training.actor import ResignStats
-from selfplay.training.trajectory import Trajectory
+from selfplay.sources.actor import ResignStats
+from selfplay.trajectory import Trajectory
 
 
 @runtime_checkable

@@ -43,8 +43,8 @@ import torch
 from selfplay.sources.local import LocalSelfPlay
 from selfplay.sources.metrics import merge_cache_metrics
 from selfplay.sources.weights import cpu_weights
-from selfplay.training.actor import ResignStats
-from selfplay.training.trajectory import Trajectory
+from selfplay.sources.actor import ResignStats
+from selfplay.trajectory import Trajectory
 
 
 class SelfPlayActor:

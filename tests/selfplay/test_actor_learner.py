@@ -9,7 +9,7 @@ import torch
 
 import games
 from networks import NetworkEvaluator
-from selfplay.training.actor import Actor
+from selfplay.sources.actor import Actor
 from selfplay.config import load_config
 from tests.conftest import TINY_TRAIN
 from selfplay.algorithms.alphazero import TrainingBatch, augment
@@ -88,7 +88,7 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     would resign won games. The chosen move's Q is the win. (The solver, off here, would prove
     this root and make its value exact; unproven positions keep the bias.)"""
     from engine import gumbel_search
-    from selfplay.training.actor import resignation_values
+    from selfplay.sources.actor import resignation_values
 
     game, config, net = _setup(overrides=["search.gumbel=true", "search.num_simulations=16",
                                           "selfplay.resign_threshold=0.5",
@@ -113,7 +113,7 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
 def test_a_resignation_before_the_first_recorded_move_trains_on(tmp_path, monkeypatch):
     """A player resigning on its game's first position leaves an empty trajectory: training
     skips it (the buffer refuses empty games) but counts the game."""
-    import selfplay.training.actor as actor_module
+    import selfplay.sources.actor as actor_module
     from selfplay.training.trainer import train
 
     lengths = []
@@ -168,7 +168,7 @@ def test_a_larger_gumbel_scale_plays_more_varied_games():
 def test_forced_playouts_go_to_full_searches_and_need_puct(monkeypatch):
     """search.forced_playouts reaches the engine on full searches (the ones with root noise and
     a policy target), not on fast ones; with Gumbel the config is refused on one line."""
-    import selfplay.training.actor as actor_module
+    import selfplay.sources.actor as actor_module
     from selfplay.errors import ConfigError
 
     game, config, net = _setup(overrides=["search.gumbel=false", "search.forced_playouts=2",
@@ -235,7 +235,7 @@ def test_self_play_with_the_solver_always_plays_and_targets_a_proven_win(solver,
 
 
 def test_fixed_gumbel_q_bounds_are_for_two_player_games():
-    from selfplay.training.actor import gumbel_q_bounds
+    from selfplay.sources.actor import gumbel_q_bounds
     from selfplay.config import SearchConfig
 
     fixed = SearchConfig(gumbel=True, gumbel_q_bounds="fixed")

@@ -62,7 +62,7 @@ def test_every_default_config_builds_its_network_and_plays_a_move(game, algorith
 
     import games
     from selfplay import algorithms
-    from selfplay.training.actor import Actor
+    from selfplay.sources.actor import Actor
     from selfplay.model_io import build_network
 
     if game.startswith("minatar:"):

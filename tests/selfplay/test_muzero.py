@@ -115,7 +115,7 @@ def test_the_unrolled_loss_trains_every_head_and_halves_the_dynamics_gradient():
     net = build_network(game, config, seed=0)
     rng = np.random.default_rng(0)
     buffer = ReplayBuffer(500, game.observation_shape, game.num_actions)
-    from selfplay.training.actor import Actor
+    from selfplay.sources.actor import Actor
 
     actor = Actor(game, net, config.search, config.selfplay, rng, algorithm=muzero)
     while len(buffer) < 100:
@@ -225,7 +225,7 @@ def test_symmetry_augmentation_moves_a_whole_unroll_consistently():
     np.testing.assert_array_equal(out.values, batch.values)
 
     # make_batch applies it when the config asks: a game 3 2 4 ... comes out mirrored in some rows
-    from selfplay.training.trajectory import Trajectory
+    from selfplay.trajectory import Trajectory
 
     state, observations, moves = game.new_initial_state(), [], [3, 2, 4, 0]
     for move in moves:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from selfplay.replay import ReplayBuffer
-from selfplay.training.trajectory import Trajectory
+from selfplay.trajectory import Trajectory
 
 A = 3
 GAMMA = 0.5
@@ -118,7 +118,7 @@ def test_windows_follow_a_game_across_the_ring_boundary():
 def test_alphazero_targets_are_the_case_k0_n_to_the_end():
     """The buffer's values to the end are z for real self-play games, resignations included."""
     import games
-    from selfplay.training.actor import Actor
+    from selfplay.sources.actor import Actor
     from selfplay.config import load_config
     from selfplay.model_io import build_network
 

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from selfplay.algorithms import run_search
-from selfplay.training.trajectory import Trajectory
+from selfplay.trajectory import Trajectory
 
 
 @dataclass
