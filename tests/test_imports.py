@@ -9,9 +9,9 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PACKAGES = ("engine", "games", "networks", "selfplay")
-# What each package may import of the others: games and engine know nothing above them, and
-# networks fills engine's protocols but never reaches into selfplay.
-ALLOWED = {"games": set(), "engine": {"games"}, "networks": {"engine", "games"},
+# What each package may import of the others: games and engine import none (the engine knows
+# games through protocols), networks fills engine's protocols and never reaches into selfplay.
+ALLOWED = {"games": set(), "engine": set(), "networks": {"engine"},
            "selfplay": {"engine", "games", "networks"}}
 
 
