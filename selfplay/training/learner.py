@@ -152,5 +152,24 @@ class Learner:
     def optimizer_state(self) -> dict:
         return self.optimizer.state_dict()
 
+    def trained_state(self) -> dict | None:
+        """The net's own weights where they differ from those that play (under ema_decay), for
+        a checkpoint to keep beside them; None otherwise."""
+        return None if self.average is None else self.net.state_dict()
+
+    def restore(self, checkpoint, trained_state: dict | None, *, seed: int) -> None:
+        """Goes on from ``checkpoint`` (a selfplay.checkpoint.Checkpoint) and the net's own
+        weights saved beside it (``trained_state``, None when the run had no average)."""
+        # Under ema_decay the checkpoint's weights are the average, which plays; the net's own
+        # are kept beside them. A run that had no average starts one from its net.
+        self.net.load_state_dict(checkpoint.model_state if trained_state is None else trained_state)
+        self.load_average(None if trained_state is None else checkpoint.model_state)
+        if checkpoint.optimizer_state is not None:
+            self.load_optimizer_state(checkpoint.optimizer_state)
+        self.step = checkpoint.step
+        self.version = checkpoint.network_version
+        # A resumed run must not replay the first run's random numbers.
+        self.rng = np.random.default_rng([seed, 1, self.step])
+
     def load_optimizer_state(self, state: dict) -> None:
         self.optimizer.load_state_dict(state)

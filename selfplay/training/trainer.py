@@ -121,21 +121,11 @@ class Trainer:
         resumed = self.folder.open(resume)
         if resumed is None:
             return 0.0
-        checkpoint, trained = resumed.checkpoint, resumed.trained_state
-        # Under learner.ema_decay the checkpoint's weights are the average, which plays; the
-        # net's own are kept beside them. A run that had no average starts one from its net.
-        self.net.load_state_dict(checkpoint.model_state if trained is None else trained)
-        self.learner.load_average(None if trained is None else checkpoint.model_state)
-        if checkpoint.optimizer_state is not None:
-            self.learner.load_optimizer_state(checkpoint.optimizer_state)
-        self.learner.step = checkpoint.step
-        self.learner.version = checkpoint.network_version
+        self.learner.restore(resumed.checkpoint, resumed.trained_state, seed=self.config.run.seed)
         if resumed.buffer is not None:
             self.buffer = resumed.buffer
-        self.arena.resume(resumed.arena_results, checkpoint.step)
+        self.arena.resume(resumed.arena_results, resumed.checkpoint.step)
         self.selfplay.positions_before = resumed.positions
-        # A resumed run must not replay the first run's random numbers.
-        self.learner.rng = np.random.default_rng([self.config.run.seed, 1, self.learner.step])
         return resumed.elapsed_seconds
 
     def _start_selfplay(self) -> None:
@@ -244,7 +234,7 @@ class Trainer:
             self.folder.save_checkpoint(Snapshot(
                 step=learner.step, network_version=learner.version,
                 model_state=learner.play_state(), optimizer_state=learner.optimizer_state(),
-                trained_state=None if learner.average is None else self.net.state_dict(),
+                trained_state=learner.trained_state(),
                 elapsed_seconds=self.budget.elapsed(),
                 positions=self.selfplay.total_positions,
                 arena_results=tuple(self.arena.results)))
