@@ -1,6 +1,6 @@
-"""A run's resources: `--minutes` bounds the whole run (final arena included), checkpoint
-retention keeps exactly what it promises and `--resume` works after a prune, and every CLI verb
-sets torch's thread count in its one set-up place."""
+"""A run's resources: a `--minutes` run fits or skips its final arena (how closely it meets the
+budget is bench/budget.py's), checkpoint retention keeps exactly what it promises and `--resume`
+works after a prune, and every CLI verb sets torch's thread count in its one set-up place."""
 
 import json
 import math
@@ -231,16 +231,15 @@ def test_the_budget_stops_for_its_steps_or_to_leave_the_final_save_and_arena_the
     assert budget.elapsed() == pytest.approx(60 - 8.5)
 
 
-def test_minutes_bound_the_whole_run_final_arena_included(tmp_path):
+def test_a_minutes_run_plays_or_skips_its_final_arena(tmp_path):
     # An arena worth several seconds: the loop must stop early enough to fit it, or skip it.
+    # How closely the wall time meets the budget is a timing: bench/budget.py measures it.
     config = load_config("tictactoe", None, [
         *TINY, "run.checkpoint_every_steps=100000", "run.arena_games=40",
         "run.arena_simulations=16"])
-    budget = 15.0
     start = time.monotonic()
-    summary = train("tictactoe", config, tmp_path, minutes=budget / 60, progress=False)
+    summary = train("tictactoe", config, tmp_path, minutes=15 / 60, progress=False)
     wall = time.monotonic() - start
-    assert 0.9 * budget <= wall <= 1.1 * budget, (wall, summary.line())
     assert summary.steps > 0
     assert set(summary.phase_seconds) == {"self-play", "learning", "arena", "checkpoints"}
     assert "time: self-play" in summary.line()
