@@ -116,7 +116,7 @@ class NetworkEvaluator(ObservationEvaluator):
         device: where the forward pass runs.
         autocast_bf16: run under ``torch.autocast(device.type, dtype=torch.bfloat16)``: True,
             False, or ``"auto"``: for board (conv) nets on a CPU with native bf16, batches of
-            ``BF16_MIN_BATCH`` or more; fp32 otherwise (see the measurements above).
+            ``BF16_MIN_BATCH`` or more; fp32 otherwise (docs/benchmarks.md#network-inference).
         channels_last: store conv weights and inputs channels-last (board nets only).
         compile: wrap the net in ``torch.compile`` (the first calls per batch size and autocast
             state compile, for tens of seconds).
