@@ -1,9 +1,8 @@
 """Search throughput: the tree with a tiny numpy model, and pure MCTS on connect4.
 
-Prints readable figures, then one JSON object as the last line. Reference figures on this
-machine class (2 cores), from the issue: LightZero's C++/Cython MuZero tree ~150k sims/s at
-B = 64 with a tiny torch model (~240k with numpy); mctx on JAX CPU ~57k/s; OpenSpiel's C++
-MCTSBot with random rollouts on connect_four ~85k sims/s for one game, its Python MCTSBot ~5k/s.
+Prints readable figures, then one JSON object as the last line. The references they are
+compared with (LightZero's C++ tree, mctx on JAX CPU, OpenSpiel's MCTSBot) are in
+docs/benchmarks.md#search.
 
 The connect4 figures are with MCTS-Solver on (the default for known rules), then off.
 
