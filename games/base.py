@@ -6,7 +6,7 @@ initial states. A *pool* is a fixed number of state slots kept in arrays, steppe
 known-rules search keeps one slot per tree node, so that B games are searched without stepping
 Python objects one at a time.
 
-Conventions (DESIGN.md "Contracts"):
+Conventions (docs/architecture.md#contracts):
 - ``current_player()`` is ``TERMINAL`` (-4, as in OpenSpiel) once the game is over.
 - ``legal_actions_mask()`` is a numpy bool array of length ``num_actions``, True = legal.
 - ``returns()`` has one value per player; for zero-sum games it sums to zero. For single-player

@@ -1,4 +1,4 @@
-"""One trajectory record per episode, for every algorithm (DESIGN.md "The training spine").
+"""One trajectory record per episode, for every algorithm (docs/architecture.md#the-training-spine).
 
 An actor writes a :class:`Trajectory` when a game ends; the replay buffer keeps it whole, so any
 target can be rebuilt from it later: the outcome z (AlphaZero), n-step returns with bootstraps
