@@ -12,6 +12,7 @@ import signal
 import sys
 
 from selfplay import verbs
+from selfplay.training.stall import SelfPlayStalled
 from selfplay.verbs import EXIT_USAGE, LOCAL_RAY
 from selfplay.verbs import ray_overrides as _ray_overrides  # noqa: F401 (a tested name)
 
@@ -243,6 +244,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:  # user mistakes: one line, no traceback, exit 2
         print(f"zeroplay {args.verb}: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except SelfPlayStalled as error:  # a run-time failure: one line, exit 1
+        print(f"zeroplay {args.verb}: error: {error}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # output piped into `head` and the like: stop quietly

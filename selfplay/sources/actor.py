@@ -181,6 +181,15 @@ class Actor:
         threshold = self.config.resign_threshold
         if threshold is None or value >= threshold or self.game.num_players != 2:
             return False
+        # A player resigns only once it has a position of its own in the record, so a resigned
+        # game always leaves training data: as AlphaGo Zero, the positions before the
+        # resignation, with the loss for the resigning player. Recording the position resigned
+        # in instead would need a move that was never played (a trajectory's steps are moves
+        # played, with their rewards and discounts, which MuZero unrolls). Without this, a
+        # threshold above every first position's value resigned every game at its first move:
+        # no position ever reached the buffer and the learner waited for ever.
+        if player not in record.players:
+            return False
         if record.resign_allowed:
             return True
         if record.would_resign is None:

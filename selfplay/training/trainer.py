@@ -28,9 +28,11 @@ from selfplay.training.budget import Budget, time_arena_search
 from selfplay.training.gating import CheckpointArena
 from selfplay.training.learner import Learner
 from selfplay.training.report import PhaseClock, Progress, SelfPlayTally, TrainSummary
+from selfplay.training.stall import StallWatch
 from selfplay.training.run_folder import (BUFFER_FILE, GAMES_FILE, METRICS_FILE,
                                           SELFPLAY_GAMES_KEPT, TRAINED_WEIGHTS_KEY, RunFolder,
                                           Snapshot)
+from selfplay.trajectory import Trajectory
 
 # The run folder's names stay importable from here, as they were before it had a module.
 __all__ = ["BUFFER_FILE", "GAMES_FILE", "METRICS_FILE", "SELFPLAY_GAMES_KEPT",
@@ -97,6 +99,8 @@ class Trainer:
         self.folder.open_logs()
         self.progress.open(self.budget.total_seconds, steps)
         self._start_selfplay()
+        # Self-play seconds, so that the arena and checkpoints never count as a stall.
+        stall = StallWatch(lambda: self.clock.seconds[self.selfplay_phase])
         try:
             with _interrupt_flag() as interrupted:
                 if not self.folder.history:
@@ -104,9 +108,10 @@ class Trainer:
                 while not self._budget_spent():
                     if interrupted.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed
                         raise KeyboardInterrupt
-                    self._collect()
+                    finished = self._collect()
                     if self._buffer_ready():
                         self._learn()
+                    stall.observe(finished, self.learner.step)  # stops a run with no positions
                     self._show_progress()
         finally:
             self.source.close()
@@ -145,14 +150,16 @@ class Trainer:
 
     # --- the phases ------------------------------------------------------------------------
 
-    def _collect(self) -> None:
-        """Finished games from the source into the buffer (one move of all games, locally)."""
+    def _collect(self) -> list[Trajectory]:
+        """Finished games from the source into the buffer (one move of all games, locally);
+        returns them."""
         self.source.allow(self.selfplay_lead
                           + self.learner_samples / self.config.learner.samples_per_position)
         with self.clock(self.selfplay_phase):
             new_positions = 0
-            for trajectory in self.source.collect():
-                if len(trajectory):  # a resignation before the first move leaves no position
+            finished = self.source.collect()
+            for trajectory in finished:
+                if len(trajectory):  # an empty game has no position (the stall watch sees it)
                     self.buffer.add_trajectory(trajectory, discount=self.game.discount)
                 if self.game.num_players != 1:
                     self.folder.log_selfplay_game(self.learner.step, trajectory)
@@ -160,6 +167,7 @@ class Trainer:
                 new_positions += len(trajectory)
         if self._buffer_ready():
             self.owed_samples += self.config.learner.samples_per_position * new_positions
+        return finished
 
     def _learn(self) -> None:
         """The training steps the new positions paid for; checkpoints on the way; publish."""

@@ -110,9 +110,9 @@ def test_gumbel_resigns_on_the_chosen_moves_q_not_on_the_forced_visits_mean():
     assert all(t.end == "terminated" and t.actions.tolist() == [2] for t in finished)
 
 
-def test_a_resignation_before_the_first_recorded_move_trains_on(tmp_path, monkeypatch):
-    """A player resigning on its game's first position leaves an empty trajectory: training
-    skips it (the buffer refuses empty games) but counts the game."""
+def test_a_resigned_game_always_leaves_positions_and_trains_on(tmp_path, monkeypatch):
+    """A player resigns only once it has a recorded position (docs/architecture.md#the-training-spine),
+    so no game ends empty; every game is counted and its positions reach the buffer."""
     import selfplay.sources.actor as actor_module
     from selfplay.training.trainer import train
 
@@ -128,7 +128,7 @@ def test_a_resignation_before_the_first_recorded_move_trains_on(tmp_path, monkey
     config = load_config("tictactoe", None, [
         *TINY_TRAIN, "selfplay.resign_threshold=0.99", "selfplay.resign_check_fraction=0.5"])
     summary = train("tictactoe", config, tmp_path / "run", steps=2, progress=False)
-    assert 0 in lengths  # some games ended before their first recorded move
+    assert lengths and 0 not in lengths  # no game ends before its first recorded move
     assert summary.games == len(lengths)  # and were counted
     assert summary.positions == sum(lengths) and summary.steps == 2
 
