@@ -108,10 +108,9 @@ class Trainer:
                 while not self._budget_spent():
                     if interrupted.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed
                         raise KeyboardInterrupt
-                    finished = self._collect()
+                    stall.observe(self._collect())  # stops a run whose games leave no position
                     if self._buffer_ready():
                         self._learn()
-                    stall.observe(finished, self.learner.step)  # stops a run with no positions
                     self._show_progress()
         finally:
             self.source.close()

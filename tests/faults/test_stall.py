@@ -46,29 +46,30 @@ def test_rounds_of_games_that_all_resigned_before_a_position_stop_the_run():
     watch, clock = _watch()
     for _ in range(STALL_ROUNDS - 1):
         clock.now += 0.01
-        watch.observe([_Game(0, "resigned")] * 4, learner_step=0)
+        watch.observe([_Game(0, "resigned")] * 4)
     with pytest.raises(SelfPlayStalled, match="all resigned before recording a position") as info:
-        watch.observe([_Game(0, "resigned")] * 4, learner_step=0)
+        watch.observe([_Game(0, "resigned")] * 4)
     message = str(info.value)
     assert "\n" not in message and f"last {4 * STALL_ROUNDS} games" in message
 
 
 def test_empty_games_stop_the_run_after_the_seconds_too_when_rounds_are_few():
     watch, clock = _watch()  # a remote backend: few rounds, each with games
-    watch.observe([_Game(0, "terminated")], learner_step=0)
+    watch.observe([_Game(0, "terminated")])
     clock.now += STALL_SECONDS - 1
-    watch.observe([], learner_step=0)  # a round with no game keeps the stretch going
-    watch.observe([_Game(0, "terminated")], learner_step=0)
+    watch.observe([])  # a round with no game keeps the stretch going
+    watch.observe([_Game(0, "terminated")])
     clock.now += 1
     with pytest.raises(SelfPlayStalled, match="ended at once, before their first move"):
-        watch.observe([_Game(0, "terminated")], learner_step=0)
+        watch.observe([_Game(0, "terminated")])
 
 
 def test_mixed_empty_ends_are_counted_in_the_reason():
     watch, _ = _watch()
-    with pytest.raises(SelfPlayStalled, match=r"\(50 resigned, 50 terminated\)"):
+    counts = rf"\({STALL_ROUNDS} resigned, {STALL_ROUNDS} terminated\)"
+    with pytest.raises(SelfPlayStalled, match=counts):
         for _ in range(STALL_ROUNDS):
-            watch.observe([_Game(0, "resigned"), _Game(0, "terminated")], learner_step=0)
+            watch.observe([_Game(0, "resigned"), _Game(0, "terminated")])
 
 
 def test_a_position_starts_the_count_again():
@@ -76,43 +77,29 @@ def test_a_position_starts_the_count_again():
     for _ in range(3):
         for _ in range(STALL_ROUNDS - 1):
             clock.now += 1.0
-            watch.observe([_Game(0, "resigned")], learner_step=0)
-        watch.observe([_Game(0, "resigned"), _Game(5)], learner_step=0)
+            watch.observe([_Game(0, "resigned")])
+        watch.observe([_Game(0, "resigned"), _Game(5)])
     assert watch.empty_rounds == 0
 
 
-def test_a_slow_start_never_stalls_before_the_first_position():
-    """A big game's first moves on a slow machine, or a Ray cluster starting: no game yet."""
+def test_rounds_without_a_finished_game_never_stall():
+    """A big game's first moves on a slow machine, a Ray cluster starting, a long episode."""
     watch, clock = _watch()
-    for _ in range(10_000):
-        clock.now += 1.0
-        watch.observe([], learner_step=0)
-    watch.observe([_Game(40)], learner_step=0)
-    assert watch.longest_wait == 10_000.0
+    for _ in range(10 * STALL_ROUNDS):
+        clock.now += 10 * STALL_SECONDS
+        watch.observe([])
+    watch.observe([_Game(40)])
+    assert watch.empty_rounds == 0
 
 
-def test_no_game_after_positions_stops_past_the_longest_wait_times_the_factor():
+def test_rounds_without_a_finished_game_keep_an_empty_stretch_going():
     watch, clock = _watch()
-    clock.now = 30.0
-    watch.observe([_Game(9)], learner_step=0)  # the first games took 30 s
-    clock.now += 299.0
-    watch.observe([], learner_step=0)  # under 10 x 30 s: a slow game, not a stall
-    clock.now += 1.0
-    with pytest.raises(SelfPlayStalled, match="no game finished in 300 s .*before: 30 s"):
-        watch.observe([], learner_step=0)
-
-
-def test_no_game_waits_at_least_the_seconds_and_a_training_step_is_progress():
-    watch, clock = _watch()
-    clock.now = 1.0
-    watch.observe([_Game(9)], learner_step=0)
-    clock.now += STALL_SECONDS - 1
-    watch.observe([], learner_step=1)  # the learner trained on what it had
-    clock.now += STALL_SECONDS - 1
-    watch.observe([], learner_step=1)
+    for _ in range(STALL_ROUNDS - 1):
+        watch.observe([_Game(0, "resigned")])
+        watch.observe([])
     clock.now += 1
-    with pytest.raises(SelfPlayStalled, match="no game finished"):
-        watch.observe([], learner_step=1)
+    with pytest.raises(SelfPlayStalled, match=f"over {STALL_ROUNDS} rounds"):
+        watch.observe([_Game(0, "resigned")])
 
 
 # --- the run -----------------------------------------------------------------------------------
