@@ -1,5 +1,6 @@
-"""What every connection of ``zeroplay serve`` shares: the catalog, the loaded searchers and the
-threads that run searches; and the checks of a page's input, which every request goes through
+"""What every connection of ``zeroplay serve`` shares: the catalog, the loaded searchers, the
+scheduler that admits searches and the threads that load checkpoints and play episodes; and the
+checks of a page's input, which every request goes through
 (as the CLI checks its arguments)."""
 
 from __future__ import annotations
@@ -11,10 +12,11 @@ from dataclasses import dataclass, field
 
 from selfplay.commands.analyze import parse_moves
 from selfplay.serve.catalog import BOARD_GAMES, MCTS, Catalog
+from selfplay.serve.scheduling import Scheduler
 from selfplay.serve.searching import SearchJob
 
 WARM_UP_SIMULATIONS = 64
-SEARCH_THREADS = 2  # searches running at once over all connections (the rest wait)
+SEARCH_THREADS = 2  # episodes' moves running at once over all connections (the rest wait)
 MAX_LOADED_AGENTS = 12  # searchers kept loaded (a long run offers many checkpoints)
 
 
@@ -24,10 +26,11 @@ class BadRequest(ValueError):
 
 @dataclass
 class Agent:
-    """A loaded searcher for one game, with the lock that lets it serve one search at a time."""
+    """A loaded searcher for one game, which every page's search copies (selfplay/serve/
+    searching.py), with the lock that runs its network's forward passes one at a time."""
 
     searcher: object
-    lock: threading.Lock = field(default_factory=threading.Lock)
+    forward_lock: threading.Lock = field(default_factory=threading.Lock)
 
 
 class Server:
@@ -37,12 +40,16 @@ class Server:
       catalog: what may be opened.
       device: where checkpoints' networks run.
       leaves_per_step: as ``zeroplay analyze --leaves-per-step``.
+      max_searches: searches running at once over all connections (default: one per core);
+        the others wait for a slot, engine moves first (selfplay/serve/scheduling.py).
     """
 
-    def __init__(self, catalog: Catalog, *, device: str = "cpu", leaves_per_step: int = 1):
+    def __init__(self, catalog: Catalog, *, device: str = "cpu", leaves_per_step: int = 1,
+                 max_searches: int | None = None):
         self.catalog = catalog
         self.device = device
         self.leaves_per_step = leaves_per_step
+        self.scheduler = Scheduler(max_searches)
         self.executor = ThreadPoolExecutor(SEARCH_THREADS, thread_name_prefix="zeroplay-search")
         self._agents: collections.OrderedDict[tuple[str, str], Agent] = collections.OrderedDict()
         self._loading = threading.Lock()
@@ -76,7 +83,7 @@ class Server:
         for agent_id, name in pairs:
             game = self.catalog.game(name)
             agent = self.agent(agent_id, game)
-            SearchJob(game, agent.searcher, [], WARM_UP_SIMULATIONS, 0, agent.lock).run()
+            SearchJob(game, agent.searcher, [], WARM_UP_SIMULATIONS, 0, agent.forward_lock).run()
 
     def close(self) -> None:
         self.executor.shutdown(wait=False, cancel_futures=True)

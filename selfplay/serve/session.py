@@ -106,13 +106,17 @@ class Session:
         # loading a checkpoint takes a while: off the event loop, which serves other pages
         agent = await asyncio.to_thread(self.server.agent, message.get("agent", MCTS), game)
         request_id, kind = message.get("id"), message["type"]
-        job = SearchJob(game, agent.searcher, moves, sims, seed, agent.lock)
+        job = SearchJob(game, agent.searcher, moves, sims, seed, agent.forward_lock,
+                        urgent=kind == "engine_move", scheduler=self.server.scheduler)
         self.stop_event = job.stop_event
-        loop = asyncio.get_running_loop()
-        future = loop.run_in_executor(self.server.executor, job.run)
+        future = _in_own_thread(job.run)
+        queued = False
         try:
             while not future.done():
                 await asyncio.wait([future], timeout=UPDATE_SECONDS)
+                if not queued and job.waiting() and not future.done():
+                    queued = True
+                    await self.send(_queued(request_id, job.ticket.ahead))
                 snapshot = job.snapshot()
                 if snapshot is not None and not future.done():
                     await self.send({"type": "analysis", "id": request_id, "done": False,
@@ -189,6 +193,39 @@ class Session:
             pass
         finally:
             await self.cancel()
+
+
+def _queued(request_id, ahead: int) -> dict:
+    """The page's one line while its request waits for one of the server's search slots."""
+    return {"type": "queued", "id": request_id, "ahead": ahead,
+            "message": f"waiting for a free search slot ({ahead} "
+                       f"search{'es' if ahead != 1 else ''} ahead)"}
+
+
+def _in_own_thread(function) -> asyncio.Future:
+    """``function()`` in a thread of its own, as a future of the running loop: a search may
+    wait for its turn for as long as it lasts, so searches never wait for a pool's thread."""
+    loop = asyncio.get_running_loop()
+    future = loop.create_future()
+
+    def settle(setter, value):
+        if not future.done():
+            setter(value)
+
+    def hand_over(setter, value):
+        with contextlib.suppress(RuntimeError):  # the loop has closed: the server is stopping
+            loop.call_soon_threadsafe(settle, setter, value)
+
+    def target():
+        try:
+            result = function()
+        except BaseException as error:  # handed to the awaiting coroutine
+            hand_over(future.set_exception, error)
+        else:
+            hand_over(future.set_result, result)
+
+    threading.Thread(target=target, name="zeroplay-search", daemon=True).start()
+    return future
 
 
 def _render_game(name: str):

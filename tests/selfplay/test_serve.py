@@ -1,10 +1,12 @@
 """``zeroplay serve`` without a browser: the HTTP API and the WebSocket through Starlette's test
 client, the refusals (4xx with one line), the analysis against ``zeroplay analyze``, the stop,
-the caps, a Gymnasium episode's frames, and the verb's one-line errors."""
+the caps, the scheduling of several pages' searches, a Gymnasium episode's frames, and the verb's
+one-line errors."""
 
 import base64
 import json
 import socket
+import threading
 
 import numpy as np
 import pytest
@@ -13,6 +15,7 @@ from starlette.testclient import TestClient
 import games
 from selfplay.cli import main
 from selfplay.serve import Catalog, Server, create_app
+from selfplay.serve.scheduling import Scheduler, SearchStopped
 from tests.selfplay import serve_fixtures
 
 SIMS = 300
@@ -205,6 +208,111 @@ def test_a_new_request_stops_the_running_search_first(served):
     assert move["action"] in range(9) and move["action"] != 4
     assert move["position"]["actions"] == [4, move["action"]]
     assert move["position"]["cells"][move["action"]] == 2
+
+
+def _open_analysis(ws, game="connect4"):
+    ws.send_json({"type": "analyse", "id": 1, "game": game, "actions": [], "agent": "mcts",
+                  "sims": None, "seed": 0})
+
+
+def _stop(ws) -> list[dict]:
+    """Stops the connection's search; the messages up to its ``stopped``."""
+    ws.send_json({"type": "stop"})
+    return _receive_until(ws, lambda m: m["type"] == "stopped")
+
+
+def test_an_engine_move_is_served_while_other_pages_analyse():
+    """Two pages analyse until stopped on a server with one search slot; a third page's engine
+    move comes back while both go on: the move goes first, and the analyses take turns."""
+    cap = 400_000  # pure MCTS on connect4 takes tens of seconds to reach it
+    server = Server(Catalog([], [], max_simulations=cap), max_searches=1)
+    with TestClient(create_app(server)) as client, client.websocket_connect("/ws") as a, \
+            client.websocket_connect("/ws") as b, client.websocket_connect("/ws") as mover:
+        _open_analysis(a)
+        _receive_until(a, lambda m: m["type"] == "analysis")
+        _open_analysis(b)
+        _receive_until(b, lambda m: m["type"] == "analysis")  # its turn came
+        mover.send_json({"type": "engine_move", "id": 2, "game": "connect4", "actions": [3],
+                         "agent": "mcts", "sims": 400})
+        move = _receive_until(mover, lambda m: m["type"] == "engine_move")[-1]
+        # the analyses were running all along: stopped by the pages only now, short of the cap
+        for ws in (a, b):
+            messages = _stop(ws)
+            assert all(m["type"] in ("analysis", "queued") and not m.get("done")
+                       for m in messages[:-1])
+            assert 0 < messages[-1]["simulations"] < cap
+    assert move["action"] in range(7) and move["position"]["actions"] == [3, move["action"]]
+
+
+def test_a_request_that_must_wait_for_a_search_slot_is_told_so():
+    cap = 400_000
+    server = Server(Catalog([], [], max_simulations=cap), max_searches=1)
+    with TestClient(create_app(server)) as client, client.websocket_connect("/ws") as a, \
+            client.websocket_connect("/ws") as b:
+        # an engine move holds the one slot (a move is never interrupted)
+        a.send_json({"type": "engine_move", "id": 1, "game": "connect4", "actions": [],
+                     "agent": "mcts", "sims": cap})
+        _receive_until(a, lambda m: m["type"] == "analysis")
+        _open_analysis(b)
+        queued = b.receive_json()
+        assert queued["type"] == "queued" and queued["id"] == 1 and queued["ahead"] == 1
+        assert queued["message"] == "waiting for a free search slot (1 search ahead)"
+        _stop(a)
+        # the slot is free: b's analysis runs
+        assert _receive_until(b, lambda m: m["type"] == "analysis")[-1]["simulations"] >= 0
+        _stop(b)
+
+
+def _in_thread(function) -> threading.Thread:
+    thread = threading.Thread(target=function, daemon=True)
+    thread.start()
+    return thread
+
+
+def test_the_scheduler_serves_moves_first_and_lets_analyses_take_turns():
+    scheduler = Scheduler(1, slice_seconds=3600.0)
+    analysis = scheduler.ticket(urgent=False, stop=threading.Event())
+    analysis.acquire()
+    # another analysis waits; the running one keeps its slot within its time slice
+    other_stop = threading.Event()
+    other = scheduler.ticket(urgent=False, stop=other_stop)
+    other_thread = _in_thread(other.acquire)
+    assert other.waited.wait(10)
+    analysis.checkpoint()
+    assert scheduler.running == 1 and scheduler.waiting == 1
+    # a move goes before both: the running analysis gives its slot at its next step
+    move = scheduler.ticket(urgent=True, stop=threading.Event())
+    moved = threading.Event()
+    _in_thread(lambda: (move.acquire(), moved.set()))
+    assert move.waited.wait(10) and not moved.is_set()
+    paused = _in_thread(analysis.checkpoint)
+    assert moved.wait(10)
+    move.checkpoint()  # a move is never interrupted
+    assert paused.is_alive() and other_thread.is_alive() and scheduler.running == 1
+    move.release()
+    other_thread.join(10)  # the analysis that waited longer runs next,
+    assert not other_thread.is_alive() and paused.is_alive()  # the paused one queued behind it
+    other.release()
+    paused.join(10)
+    assert not paused.is_alive() and scheduler.running == 1
+    # a stop ends a wait
+    waiter_stop = threading.Event()
+    waiter = scheduler.ticket(urgent=False, stop=waiter_stop)
+    failures = []
+    waiting = _in_thread(lambda: _expect_stopped(waiter, failures))
+    assert waiter.waited.wait(10)
+    waiter_stop.set()
+    waiting.join(10)
+    assert failures == ["stopped"] and scheduler.waiting == 0
+    analysis.release()
+    assert scheduler.running == 0
+
+
+def _expect_stopped(ticket, failures: list) -> None:
+    try:
+        ticket.acquire()
+    except SearchStopped:
+        failures.append("stopped")
 
 
 @pytest.mark.parametrize("request_, reason", [

@@ -263,6 +263,39 @@ def test_analysis_updates_while_a_search_runs(setup):
     assert "width" in value_width and len(last["pv"]) >= 2
 
 
+def _receive_until_stopped(ws) -> list[dict]:
+    messages = []
+    while not messages or messages[-1]["type"] != "stopped":
+        messages.append(json.loads(ws.recv(timeout=60)))
+    return messages
+
+
+def test_an_engine_move_arrives_while_two_other_pages_analyse(setup):
+    """Two other connections analyse connect4 until stopped (pure MCTS) while the page asks for
+    an engine move at 400 simulations: the move arrives while both still run (how fast is a
+    timing: bench/serve.py --load measures it beside 0, 2 and 8 analyses)."""
+    from websockets.sync.client import connect
+
+    driver, server, *_ = setup
+    _new_play_game(driver, "connect4", "mcts", 400)
+    url = server.url.replace("http://", "ws://") + "/ws"
+    with connect(url) as first, connect(url) as second:
+        for ws in (first, second):
+            ws.send(json.dumps({"type": "analyse", "id": 1, "game": "connect4", "actions": [],
+                                "agent": "mcts", "sims": None, "seed": 0}))
+            assert json.loads(ws.recv(timeout=60))["type"] in ("analysis", "queued")
+        before = _js(driver, "return zp.engineMoves.length")
+        _click(driver, "play-board", 3)
+        _wait(driver, lambda d: _js(d, "return zp.engineMoves.length") > before, timeout=120)
+        position = _js(driver, "return zp.positions.play")
+        assert position["actions"][0] == 3 and 0 <= position["actions"][1] < 7
+        # the analyses were still running: each ends only now, at its page's stop
+        for ws in (first, second):
+            ws.send(json.dumps({"type": "stop"}))
+            messages = _receive_until_stopped(ws)
+            assert not any(m.get("done") for m in messages)
+
+
 def test_the_training_view_draws_the_runs_points_and_follows_the_run(setup):
     driver, server, run, *_ = setup
     # two polls asked for at once (the tab and the timer's tick, on a busy machine) must not

@@ -19,7 +19,10 @@ export const socket = {
     ws.onmessage = (event) => {
       const message = JSON.parse(event.data);
       const handler = this.handlers.get(message.id);
-      if (handler) handler(message);
+      if (!handler) return;
+      // the server's one line while the request waits for a search slot, until its next message
+      showQueued(message.type === "queued" ? message.message : null);
+      if (message.type !== "queued") handler(message);
     };
     ws.onclose = () => {
       if (this.ws !== ws) return;
@@ -31,6 +34,7 @@ export const socket = {
   // One request at a time per page (the server runs one search per connection).
   request(message, handler) {
     const id = this.nextId++;
+    showQueued(null);
     this.beforeRequest(message);
     this.handlers.clear();
     this.handlers.set(id, handler);
@@ -49,9 +53,16 @@ export const socket = {
   stop() {
     this.pending = null;
     this.handlers.clear();
+    showQueued(null);
     if (this.ws && this.ws.readyState === WebSocket.OPEN) this.ws.send(JSON.stringify({ type: "stop" }));
   },
 };
+
+function showQueued(text) {
+  const el = $("queued");
+  el.hidden = text === null;
+  el.textContent = text ?? "";
+}
 
 export function setConnection(state) {
   const el = $("connection");
