@@ -18,6 +18,10 @@ running one):
 - ``{"type": "episode", "id", "game", "agent", "sims", "seed"}``: a Gymnasium episode played by
   a checkpoint, one ``frame`` message per step (``rgb_array`` as a PNG);
 - ``{"type": "stop"}``: stops the running search or episode.
+
+A search that has to wait for one of the server's search slots first gets ``{"type": "queued",
+"id", "ahead", "message"}`` (selfplay/serve/scheduling.py: engine moves go first, analyses take
+turns).
 """
 
 from __future__ import annotations
