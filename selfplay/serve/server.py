@@ -1,7 +1,6 @@
 """What every connection of ``zeroplay serve`` shares: the catalog, the loaded searchers, the
-scheduler that admits searches and the threads that load checkpoints and play episodes; and the
-checks of a page's input, which every request goes through
-(as the CLI checks its arguments)."""
+scheduler that admits searches and the threads that play episodes; and the checks of a page's
+input, which every request goes through (as the CLI checks its arguments)."""
 
 from __future__ import annotations
 
