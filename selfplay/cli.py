@@ -1,6 +1,6 @@
 """The `zeroplay` command line: builds the parser, seeds randomness (the one place that does),
-and turns user mistakes into one-line errors with exit code 2. What each verb does is in
-selfplay/verbs.py."""
+and turns user mistakes into one-line errors with exit code 2 (a run folder's failed write is one
+line too, with exit code 1). What each verb does is in selfplay/verbs.py."""
 
 from __future__ import annotations
 
@@ -12,7 +12,8 @@ import signal
 import sys
 
 from selfplay import verbs
-from selfplay.verbs import EXIT_USAGE, LOCAL_RAY
+from selfplay._io import RunWriteError
+from selfplay.verbs import EXIT_RUNTIME, EXIT_USAGE, LOCAL_RAY
 from selfplay.verbs import ray_overrides as _ray_overrides  # noqa: F401 (a tested name)
 
 # Each verb's handler under the name build_parser looks up when it runs, so that a caller (a
@@ -119,6 +120,9 @@ def build_parser() -> argparse.ArgumentParser:
     budget.add_argument("--steps", type=_positive_int, default=None, help="training steps")
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-lock", action="store_true",
+                   help="take no writer lock on --run-dir (for filesystems without working "
+                        "locks: then make sure no other train writes the folder)")
     p.add_argument("--ray", nargs="?", const=LOCAL_RAY, default=None, metavar="auto|ADDRESS",
                    help="self-play on Ray actors (pip install 'zeroplay[ray]'): alone, a local "
                         "cluster sized to this machine; auto or HOST:PORT joins a running one")
@@ -243,6 +247,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as error:  # user mistakes: one line, no traceback, exit 2
         print(f"zeroplay {args.verb}: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except RunWriteError as error:  # a full disk and the like: one line, exit 1
+        print(f"zeroplay {args.verb}: error: {error}", file=sys.stderr)
+        return EXIT_RUNTIME
     except KeyboardInterrupt:
         return 130
     except BrokenPipeError:  # output piped into `head` and the like: stop quietly

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 EXIT_USAGE = 2
+EXIT_RUNTIME = 1  # a run-time failure (a run folder's write), not the user's mistake
 
 
 @dataclass(frozen=True)
@@ -123,7 +124,7 @@ def run_train(args) -> int:
     if args.device is not None:
         config = apply_overrides(config, [f"run.device={args.device}"])
     summary = train(args.game, config, args.run_dir, minutes=args.minutes, steps=args.steps,
-                    resume=args.resume, progress=not args.no_progress)
+                    resume=args.resume, progress=not args.no_progress, lock=not args.no_lock)
     print(summary.line())
     return 0
 

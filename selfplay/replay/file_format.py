@@ -18,14 +18,14 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from selfplay._io import atomic_write
+from selfplay._io import StagedWrite, stage_write
 from selfplay.errors import ReplayError
 from selfplay.replay.columns import shape_text
 
 if TYPE_CHECKING:
     from selfplay.replay.buffer import ReplayBuffer
 
-__all__ = ["FORMAT", "VERSION", "load", "save"]
+__all__ = ["FORMAT", "VERSION", "load", "save", "stage"]
 
 FORMAT = "zeroplay_replay"  # marker in saved files
 VERSION = 3
@@ -34,10 +34,16 @@ _READABLE = (1, 2, VERSION)
 
 def save(buffer: ReplayBuffer, path: str | Path) -> Path:
     """Writes ``buffer`` to ``path`` (an .npz) atomically; returns the path."""
+    return stage(buffer, path).commit()
+
+
+def stage(buffer: ReplayBuffer, path: str | Path) -> StagedWrite:
+    """Writes ``buffer``'s file beside ``path``, to be put in place by ``commit()`` (a run
+    folder commits it once the checkpoint it belongs with is written)."""
     size = len(buffer)
     arrays = {name: array[:size] for name, array in buffer._columns().items()}
     meta = np.array(json.dumps(_header(buffer)))
-    return atomic_write(path, lambda f: np.savez(f, meta=meta, **arrays))
+    return stage_write(path, lambda f: np.savez(f, meta=meta, **arrays))
 
 
 def _header(buffer: ReplayBuffer) -> dict:

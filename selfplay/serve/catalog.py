@@ -1,6 +1,7 @@
 """What the server may open: the run directories and checkpoints named on its command line, by
 ids the page uses. No path from the browser reaches the disk: an id is looked up here, and
-anything not listed is refused."""
+anything not listed is refused. A run directory that vanishes while served (deleted, unmounted)
+is answered as not found, one line, like an unknown id."""
 
 from __future__ import annotations
 
@@ -72,10 +73,13 @@ class Catalog:
 
     def run_dir(self, run_id: str) -> Path:
         try:
-            return self.runs[run_id]
+            path = self.runs[run_id]
         except KeyError:
             raise NotFound(f"unknown run {run_id!r}; this server serves "
                            f"{', '.join(self.runs) or 'no run directories'}") from None
+        if not path.is_dir():
+            raise NotFound(f"run {run_id!r}: its directory {str(path)!r} is gone")
+        return path
 
     def run_file(self, run_id: str, name: str) -> Path:
         """A file of a served run by its fixed name (``metrics.jsonl``, ``games.jsonl``)."""
@@ -89,7 +93,11 @@ class Catalog:
         """The named checkpoints, then each run's, newest first (a running run adds more)."""
         with self._lock:
             for run_id, run_dir in self.runs.items():
-                for step, path in list_checkpoints(run_dir):
+                try:
+                    found = list_checkpoints(run_dir)
+                except OSError:  # the directory vanished as it was listed: none to offer
+                    found = []
+                for step, path in found:
                     key = f"{run_id}/{path.name}"
                     if key not in self._checkpoints:
                         try:
@@ -137,7 +145,11 @@ def read_jsonl(path: Path, offset: int = 0) -> tuple[list[dict], int, int]:
     """The complete JSON lines of ``path`` from byte ``offset`` on, where they were read from,
     and the offset after the last complete line (a line being written is left for the next
     read). A missing file is empty; one shorter than ``offset`` (replaced meanwhile) is read
-    from its start."""
+    from its start.
+
+    Raises:
+      NotFound: the file cannot be read (its directory vanished, permissions), in one line.
+    """
     try:
         with open(path, "rb") as f:
             if offset > os.fstat(f.fileno()).st_size:
@@ -145,7 +157,12 @@ def read_jsonl(path: Path, offset: int = 0) -> tuple[list[dict], int, int]:
             f.seek(offset)
             data = f.read()
     except FileNotFoundError:
+        if not path.parent.is_dir():
+            raise NotFound(f"{path.name}: its run directory {str(path.parent)!r} is gone") from None
         return [], 0, 0
+    except OSError as error:
+        raise NotFound(f"cannot read {path.name} of {str(path.parent)!r} "
+                       f"({error.strerror or error})") from None
     end = data.rfind(b"\n") + 1
     records = []
     for line in data[:end].splitlines():

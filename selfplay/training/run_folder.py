@@ -8,26 +8,40 @@ What a run folder holds::
     metrics.jsonl    one JSON object per logged step (``step``, ``time``, scalars)
     games.jsonl      the arena's games and sampled self-play games, for replay (zeroplay serve)
     tb/              TensorBoard scalars, when tensorboard is installed
+    train.lock       the one writer's lock (flock), with its pid, host and start time
 
 A fresh run refuses a folder that already holds a run (it would overwrite its checkpoints and
 buffer); ``--resume`` continues the newest checkpoint with its buffer. Retention
 (``run.keep_checkpoints`` / ``run.keep_every``) prunes the checkpoints nobody needs.
+
+One writer at a time: a training run holds an exclusive OS lock on ``train.lock`` for its whole
+life, so a second one is refused, and the kernel drops the lock of a killed run. Readers (eval,
+arena, play, serve) take no lock: every file they read is written atomically or appended by
+whole lines. A write that fails with an OSError (full disk, read-only, permission, quota) is a
+:class:`~selfplay._io.RunWriteError` saying what failed and the newest complete checkpoint, and
+the folder takes no more writes.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from selfplay._io import RunWriteError, remove_temporaries
 from selfplay.arena.matches import PairResult
 from selfplay.checkpoint import (Checkpoint, checkpoint_path, latest_checkpoint, load_checkpoint,
                                  prune_checkpoints, save_checkpoint)
 from selfplay.config import TrainConfig, config_to_dict
+from selfplay.replay import file_format
 from selfplay.replay.buffer import ReplayBuffer
+from selfplay.training.folder_lock import LOCK_FILE, take_lock
 
-__all__ = ["BUFFER_FILE", "GAMES_FILE", "METRICS_FILE", "SELFPLAY_GAMES_KEPT",
+__all__ = ["BUFFER_FILE", "GAMES_FILE", "LOCK_FILE", "METRICS_FILE", "SELFPLAY_GAMES_KEPT",
            "TRAINED_WEIGHTS_KEY", "Resumed", "RunFolder", "Snapshot"]
 
 BUFFER_FILE = "buffer.npz"
@@ -89,19 +103,36 @@ class RunFolder:
         self.history: list[tuple[int, Path]] = []
         self.results_saved = 0  # arena results the newest checkpoint file holds
         self.selfplay_games_kept = 0  # in GAMES_FILE since the newest checkpoint
+        self.failed = False  # a write failed: the folder takes no more
         self._logs: _Logs | None = None
+        self._lock_fd: int | None = None
 
     # --- resume or refuse --------------------------------------------------------------------
 
-    def open(self, resume: bool) -> Resumed | None:
+    def open(self, resume: bool, *, lock: bool = False) -> Resumed | None:
         """Makes the folder; with ``resume`` reads its newest checkpoint and buffer, without it
-        refuses a folder that holds a run. Writes nothing into the folder.
+        refuses a folder that holds a run. Writes nothing into the folder, unless ``lock``:
+        then, once the folder is found fit (a refusal leaves it as it was), takes its writer
+        lock (:meth:`lock`).
 
         Raises:
-          ValueError: a fresh run into a run's folder, a resume without a checkpoint, or a
-            checkpoint of another game or network.
+          ValueError: a fresh run into a run's folder, a resume without a checkpoint, a
+            checkpoint of another game or network, a folder another process writes.
+          RunWriteError: the lock file cannot be written.
         """
-        self.path.mkdir(parents=True, exist_ok=True)
+        resumed = self._read(resume)
+        if lock:
+            self.lock()
+            if resumed is not None and latest_checkpoint(self.path) != resumed.checkpoint.path:
+                resumed = self._read(resume)  # a writer ended as this run read the folder
+        return resumed
+
+    def _read(self, resume: bool) -> Resumed | None:
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as error:  # a file in the way, a parent we may not write
+            raise ValueError(f"cannot make the run folder {str(self.path)!r}: "
+                             f"{error.strerror or error}") from None
         existing = latest_checkpoint(self.path)
         if existing is not None and not resume:
             # A fresh run would overwrite this run's checkpoints and buffer.
@@ -145,27 +176,92 @@ class RunFolder:
                     continue
         return frames
 
+    # --- one writer --------------------------------------------------------------------------
+
+    def lock(self) -> None:
+        """Takes the folder's writer lock for this run (until :meth:`unlock` or the process's
+        end) and removes the temporary files of writes killed outright.
+
+        Raises:
+          ValueError: another process holds the lock (naming it), or the filesystem has no
+            working locks (``--no-lock`` trains there without).
+          RunWriteError: the lock file cannot be written.
+        """
+        with self._writing(LOCK_FILE):
+            self._lock_fd = take_lock(self.path)
+            remove_temporaries(self.path)  # no other writer is here to be writing them
+
+    def unlock(self) -> None:
+        """Lets the writer lock go (closing its descriptor is what releases a flock)."""
+        if self._lock_fd is not None:
+            os.close(self._lock_fd)
+            self._lock_fd = None
+
+    @contextmanager
+    def _writing(self, what: str):
+        """Turns an OSError of a write of ``what`` into a RunWriteError naming it, the newest
+        complete checkpoint and --resume; the folder then takes no more writes."""
+        try:
+            yield
+        except OSError as error:
+            self.failed = True
+            raise RunWriteError(self._write_failure(what, error)) from None
+
+    def _write_failure(self, what: str, error: OSError) -> str:
+        reason = f"[Errno {error.errno}] {error.strerror}" if error.strerror else str(error)
+        try:
+            newest = latest_checkpoint(self.path)
+        except OSError:  # the folder itself is gone
+            newest = None
+        if newest is None:
+            then = "no checkpoint was written; run the same command again"
+        else:
+            then = (f"the newest complete checkpoint is {newest.name}: `zeroplay train "
+                    f"{self.game} --run-dir {self.path} --resume` continues from it")
+        return f"could not write {what} in {str(self.path)!r} ({reason}); {then} once the cause is fixed"
+
     # --- checkpoints -------------------------------------------------------------------------
 
     def save_buffer(self, buffer: ReplayBuffer) -> None:
-        buffer.save(self.path / BUFFER_FILE)
+        with self._writing(BUFFER_FILE):
+            buffer.save(self.path / BUFFER_FILE)
 
-    def save_checkpoint(self, snapshot: Snapshot) -> Path:
-        """Writes the checkpoint of ``snapshot.step`` (atomically) and adds it to the history."""
+    def save_checkpoint(self, snapshot: Snapshot, buffer: ReplayBuffer | None = None) -> Path:
+        """Writes the checkpoint of ``snapshot.step`` (atomically) and adds it to the history;
+        with ``buffer``, the buffer file too, put in place only once the checkpoint is, so that
+        the newest checkpoint always has its own buffer beside it.
+
+        Raises:
+          RunWriteError: a write failed; the folder is as it was before the call.
+        """
         path = checkpoint_path(self.path, snapshot.step)
-        if not self.history or self.history[-1][0] != snapshot.step:
-            self.history.append((snapshot.step, path))
+        history = list(self.history)
+        if not history or history[-1][0] != snapshot.step:
+            history.append((snapshot.step, path))
         trained = ({} if snapshot.trained_state is None
                    else {TRAINED_WEIGHTS_KEY: snapshot.trained_state})
-        save_checkpoint(
-            path, model_state=snapshot.model_state, optimizer_state=snapshot.optimizer_state,
-            config=config_to_dict(self.config), game=self.game, game_options=self.game_options,
-            step=snapshot.step, network_version=snapshot.network_version,
-            network_spec=self.network_spec,
-            extra={"elapsed_seconds": snapshot.elapsed_seconds, "positions": snapshot.positions,
-                   "arena_results": [r.__dict__ for r in snapshot.arena_results],
-                   "checkpoints": [[s, p.name] for s, p in self.history],  # names in the folder
-                   **trained})
+        with self._writing(BUFFER_FILE):
+            staged = None if buffer is None else file_format.stage(buffer, self.path / BUFFER_FILE)
+        try:
+            with self._writing(path.name):
+                save_checkpoint(
+                    path, model_state=snapshot.model_state,
+                    optimizer_state=snapshot.optimizer_state, config=config_to_dict(self.config),
+                    game=self.game, game_options=self.game_options, step=snapshot.step,
+                    network_version=snapshot.network_version, network_spec=self.network_spec,
+                    extra={"elapsed_seconds": snapshot.elapsed_seconds,
+                           "positions": snapshot.positions,
+                           "arena_results": [r.__dict__ for r in snapshot.arena_results],
+                           "checkpoints": [[s, p.name] for s, p in history],  # names in the folder
+                           **trained})
+        except BaseException:
+            if staged is not None:
+                staged.discard()
+            raise
+        if staged is not None:
+            with self._writing(BUFFER_FILE):
+                staged.commit()
+        self.history = history
         self.results_saved = len(snapshot.arena_results)
         self.selfplay_games_kept = 0
         return path
@@ -174,31 +270,39 @@ class RunFolder:
         """Deletes the checkpoints retention lets go; ``keep_steps`` are kept besides (the ones
         the next arena plays)."""
         run = self.config.run
-        prune_checkpoints(self.path, keep_last=run.keep_checkpoints, keep_every=run.keep_every,
-                          keep_steps=keep_steps)
+        with self._writing("(deleting) old checkpoints"):
+            prune_checkpoints(self.path, keep_last=run.keep_checkpoints,
+                              keep_every=run.keep_every, keep_steps=keep_steps)
 
     # --- logs ----------------------------------------------------------------------------------
 
     def open_logs(self) -> None:
         """Opens the metrics and games logs for appending (and TensorBoard's)."""
-        self._logs = _Logs(self.path)
+        with self._writing("the logs (metrics.jsonl, games.jsonl, tb/)"):
+            self._logs = _Logs(self.path)
 
     def log_scalars(self, step: int, values: dict) -> None:
         """One line of METRICS_FILE (with the wall time, for plots), and TensorBoard scalars."""
         logs = self._open_logs()
         if logs.writer is not None:
-            for key, value in values.items():
-                logs.writer.add_scalar(key, value, step)
+            # TensorBoard writes in a thread of its own, which keeps its error for the next
+            # call: the flush brings it here, at the step it happened.
+            with self._writing(f"TensorBoard's events ({TENSORBOARD_DIR}/)"):
+                for key, value in values.items():
+                    logs.writer.add_scalar(key, value, step)
+                logs.writer.flush()
         record = {"step": step, "time": round(time.time(), 3), **values}
-        logs.metrics.write(json.dumps(record) + "\n")
-        logs.metrics.flush()
+        with self._writing(METRICS_FILE):
+            logs.metrics.write(json.dumps(record) + "\n")
+            logs.metrics.flush()
 
     def log_game(self, step: int, kind: str, record: dict) -> None:
         """One played game (``players``, ``actions``, ``returns``) into GAMES_FILE."""
         logs = self._open_logs()
-        logs.games.write(json.dumps({"kind": kind, "step": step, "game": self.game,
-                                     "time": round(time.time(), 3), **record}) + "\n")
-        logs.games.flush()
+        with self._writing(GAMES_FILE):
+            logs.games.write(json.dumps({"kind": kind, "step": step, "game": self.game,
+                                         "time": round(time.time(), 3), **record}) + "\n")
+            logs.games.flush()
 
     def log_selfplay_game(self, step: int, trajectory) -> None:
         """A two-player self-play game into GAMES_FILE, if it is one of the first
@@ -212,9 +316,15 @@ class RunFolder:
             "returns": [float(r) for r in trajectory.returns], "end": trajectory.end})
 
     def close_logs(self) -> None:
-        if self._logs is not None:
-            self._logs.close()
-            self._logs = None
+        """Closes the logs; after a failed write, quietly (its error is the one reported)."""
+        if self._logs is None:
+            return
+        logs, self._logs = self._logs, None
+        if self.failed:
+            logs.close(quietly=True)
+            return
+        with self._writing("the logs (metrics.jsonl, games.jsonl, tb/)"):
+            logs.close()
 
     def _open_logs(self) -> _Logs:
         if self._logs is None:
@@ -231,13 +341,30 @@ class _Logs:
             from torch.utils.tensorboard import SummaryWriter
 
             self.writer = SummaryWriter(str(path / TENSORBOARD_DIR))
+            _quiet_writer_thread(self.writer)
         except ImportError:  # tensorboard is optional; scalars go to metrics.jsonl regardless
             pass
         self.metrics = open(path / METRICS_FILE, "a", encoding="utf-8")
         self.games = open(path / GAMES_FILE, "a", encoding="utf-8")
 
-    def close(self) -> None:
-        if self.writer is not None:
-            self.writer.close()
-        self.metrics.close()
-        self.games.close()
+    def close(self, quietly: bool = False) -> None:
+        """Closes every file; ``quietly`` goes on past (and drops) the errors of closing."""
+        for close in ((self.writer.close if self.writer is not None else None),
+                      self.metrics.close, self.games.close):
+            try:
+                if close is not None:
+                    close()
+            except OSError:
+                if not quietly:
+                    raise
+
+
+def _quiet_writer_thread(writer) -> None:
+    """TensorBoard's writer thread keeps a failed write's error for the writer's next call
+    (where log_scalars reports it as one line) and also prints it as a traceback as the thread
+    dies; this leaves the traceback out. A TensorBoard without that thread is left alone."""
+    worker = writer
+    for name in ("file_writer", "event_writer", "_async_writer", "_worker"):
+        worker = getattr(worker, name, None)
+    if isinstance(worker, threading.Thread):
+        worker._invoke_excepthook = lambda thread: None

@@ -11,6 +11,7 @@ is the backend's business (``selfplay.sources``), chosen by ``run.backend``; the
 from __future__ import annotations
 
 import copy
+import importlib.util
 import signal
 import threading
 from contextlib import contextmanager
@@ -23,7 +24,7 @@ from selfplay import algorithms
 from selfplay.config import TrainConfig
 from selfplay.model_io import build_network, network_spec, torch_device
 from selfplay.replay.buffer import ReplayBuffer
-from selfplay.sources import make_source
+from selfplay.sources import RAY_MISSING, make_source
 from selfplay.training.budget import Budget, time_arena_search
 from selfplay.training.gating import CheckpointArena
 from selfplay.training.learner import Learner
@@ -86,39 +87,58 @@ class Trainer:
     # --- the run, top to bottom ----------------------------------------------------------
 
     def run(self, *, minutes: float | None = None, steps: int | None = None,
-            resume: bool = False) -> TrainSummary:
+            resume: bool = False, lock: bool = True) -> TrainSummary:
         """Trains until ``minutes`` of wall time (everything included) or ``steps`` training
-        steps, whichever is given (default: 5 minutes)."""
+        steps, whichever is given (default: 5 minutes). With ``lock`` (the default) the run
+        holds its folder's writer lock, and a folder another run writes is refused.
+
+        Raises:
+          ValueError: a user mistake (found before the folder is made or anything written).
+          RunWriteError: a write of the run folder failed; the folder takes no more writes.
+        """
         if minutes is None and steps is None:
             minutes = 5.0
-        elapsed_before = self._resume_or_refuse(resume)
-        self.budget.start(minutes=minutes, steps=steps, step=self.learner.step,
-                          elapsed_before=elapsed_before)
-        self.folder.open_logs()
-        self.progress.open(self.budget.total_seconds, steps)
-        self._start_selfplay()
+        self._check_backend()
         try:
-            with _interrupt_flag() as interrupted:
-                if not self.folder.history:
-                    self._checkpoint()
-                while not self._budget_spent():
-                    if interrupted.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed
-                        raise KeyboardInterrupt
-                    self._collect()
-                    if self._buffer_ready():
-                        self._learn()
-                    self._show_progress()
+            elapsed_before = self._resume_or_refuse(resume, lock)
+            self.budget.start(minutes=minutes, steps=steps, step=self.learner.step,
+                              elapsed_before=elapsed_before)
+            self._start_selfplay()  # before the bar and the logs: it can still be refused
+            try:
+                self.folder.open_logs()
+                self.progress.open(self.budget.total_seconds, steps)
+                with _interrupt_flag() as interrupted:
+                    if not self.folder.history:
+                        self._checkpoint()
+                    while not self._budget_spent():
+                        if interrupted.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed
+                            raise KeyboardInterrupt
+                        self._collect()
+                        if self._buffer_ready():
+                            self._learn()
+                        self._show_progress()
+            finally:
+                self.source.close()
+                try:
+                    if not self.folder.failed:  # a failed write: the newest checkpoint stays
+                        self._final_checkpoint()
+                finally:
+                    self.progress.close()
+                    self.folder.close_logs()
         finally:
-            self.source.close()
-            self._final_checkpoint()
-            self.progress.close()
-            self.folder.close_logs()
+            self.folder.unlock()
         return self._summary()
 
-    def _resume_or_refuse(self, resume: bool) -> float:
+    def _check_backend(self) -> None:
+        """A backend's missing dependency is refused before anything is made or written."""
+        if self.config.run.backend == "ray" and importlib.util.find_spec("ray") is None:
+            raise ValueError(RAY_MISSING)
+
+    def _resume_or_refuse(self, resume: bool, lock: bool = False) -> float:
         """Refuses a fresh run into a run's folder; with ``resume`` goes on from its newest
-        checkpoint. Returns the wall seconds of the earlier runs (0 for a fresh run)."""
-        resumed = self.folder.open(resume)
+        checkpoint; with ``lock``, holding the folder's writer lock. Returns the wall
+        seconds of the earlier runs (0 for a fresh run)."""
+        resumed = self.folder.open(resume, lock=lock)
         if resumed is None:
             return 0.0
         self.learner.restore(resumed.checkpoint, resumed.trained_state, seed=self.config.run.seed)
@@ -228,8 +248,6 @@ class Trainer:
     def _save(self, buffer: bool = True) -> None:
         with self.clock("checkpoints"):
             started = self.budget.seconds()
-            if buffer:
-                self.folder.save_buffer(self.buffer)
             learner = self.learner
             self.folder.save_checkpoint(Snapshot(
                 step=learner.step, network_version=learner.version,
@@ -237,7 +255,7 @@ class Trainer:
                 trained_state=learner.trained_state(),
                 elapsed_seconds=self.budget.elapsed(),
                 positions=self.selfplay.total_positions,
-                arena_results=tuple(self.arena.results)))
+                arena_results=tuple(self.arena.results)), buffer=self.buffer if buffer else None)
             self.budget.save_took(self.budget.seconds() - started)
 
     def _rate(self) -> None:
@@ -299,17 +317,19 @@ def _new_buffer(game, config: TrainConfig) -> ReplayBuffer:
 
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
           minutes: float | None = None, steps: int | None = None, resume: bool = False,
-          progress: bool = True, game_options: dict | None = None) -> TrainSummary:
+          progress: bool = True, game_options: dict | None = None,
+          lock: bool = True) -> TrainSummary:
     """Learns ``game_name`` by self-play (AlphaZero with the game's known rules).
 
     Stops after ``minutes`` of wall time (the final checkpoint and arena included) or ``steps``
     training steps (whichever is given; the default is 5 minutes). With ``resume`` it continues
     from the last checkpoint in ``run_dir`` with its optimiser state and replay buffer. A
     checkpoint (and the buffer) is written every ``run.checkpoint_every_steps`` steps and at exit,
-    atomically; ``run.keep_checkpoints`` / ``run.keep_every`` say which stay on disk.
+    atomically; ``run.keep_checkpoints`` / ``run.keep_every`` say which stay on disk. Without
+    ``lock`` the run takes no writer lock on ``run_dir`` (``--no-lock``).
     """
     trainer = Trainer(game_name, config, run_dir, game_options=game_options, progress=progress)
-    return trainer.run(minutes=minutes, steps=steps, resume=resume)
+    return trainer.run(minutes=minutes, steps=steps, resume=resume, lock=lock)
 
 
 @contextmanager
