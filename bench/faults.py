@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -70,6 +71,10 @@ sys.exit(main(sys.argv[1:]))
 """
 
 
+_PROGRESS_BAR = re.compile(r"^\s*\d+%\|")  # a tqdm line
+WORKDIR = tempfile.gettempdir()  # the children's: `python -m` and `-c` put it first on sys.path
+
+
 def _env() -> dict:
     env = dict(os.environ, OMP_NUM_THREADS="1")
     env.setdefault("PYTHONPATH", str(ROOT))
@@ -79,13 +84,16 @@ def _env() -> dict:
 def _zeroplay(*args, code: str | None = None, timeout: float = 600) -> subprocess.CompletedProcess:
     prefix = ["-c", code] if code else ["-m", "selfplay.cli"]
     return subprocess.run([sys.executable, *prefix, *args], capture_output=True, text=True,
-                          timeout=timeout, env=_env())
+                          timeout=timeout, env=_env(), cwd=WORKDIR)
 
 
 def _show(label: str, done: subprocess.CompletedProcess) -> None:
     err = done.stderr.replace("\r", "\n")
     lines = [line for line in err.splitlines() if line.strip()]
+    bar = [line for line in lines if _PROGRESS_BAR.search(line)]
+    lines = [line for line in lines if line not in bar]
     print(f"  {label}: exit {done.returncode}, stderr {len(lines)} lines"
+          f"{f' (besides {len(bar)} progress-bar refreshes)' if bar else ''}"
           f"{', with a traceback' if 'Traceback' in err else ''}")
     for line in lines[-3:]:
         print(f"    | {line[:300]}")
@@ -105,7 +113,8 @@ def second_writer(root: Path) -> None:
     folder = root / "second"
     first = subprocess.Popen([sys.executable, "-m", "selfplay.cli", "train", "tictactoe",
                               "--run-dir", str(folder), "--minutes", "1", "--no-progress", *SETS],
-                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env())
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(),
+                             cwd=WORKDIR)
     deadline = time.monotonic() + 120
     while not list(folder.glob("ckpt_*.pt")) and time.monotonic() < deadline:
         time.sleep(0.2)

@@ -123,8 +123,12 @@ class RunFolder:
         resumed = self._read(resume)
         if lock:
             self.lock()
-            if resumed is not None and latest_checkpoint(self.path) != resumed.checkpoint.path:
-                resumed = self._read(resume)  # a writer ended as this run read the folder
+            try:
+                if resumed is not None and latest_checkpoint(self.path) != resumed.checkpoint.path:
+                    resumed = self._read(resume)  # a writer ended as this run read the folder
+            except BaseException:
+                self.unlock()
+                raise
         return resumed
 
     def _read(self, resume: bool) -> Resumed | None:
@@ -344,8 +348,8 @@ class _Logs:
             _quiet_writer_thread(self.writer)
         except ImportError:  # tensorboard is optional; scalars go to metrics.jsonl regardless
             pass
-        self.metrics = open(path / METRICS_FILE, "a", encoding="utf-8")
-        self.games = open(path / GAMES_FILE, "a", encoding="utf-8")
+        self.metrics = _open_log(path / METRICS_FILE)
+        self.games = _open_log(path / GAMES_FILE)
 
     def close(self, quietly: bool = False) -> None:
         """Closes every file; ``quietly`` goes on past (and drops) the errors of closing."""
@@ -357,6 +361,19 @@ class _Logs:
             except OSError:
                 if not quietly:
                     raise
+
+
+def _open_log(path: Path):
+    """``path`` opened for appending lines. A line that a failed write left half-written is
+    ended first, so the next record is a line of its own (readers skip the half one)."""
+    log = open(path, "a", encoding="utf-8")
+    if log.tell() > 0:
+        with open(path, "rb") as f:
+            f.seek(-1, os.SEEK_END)
+            if f.read(1) != b"\n":
+                log.write("\n")
+                log.flush()
+    return log
 
 
 def _quiet_writer_thread(writer) -> None:

@@ -5,6 +5,7 @@ buffer; a kill between a checkpoint's write and its rename leaves the previous o
 errors in the config, the game, the path or a dependency come before anything is written."""
 
 import errno
+import json
 import os
 import signal
 import subprocess
@@ -125,9 +126,9 @@ def test_a_filesystem_without_locks_is_refused_in_one_line_unless_no_lock(tmp_pa
 
 # --- a write that fails -------------------------------------------------------------------
 
-def _fail_on_call(real, number: int, *, half=None):
+def _fail_on_call(real, number: int, *, half=None, error=FULL):
     """``real``, except that its ``number``-th call writes half of something (``half(args)``)
-    and raises ENOSPC."""
+    and raises ``error`` (ENOSPC)."""
     calls = [0]
 
     def call(*args, **kwargs):
@@ -135,7 +136,7 @@ def _fail_on_call(real, number: int, *, half=None):
         if calls[0] == number:
             if half is not None:
                 half(args)
-            raise FULL
+            raise error
         return real(*args, **kwargs)
 
     return call
@@ -218,6 +219,30 @@ def test_a_failed_write_stops_in_one_line_and_the_run_resumes_from_the_newest_ch
     assert threading.active_count() < 10  # the run's threads ended with it
     assert _train(run_dir, "--resume", steps=1) == 0
     assert list_checkpoints(run_dir)[-1][0] == newest + 1
+    for log in ("metrics.jsonl", "games.jsonl"):  # only a half line lost, the next ones whole
+        lines = (run_dir / log).read_text().splitlines()
+        assert len([line for line in lines if not _parses(line)]) <= 1 and _parses(lines[-1])
+
+
+@pytest.mark.parametrize("code", [errno.EROFS, errno.EACCES, errno.EDQUOT])
+def test_a_read_only_folder_a_refusal_or_a_quota_ends_the_same_way(tmp_path, capfd, monkeypatch,
+                                                                   code):
+    run_dir = tmp_path / "run"
+    with monkeypatch.context() as faulty:
+        faulty.setattr(torch, "save", _fail_on_call(torch.save, 2,
+                                                    error=OSError(code, os.strerror(code))))
+        assert _train(run_dir, steps=12) == 1
+    line = _error_line(capfd)
+    assert f"could not write ckpt_000005.pt in {str(run_dir)!r} ([Errno {code}] " in line
+    assert "the newest complete checkpoint is ckpt_000000.pt" in line
+    assert _temporaries(run_dir) == [] and _resumed(run_dir).checkpoint.step == 0
+
+
+def _parses(line: str) -> bool:
+    try:
+        return isinstance(json.loads(line), dict)
+    except ValueError:
+        return False
 
 
 def test_a_kill_between_a_checkpoints_write_and_its_rename_leaves_the_previous_newest(tmp_path):
