@@ -100,33 +100,38 @@ class Trainer:
             minutes = 5.0
         self._check_backend()
         try:
-            elapsed_before = self._resume_or_refuse(resume, lock)
-            self.budget.start(minutes=minutes, steps=steps, step=self.learner.step,
-                              elapsed_before=elapsed_before)
-            self._start_selfplay()  # before the bar and the logs: it can still be refused
-            try:
-                self.folder.open_logs()
-                self.progress.open(self.budget.total_seconds, steps)
-                with _interrupt_flag() as interrupted:
-                    if not self.folder.history:
-                        self._checkpoint()
-                    while not self._budget_spent():
-                        if interrupted.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed
-                            raise KeyboardInterrupt
-                        self._collect()
-                        if self._buffer_ready():
-                            self._learn()
-                        self._show_progress()
-            finally:
-                self.source.close()
-                try:
-                    if not self.folder.failed:  # a failed write: the newest checkpoint stays
-                        self._final_checkpoint()
-                finally:
-                    self.progress.close()
-                    self.folder.close_logs()
+            return self._run_in_folder(minutes, steps, resume, lock)
         finally:
             self.folder.unlock()
+
+    def _run_in_folder(self, minutes: float | None, steps: int | None, resume: bool,
+                       lock: bool) -> TrainSummary:
+        """run() from the folder's opening (and lock) on."""
+        elapsed_before = self._resume_or_refuse(resume, lock)
+        self.budget.start(minutes=minutes, steps=steps, step=self.learner.step,
+                          elapsed_before=elapsed_before)
+        self._start_selfplay()  # before the bar and the logs: it can still be refused
+        try:
+            self.folder.open_logs()
+            self.progress.open(self.budget.total_seconds, steps)
+            with _interrupt_flag() as interrupted:
+                if not self.folder.history:
+                    self._checkpoint()
+                while not self._budget_spent():
+                    if interrupted.is_set():  # a Ctrl-C whose KeyboardInterrupt was swallowed
+                        raise KeyboardInterrupt
+                    self._collect()
+                    if self._buffer_ready():
+                        self._learn()
+                    self._show_progress()
+        finally:
+            self.source.close()
+            try:
+                if not self.folder.failed:  # a failed write: the newest checkpoint stays
+                    self._final_checkpoint()
+            finally:
+                self.progress.close()
+                self.folder.close_logs()
         return self._summary()
 
     def _check_backend(self) -> None:
