@@ -156,7 +156,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
         reanalyze(buffer, sample, net, game, config, rng)
     windows = buffer.windows(sample.indices, unroll_steps=muzero.unroll_steps,
                              td_steps=_td_steps(muzero), discount=game.discount, rng=rng,
-                             with_observations=muzero.consistency_weight > 0)
+                             with_observations=muzero.consistency_weight > 0,
+                             num_players=game.num_players)
     full_search = (None if np.array_equal(windows.full_search, windows.inside)
                    else windows.full_search)
     batch = UnrollBatch(
@@ -204,6 +205,66 @@ def _cross_entropy(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return -(target * F.log_softmax(logits.float(), dim=-1)).sum(-1)
 
 
+@dataclass(frozen=True)
+class StepTerms:
+    """The unroll's terms step by step, as the loss computes them: index k of each list is step
+    k's [N] float tensor (k = 0 the root; the rewards' entry at k = 0 is a zero placeholder)."""
+
+    policy: list  # K+1 x [N], policy cross-entropy, 0 where the step's policy is no target
+    value: list  # K+1 x [N], value cross-entropy against the two-hot n-step target
+    reward: list  # K+1 x [N], reward cross-entropy of the step into k
+    value_scalar: list  # K+1 x [N], the predicted value back in scalar space (h^-1 of the mean)
+    reward_scalar: list  # K+1 x [N], the predicted reward back in scalar space
+
+    def append(self, policy, value, reward, value_scalar, reward_scalar) -> None:
+        for terms, term in zip((self.policy, self.value, self.reward, self.value_scalar,
+                                self.reward_scalar),
+                               (policy, value, reward, value_scalar, reward_scalar)):
+            terms.append(term)
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """[K] the mean of x [N, K] over the rows where mask [N, K] holds, per column; 0 where none."""
+    mask = mask.float()
+    return (x * mask).sum(0) / mask.sum(0).clamp_min(1.0)
+
+
+def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor,
+                   inside: torch.Tensor, targets: torch.Tensor) -> dict[str, float]:
+    """Per unroll step k = 0..K, from the tensors the loss already has (no extra inference):
+
+    - ``policy_k<k>``, ``value_k<k>``, ``reward_k<k>`` (k >= 1): the step's unscaled
+      cross-entropy, averaged over the rows the loss trains there (the policy's: where it is a
+      target; value and reward: every row, absorbing steps' zero targets included);
+    - ``value_error_k<k>``: mean |predicted - target| in scalar space over the rows whose step k
+      lies inside the game; ``reward_error_k<k>`` (k >= 1) the same for the reward of the step
+      into k over the rows whose step k - 1 was inside (real moves, the last one included);
+    - ``value_error_past_end``: the same for the values of the absorbing steps (target 0).
+
+    values, rewards [N, K+1] float targets; inside, targets [N, K+1] bool."""
+    with torch.no_grad():
+        policy, value, reward = (torch.stack([t.float() for t in ts], 1)
+                                 for ts in (terms.policy, terms.value, terms.reward))
+        value_errors = (torch.stack([v.float() for v in terms.value_scalar], 1) - values).abs()
+        reward_errors = (torch.stack([r.float() for r in terms.reward_scalar], 1)
+                         - rewards).abs()[:, 1:]
+        past_end = ~inside[:, 1:]
+        parts = {"policy": _masked_mean(policy, targets), "value": value.mean(0),
+                 "reward": reward.mean(0)[1:], "value_error": _masked_mean(value_errors, inside),
+                 "reward_error": _masked_mean(reward_errors, inside[:, :-1]),
+                 "value_error_past_end": _masked_mean(value_errors[:, 1:].reshape(-1, 1),
+                                                      past_end.reshape(-1, 1))}
+        flat = torch.cat([p.reshape(-1) for p in parts.values()]).cpu().tolist()
+    metrics, at = {}, 0
+    for name, part in parts.items():
+        first = 1 if name in ("reward", "reward_error") else 0
+        for k in range(part.numel()):
+            key = name if name == "value_error_past_end" else f"{name}_k{first + k}"
+            metrics[key] = float(flat[at])
+            at += 1
+    return metrics
+
+
 def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:
     """MuZero's loss over the unroll: policy and value cross-entropies at every step, reward
     cross-entropies at steps 1..K, the unrolled steps weighted 1/K and the dynamics' gradient
@@ -233,6 +294,10 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     value_loss = _cross_entropy(first.value_logits, value_targets[:, 0])
     reward_loss = torch.zeros_like(value_loss)
     consistency = torch.zeros_like(value_loss)
+    # Each step's unscaled terms and scalar predictions, for the per-step metrics.
+    per_step = StepTerms(policy=[policy_loss], value=[value_loss],
+                         reward=[torch.zeros_like(value_loss)], value_scalar=[first.value_scalar],
+                         reward_scalar=[torch.zeros_like(value_loss)])
     hidden = first.hidden
     for k in range(1, steps + 1):
         hidden = _scale_gradient(hidden, 0.5)
@@ -240,10 +305,14 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
             step = net.recurrent_inference(hidden, actions[:, k - 1])
         hidden = step.hidden
         scale = 1.0 / steps
-        policy_loss = policy_loss + scale * targets[:, k] * _cross_entropy(step.policy_logits,
-                                                                           policies[:, k])
-        value_loss = value_loss + scale * _cross_entropy(step.value_logits, value_targets[:, k])
-        reward_loss = reward_loss + scale * _cross_entropy(step.reward_logits, reward_targets[:, k])
+        step_policy = targets[:, k] * _cross_entropy(step.policy_logits, policies[:, k])
+        step_value = _cross_entropy(step.value_logits, value_targets[:, k])
+        step_reward = _cross_entropy(step.reward_logits, reward_targets[:, k])
+        policy_loss = policy_loss + scale * step_policy
+        value_loss = value_loss + scale * step_value
+        reward_loss = reward_loss + scale * step_reward
+        per_step.append(step_policy, step_value, step_reward, step.value_scalar,
+                        step.reward_scalar)
         if config.consistency_weight > 0 and batch.next_observations is not None:
             next_obs = learner.tensor(batch.next_observations[:, k])
             with torch.no_grad(), learner.autocast():
@@ -267,5 +336,6 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         "consistency_loss": float(consistency.detach().mean()),
         "policy_entropy": float(entropy),
         "value_error": float(value_errors.mean()),
+        **unroll_metrics(per_step, values, rewards, inside.bool(), targets.bool()),
     }
     return total, metrics, value_errors

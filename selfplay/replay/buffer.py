@@ -277,7 +277,7 @@ class ReplayBuffer:
 
     def windows(self, indices: np.ndarray, *, unroll_steps: int, td_steps: int | None,
                 discount: float, rng: np.random.Generator,
-                with_observations: bool = False) -> Windows:
+                with_observations: bool = False, num_players: int = 1) -> Windows:
         """The K-step unroll windows starting at buffer slots ``indices`` [N].
 
         Value targets are n-step (``td_steps`` = n; None = to the end of the game):
@@ -287,10 +287,12 @@ class ReplayBuffer:
         nothing after its last reward, a truncated one its stored bootstrap. This uses the
         identity ``G_t = G^n_t + discount^n s_n (G_{t+n} - root_value_{t+n})`` on the stored
         values to the end, so ``discount`` must be the one those were computed with.
+        ``num_players`` (the game's) gives the point of view of the step after a truncated end.
         """
         return unroll(self._columns(), indices, unroll_steps=unroll_steps, td_steps=td_steps,
                       discount=discount, rng=rng,
-                      observations_at=self._observations_at if with_observations else None)
+                      observations_at=self._observations_at if with_observations else None,
+                      num_players=num_players)
 
     def _observations_at(self, slots: np.ndarray) -> np.ndarray:
         """[K, *observation_shape] float32 observations of slots [K]: as stored, or (frame

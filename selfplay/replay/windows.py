@@ -38,7 +38,8 @@ class Windows:
 
 def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_steps: int,
            td_steps: int | None, discount: float, rng: np.random.Generator,
-           observations_at: Callable[[np.ndarray], np.ndarray] | None = None) -> Windows:
+           observations_at: Callable[[np.ndarray], np.ndarray] | None = None,
+           num_players: int = 1) -> Windows:
     """The K-step windows starting at slots ``indices`` [N] (see ``ReplayBuffer.windows``).
 
     Args:
@@ -47,6 +48,8 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
       unroll_steps, td_steps, discount, rng: as in ``ReplayBuffer.windows``.
       observations_at: the buffer's observations of slots [M] as [M, *observation_shape]
         float32, to return the windows' observations; None for none.
+      num_players: the game's; with 2 the player to move after a game's last step is the
+        opponent of its last mover (a learned model alternates turns).
     """
     if unroll_steps < 0 or (td_steps is not None and td_steps < 1):
         raise ValueError(f"unroll_steps must be >= 0 and td_steps >= 1 or None, got "
@@ -78,10 +81,13 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
                         indices[:, None])
     rewards = np.where(came_from_inside, stored_rewards[previous], 0.0).astype(np.float32)
     # The first absorbing position after a truncated game still has a value: the bootstrap
-    # the stored values carry, v_T = (G_{T-1} - r_{T-1}) / discount (single-player view).
+    # the stored values carry, (G_{T-1} - r_{T-1}) / discount, which is for the last mover; the
+    # target at T is for the player to move there, the opponent in a two-player game.
     after_truncation = (came_from_inside & ~inside
                         & (columns["ends"][previous] == ENDS.index("truncated")) & (discount > 0))
-    bootstrap = (stored_values[previous] - stored_rewards[previous]) / max(discount, 1e-12)
+    next_sign = -1.0 if num_players == 2 else 1.0
+    bootstrap = (next_sign * (stored_values[previous] - stored_rewards[previous])
+                 / max(discount, 1e-12))
     values = np.where(inside, values, np.where(after_truncation, bootstrap, 0.0))
     values = values.astype(np.float32)
     policies = np.where(inside[..., None], columns["policies"][slots], np.float32(1.0 / a))

@@ -79,6 +79,46 @@ def test_two_player_signs_follow_the_player_to_move():
     np.testing.assert_allclose(w.values[:, 0], [0.3, 0.4, -1, 1], atol=1e-6)
 
 
+def test_the_step_after_a_truncated_two_player_game_is_the_opponents_view():
+    # No winner after four moves; the search valued the position after them at 0.6 for player 1,
+    # the last mover, so it is worth -0.6 to player 0, who would move next.
+    game = _trajectory(rewards=[0, 0, 0, 0], root_values=[0.1, -0.2, 0.3, 0.6],
+                       players=[0, 1, 0, 1], end="truncated", final_value=0.6)
+    np.testing.assert_allclose(game.values_to_end(1.0), [-0.6, 0.6, -0.6, 0.6], atol=1e-6)
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(game, discount=1.0)
+    w = buffer.windows(np.array([2, 3]), unroll_steps=2, td_steps=None, discount=1.0,
+                       rng=np.random.default_rng(0), num_players=2)
+    np.testing.assert_allclose(w.values, [[-0.6, 0.6, -0.6], [0.6, -0.6, 0]], atol=1e-6)
+    # n-step targets bootstrapping past the end keep the same signs
+    w = buffer.windows(np.array([2, 3]), unroll_steps=1, td_steps=1, discount=1.0,
+                       rng=np.random.default_rng(0), num_players=2)
+    np.testing.assert_allclose(w.values, [[-0.6, 0.6], [0.6, -0.6]], atol=1e-6)
+
+
+def test_muzero_batches_of_a_truncated_two_player_game_alternate_at_the_end():
+    """make_batch passes the game's player count to the windows."""
+    from selfplay.algorithms import muzero
+    from selfplay.config import load_config
+
+    import games
+
+    board = games.make("tictactoe")
+    config = load_config("tictactoe", None, ["muzero.unroll_steps=1", "muzero.td_steps=0",
+                                             "selfplay.augment_symmetries=false"],
+                         algorithm="muzero")
+    game = _trajectory(rewards=[0, 0], root_values=[0.0, 0.5], players=[0, 1],
+                       end="truncated", final_value=0.5)
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(game, discount=1.0)
+    sample = buffer.sample(16, np.random.default_rng(0))
+    batch = muzero.make_batch(buffer, sample, np.random.default_rng(0), game=board,
+                              config=config)
+    last = sample.move_indices == 1
+    assert last.any()
+    np.testing.assert_allclose(batch.values[last], [[0.5, -0.5]] * int(last.sum()), atol=1e-6)
+
+
 def test_a_resigned_game_keeps_its_outcome_as_z():
     # player 0 resigned when it was to move after these three moves: player 1 (last mover) wins
     game = _trajectory(rewards=[0, 0, 1], root_values=[0, 0, 0], players=[0, 1, 0],
