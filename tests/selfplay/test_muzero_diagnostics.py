@@ -104,3 +104,95 @@ def test_policy_losses_per_step_count_only_the_steps_with_a_policy_target():
     assert metrics["policy_k0"] == pytest.approx(expected)
     assert metrics["policy_k1"] == 0.0  # no row has a policy target at k = 1
     assert metrics["policy_k2"] == pytest.approx(expected)
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("model_rollouts",
+                                                  ROOT / "bench" / "model_rollouts.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _tictactoe(moves):
+    import games
+
+    return games.play_actions(games.make("tictactoe"), moves)
+
+
+def test_the_rollout_script_measures_a_hand_set_model():
+    """X (player 0) to move at both roots; the line's first move is given, then the stub's policy
+    (always the centre, 4, where legal)."""
+    import games
+
+    script = _script()
+    game = games.make("tictactoe")
+    # root 0: X wins at once with 2 (X on 0, 1; O on 3, 4: the centre is taken); the real value
+    # of the line is 1 for X, the model says 0.5
+    # root 1: the empty board, X plays the centre first
+    roots = [_tictactoe([0, 3, 1, 4]), _tictactoe([])]
+    net = StepNet(values=[0.5, -0.25, 0.0], rewards=[0.0, 1.0, 0.0],
+                  policy_logits=(0, 0, 0, 0, 1, 0, 0, 0, 0))
+
+    def choose(states):  # the centre where legal, else the first legal move
+        return np.array([4 if s.legal_actions_mask()[4] else int(np.flatnonzero(
+            s.legal_actions_mask())[0]) for s in states])
+
+    real = script.real_lines(game, roots, 2, np.random.default_rng(0),
+                             first_moves=np.array([2, 4]), choose=choose)
+    np.testing.assert_array_equal(real.inside, [[True, False, False], [True, True, True]])
+    np.testing.assert_allclose(real.rewards[0], [0, 1, 0])  # the winning move's reward
+    assert real.wins[0].tolist() == [False, False, True] + [False] * 6 and not real.wins[1].any()
+    np.testing.assert_array_equal(real.actions[1], [4, 0])  # the centre, then O's first legal
+    # root 0's line is X's win (1 for X, 0 past the end); root 1's, X 4 then the first legal
+    # move each time (O 0, X 1, O 2, ... X 8), a draw
+    np.testing.assert_allclose(real.values, [[1, 0, 0], [0, 0, 0]])
+    model = script.model_rollouts(net, real.observations, real.actions)
+    np.testing.assert_allclose(model.values, [[0.5, -0.25, 0.0]] * 2)
+    np.testing.assert_allclose(model.rewards, [[0.0, 1.0, 0.0]] * 2)
+    report = script.measures(real, model, solver_values=np.array([1.0, 0.0], np.float32),
+                             search_moves=np.array([2, 4]))
+    k0, k1, k2 = report["by_step"]
+    assert k0["inside"] == 2 and k1["inside"] == 1
+    assert k0["value_error"] == pytest.approx((0.5 + 0.5) / 2)  # |0.5 - 1| and |0.5 - 0|
+    assert k1["value_error"] == pytest.approx(0.25)
+    assert k1["value_past_end"] == pytest.approx(0.25)  # root 0 after its winning move
+    # the reward of the move into k1: root 0 won (1 predicted, 1 real), root 1 did not (1 vs 0)
+    assert k1["reward_error"] == pytest.approx(0.5)
+    assert k2["reward_error"] == pytest.approx(0.0)  # root 1's second move, 0 both
+    assert k2["reward_past_end"] == pytest.approx(0.0)
+    # the stub's best move is the centre: taken at root 0, free at root 1, taken after X's 4
+    assert k0["illegal_argmax"] == pytest.approx(0.5)
+    assert k1["illegal_argmax"] == pytest.approx(1.0)
+    root = report["root"]
+    assert root["with_win_in_one"] == 1 and root["argmax_wins"] == 0.0
+    assert root["argmax_legal"] == pytest.approx(0.5)
+    assert root["search_legal"] == 1.0 and root["search_wins"] == 1.0
+    assert root["reward_of_winning_first_move"] == pytest.approx(1.0)
+    assert root["value_error_vs_solver"] == pytest.approx((0.5 + 0.5) / 2)
+
+
+def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
+    import json
+
+    import games
+    from selfplay.checkpoint import save_checkpoint
+    from selfplay.config import config_to_dict, load_config
+    from selfplay.model_io import build_network, network_spec
+    from tests.conftest import TINY_NET
+
+    game = games.make("connect4")
+    config = load_config("connect4", None, [*TINY_NET, "muzero.unroll_steps=2"],
+                         algorithm="muzero")
+    net = build_network(game, config, seed=0)
+    path = save_checkpoint(tmp_path / "ckpt_0.pt", model_state=net.state_dict(),
+                           config=config_to_dict(config), game="connect4", game_options={},
+                           step=0, network_version=0, network_spec=network_spec(net))
+    script = _script()
+    assert script.main([str(path), "--limit", "20", "--sims", "4"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [s["k"] for s in report["by_step"]] == [0, 1, 2]
+    assert report["root"]["positions"] == 20 and report["root"]["search_legal"] == 1.0
+    assert report["line"] == "solver" and report["unroll_steps"] == 2
+    assert script.main([str(path), "--random", "8", "--sims", "0", "--line", "model"]) == 0
+    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["root"]["positions"] == 8

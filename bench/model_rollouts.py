@@ -1,0 +1,302 @@
+"""How well a MuZero checkpoint's learned model predicts the real game it was trained on.
+
+From each root position (a Pons set for connect4, or positions of random play for any
+two-player board game) a line of real moves is played in the real game: the solver's best move
+first (Pons sets, ``--line solver``) or the model's own, then the policy head's best legal move
+until the game ends. The model unrolls the same first K moves from the root's observation
+(h once, then g per move; random moves past the end, as in training) and the script reports,
+per unroll step k:
+
+- ``value_error``: mean |v_k - z_k| over the steps inside the game, z_k the line's outcome for
+  the player to move at k (for Pons roots at k = 0 also against the solver's value);
+- ``reward_error``: mean |r_k - u_k| over the real moves, u_k the real reward of the move into k
+  for its mover (the outcome on the move that ends the game);
+- ``value_past_end``, ``reward_past_end``: the model's |v| and |r| on the absorbing steps after
+  the end, where training's targets are 0;
+- ``illegal_argmax``: how often the policy head's best move at step k is illegal in the real
+  position there (k = 0 the root; k >= 1 the moves the tree below the root would favour);
+
+and at the root, how often the policy head's best move and the search's choice at ``--sims``
+simulations are legal, and winning where a win in one move exists (found with the real rules).
+Values and rewards are in scalar space (the supports' mean through h^-1). A table, then one
+JSON line.
+
+Usage: python bench/model_rollouts.py CKPT [--benchmark pons_L3_R1_end_easy] [--random N]
+       [--limit 1000] [--unroll 5] [--line solver|model] [--sims 100] [--seed 0]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import games  # noqa: E402
+
+CHUNK = 500  # positions through the network or the search at once
+
+
+@dataclass(frozen=True)
+class RealLines:
+    """Each root's line in the real game, K moves deep; steps past the game's end are absorbing."""
+
+    observations: np.ndarray  # [P, *observation_shape] float32, the roots for the player to move
+    actions: np.ndarray  # [P, K] int64, the moves played (random past the end)
+    inside: np.ndarray  # [P, K+1] bool, step k lies inside the game
+    legal: np.ndarray  # [P, K+1, A] bool, the real legal moves at step k (none past the end)
+    rewards: np.ndarray  # [P, K+1] float32, real reward of the move into k for its mover; 0 at k = 0 and past the end
+    values: np.ndarray  # [P, K+1] float32, the line's outcome for the player to move at k; 0 past the end
+    wins: np.ndarray  # [P, A] bool, the root's moves that win at once
+
+
+@dataclass(frozen=True)
+class ModelRollouts:
+    """The model's predictions along the same moves."""
+
+    values: np.ndarray  # [P, K+1] float32, v_k in scalar space
+    rewards: np.ndarray  # [P, K+1] float32, r_k of the move into k in scalar space; 0 at k = 0
+    best_moves: np.ndarray  # [P, K+1] int64, the policy head's argmax over every action at k
+
+
+def winning_moves(state) -> np.ndarray:
+    """[A] bool: the legal moves of ``state`` that end the game with a win for its mover."""
+    player, legal = state.current_player(), state.legal_actions_mask()
+    wins = np.zeros(len(legal), bool)
+    for action in np.flatnonzero(legal):
+        child = state.clone()
+        child.apply_action(int(action))
+        wins[action] = child.is_terminal() and child.returns()[player] > 0
+    return wins
+
+
+def _observations(states) -> np.ndarray:
+    return np.stack([s.observation(max(s.current_player(), 0)) for s in states]).astype(np.float32)
+
+
+@torch.no_grad()
+def policy_best_legal(net, states) -> np.ndarray:
+    """[len(states)] the policy head's best legal move in each (real) state."""
+    logits = net.initial_inference(torch.as_tensor(_observations(states))).policy_logits.float()
+    legal = torch.as_tensor(np.stack([s.legal_actions_mask() for s in states]))
+    return logits.masked_fill(~legal, -torch.inf).argmax(-1).numpy()
+
+
+def real_lines(game, states, unroll_steps: int, rng: np.random.Generator, *,
+               first_moves: np.ndarray | None = None, choose=None) -> RealLines:
+    """Plays each root of ``states`` to the end of the game: ``first_moves`` [P] first when
+    given, then ``choose(states) -> [n] actions`` (all the live lines at once)."""
+    p, k1, a = len(states), unroll_steps + 1, game.num_actions
+    lines = [s.clone() for s in states]
+    inside = np.zeros((p, k1), bool)
+    legal = np.zeros((p, k1, a), bool)
+    rewards = np.zeros((p, k1), np.float32)
+    actions = rng.integers(0, a, size=(p, unroll_steps))
+    players = np.full((p, k1), -1)
+    ply = 0
+    while True:
+        live = [i for i, s in enumerate(lines) if not s.is_terminal()]
+        if not live:
+            break
+        if ply == 0 and first_moves is not None:
+            moves = np.asarray(first_moves)[live]
+        else:
+            moves = choose([lines[i] for i in live])
+        for i, move in zip(live, moves):
+            state, move = lines[i], int(move)
+            mover = state.current_player()
+            if ply < k1:
+                inside[i, ply], legal[i, ply], players[i, ply] = True, state.legal_actions_mask(), mover
+            if ply < unroll_steps:
+                actions[i, ply] = move
+            state.apply_action(move)
+            if ply + 1 < k1:  # a board game's reward: the outcome on the move that ends it
+                rewards[i, ply + 1] = state.returns()[mover] if state.is_terminal() else 0.0
+        ply += 1
+    outcomes = np.stack([s.returns() for s in lines])  # [P, players]
+    values = np.where(inside, np.take_along_axis(outcomes, np.maximum(players, 0), 1), 0.0)
+    return RealLines(observations=_observations(states), actions=actions.astype(np.int64),
+                     inside=inside, legal=legal, rewards=rewards,
+                     values=values.astype(np.float32),
+                     wins=np.stack([winning_moves(s) for s in states]))
+
+
+@torch.no_grad()
+def model_rollouts(net, observations: np.ndarray, actions: np.ndarray) -> ModelRollouts:
+    """h on the roots [P, ...], then g along ``actions`` [P, K]; f at every step."""
+    values, rewards, best = [], [], []
+    for start in range(0, len(observations), CHUNK):
+        first = net.initial_inference(torch.as_tensor(observations[start:start + CHUNK]))
+        hidden = first.hidden
+        v, r, b = [first.value_scalar.float()], [torch.zeros_like(first.value_scalar).float()], [
+            first.policy_logits.argmax(-1)]
+        for k in range(actions.shape[1]):
+            step = net.recurrent_inference(hidden, torch.as_tensor(actions[start:start + CHUNK, k]))
+            hidden = step.hidden
+            v.append(step.value_scalar.float())
+            r.append(step.reward_scalar.float())
+            b.append(step.policy_logits.argmax(-1))
+        values.append(torch.stack(v, 1))
+        rewards.append(torch.stack(r, 1))
+        best.append(torch.stack(b, 1))
+    return ModelRollouts(values=torch.cat(values).numpy(), rewards=torch.cat(rewards).numpy(),
+                         best_moves=torch.cat(best).numpy().astype(np.int64))
+
+
+def _mean(x: np.ndarray, mask: np.ndarray) -> float | None:
+    return float(x[mask].mean()) if mask.any() else None
+
+
+def measures(real: RealLines, model: ModelRollouts, *, solver_values: np.ndarray | None = None,
+             search_moves: np.ndarray | None = None) -> dict:
+    """The report's figures (None where no position counts): ``by_step`` one dict per k, and
+    ``root``. ``solver_values`` [P] the roots' exact values, ``search_moves`` [P] the search's
+    choices."""
+    k1 = real.inside.shape[1]
+    value_err = np.abs(model.values - real.values)
+    reward_err = np.abs(model.rewards - real.rewards)
+    best = model.best_moves
+    best_legal = np.take_along_axis(real.legal, best[..., None], 2)[..., 0]  # [P, K+1]
+    by_step = []
+    for k in range(k1):
+        inside, real_move = real.inside[:, k], real.inside[:, k - 1] if k else None
+        by_step.append({
+            "k": k, "inside": int(inside.sum()),
+            "value_error": _mean(value_err[:, k], inside),
+            "reward_error": None if k == 0 else _mean(reward_err[:, k], real_move),
+            "value_past_end": _mean(value_err[:, k], ~inside),
+            "reward_past_end": None if k == 0 else _mean(reward_err[:, k], ~real_move),
+            "illegal_argmax": _mean(~best_legal[:, k], inside),
+        })
+    has_win = real.wins.any(1)
+    rows = np.arange(len(best))
+    root = {"positions": len(best), "with_win_in_one": int(has_win.sum()),
+            "argmax_legal": _mean(best_legal[:, 0], np.ones(len(best), bool)),
+            "argmax_wins": _mean(real.wins[rows, best[:, 0]], has_win)}
+    # What the reward head predicts for the lines whose first move wins at once (real: 1).
+    first_wins = real.wins[rows, real.actions[:, 0]]
+    root["reward_of_winning_first_move"] = _mean(model.rewards[:, 1], first_wins)
+    if solver_values is not None:
+        root["value_error_vs_solver"] = _mean(np.abs(model.values[:, 0] - solver_values),
+                                              np.ones(len(best), bool))
+    if search_moves is not None:
+        root["search_legal"] = _mean(real.legal[rows, 0, search_moves], np.ones(len(best), bool))
+        root["search_wins"] = _mean(real.wins[rows, search_moves], has_win)
+    return {"by_step": by_step, "root": root}
+
+
+def _fmt(x) -> str:
+    return "     -" if x is None else f"{x:6.3f}"
+
+
+def print_table(report: dict) -> None:
+    print(" k  inside  value_err  reward_err  illegal_argmax  value_past_end  reward_past_end")
+    for s in report["by_step"]:
+        print(f"{s['k']:2d}  {s['inside']:6d}     {_fmt(s['value_error'])}      "
+              f"{_fmt(s['reward_error'])}          {_fmt(s['illegal_argmax'])}          "
+              f"{_fmt(s['value_past_end'])}           {_fmt(s['reward_past_end'])}")
+    for name, value in report["root"].items():
+        print(f"root {name}: {value if isinstance(value, int) else _fmt(value).strip()}")
+
+
+def pons_roots(game, benchmark: str, limit: int):
+    """(states, solver's best first moves [P], solver values [P]) of a Pons set."""
+    from selfplay.commands.evaluate import benchmark_files, read_benchmark
+
+    positions = [p for f in benchmark_files([benchmark]) for p in read_benchmark(f.path, limit)]
+    states = [games.play_actions(game, p.actions) for p in positions]
+    scores = [np.array([-1e9 if s is None else s for s in p.move_scores]) for p in positions]
+    first = np.array([int(s.argmax()) for s in scores])  # the best score wins soonest
+    return states, first, np.array([np.sign(s.max()) for s in scores], np.float32)
+
+
+def random_roots(game, count: int, rng: np.random.Generator, max_plies: int = 40):
+    """``count`` non-terminal positions after a random number of uniformly random moves."""
+    states = []
+    while len(states) < count:
+        state, plies = game.new_initial_state(), int(rng.integers(0, max_plies))
+        for _ in range(plies):
+            if state.is_terminal():
+                break
+            state.apply_action(int(rng.choice(np.flatnonzero(state.legal_actions_mask()))))
+        if not state.is_terminal():
+            states.append(state)
+    return states
+
+
+def run(args) -> dict:
+    from selfplay.algorithms import muzero
+    from selfplay.checkpoint import load_checkpoint
+    from selfplay.model_io import network_from_checkpoint
+
+    checkpoint = load_checkpoint(args.checkpoint)
+    if checkpoint.network_spec.get("kind") != "muzero":
+        raise ValueError(f"{args.checkpoint} holds a {checkpoint.network_spec.get('kind')} "
+                         f"network; this script reads MuZero checkpoints")
+    game = games.make(checkpoint.game, **checkpoint.game_options)
+    if game.num_players != 2:
+        raise ValueError(f"this script measures two-player board games; {game.name} has "
+                         f"{game.num_players} player(s)")
+    net = network_from_checkpoint(checkpoint)
+    rng = np.random.default_rng(args.seed)
+    first = solver_values = None
+    if args.random:
+        states = random_roots(game, args.random, rng)
+    else:
+        if game.name != "connect4":
+            raise ValueError(f"Pons sets are connect4 positions; use --random N for {game.name}")
+        states, first, solver_values = pons_roots(game, args.benchmark, args.limit)
+    if args.line == "model":
+        first = None
+    unroll = args.unroll or checkpoint.config["muzero"]["unroll_steps"]
+    if unroll < 1:
+        raise ValueError(f"--unroll must be >= 1, got {unroll}")
+    real = real_lines(game, states, unroll, rng, first_moves=first,
+                      choose=lambda s: policy_best_legal(net, s))
+    model = model_rollouts(net, real.observations, real.actions)
+    search = None
+    if args.sims > 0:
+        player = muzero.player(game, net, args.sims, name="model")
+        search = np.concatenate([player.choose(states[i:i + CHUNK], rng)
+                                 for i in range(0, len(states), CHUNK)])
+    report = measures(real, model, solver_values=solver_values, search_moves=search)
+    return {"checkpoint": str(args.checkpoint), "game": game.name, "step": checkpoint.step,
+            "positions": args.benchmark if not args.random else f"random {args.random}",
+            "line": "model" if first is None else "solver", "unroll_steps": unroll,
+            "sims": args.sims, **report}
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint")
+    parser.add_argument("--benchmark", default="pons_L3_R1_end_easy",
+                        help="a Pons set's name or file (connect4)")
+    parser.add_argument("--random", type=int, default=0,
+                        help="N positions of random play instead (any two-player board game)")
+    parser.add_argument("--limit", type=int, default=1000, help="the set's first N positions")
+    parser.add_argument("--unroll", type=int, default=0, help="K (default: the checkpoint's)")
+    parser.add_argument("--line", choices=("solver", "model"), default="solver",
+                        help="the first move of each line: the solver's best (Pons) or the model's")
+    parser.add_argument("--sims", type=int, default=100, help="the search's simulations; 0: none")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    try:
+        report = run(args)
+    except ValueError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    print_table(report)
+    print(json.dumps(report))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
