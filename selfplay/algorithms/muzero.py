@@ -216,11 +216,10 @@ class StepTerms:
     value_scalar: list  # K+1 x [N], the predicted value back in scalar space (h^-1 of the mean)
     reward_scalar: list  # K+1 x [N], the predicted reward back in scalar space
 
-    def append(self, policy, value, reward, value_scalar, reward_scalar) -> None:
-        for terms, term in zip((self.policy, self.value, self.reward, self.value_scalar,
-                                self.reward_scalar),
-                               (policy, value, reward, value_scalar, reward_scalar)):
-            terms.append(term)
+    def append(self, *terms: torch.Tensor) -> None:
+        """Adds one step's terms, in the fields' order."""
+        for field, term in zip(dataclasses.fields(self), terms, strict=True):
+            getattr(self, field.name).append(term)
 
 
 def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -248,21 +247,16 @@ def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor
         value_errors = (torch.stack([v.float() for v in terms.value_scalar], 1) - values).abs()
         reward_errors = (torch.stack([r.float() for r in terms.reward_scalar], 1)
                          - rewards).abs()[:, 1:]
-        past_end = ~inside[:, 1:]
-        parts = {"policy": _masked_mean(policy, targets), "value": value.mean(0),
-                 "reward": reward.mean(0)[1:], "value_error": _masked_mean(value_errors, inside),
-                 "reward_error": _masked_mean(reward_errors, inside[:, :-1]),
-                 "value_error_past_end": _masked_mean(value_errors[:, 1:].reshape(-1, 1),
-                                                      past_end.reshape(-1, 1))}
-        flat = torch.cat([p.reshape(-1) for p in parts.values()]).cpu().tolist()
-    metrics, at = {}, 0
-    for name, part in parts.items():
-        first = 1 if name in ("reward", "reward_error") else 0
-        for k in range(part.numel()):
-            key = name if name == "value_error_past_end" else f"{name}_k{first + k}"
-            metrics[key] = float(flat[at])
-            at += 1
-    return metrics
+        # name -> (the first step it has, its [K+1] or [K] per-step means)
+        per_step = {"policy": (0, _masked_mean(policy, targets)), "value": (0, value.mean(0)),
+                    "reward": (1, reward[:, 1:].mean(0)),
+                    "value_error": (0, _masked_mean(value_errors, inside)),
+                    "reward_error": (1, _masked_mean(reward_errors, inside[:, :-1]))}
+        past_end = _masked_mean(value_errors[:, 1:].reshape(-1, 1), ~inside[:, 1:].reshape(-1, 1))
+        names = [f"{name}_k{first + k}" for name, (first, means) in per_step.items()
+                 for k in range(len(means))]
+        flat = torch.cat([means for _, means in per_step.values()] + [past_end]).cpu().tolist()
+    return dict(zip(names + ["value_error_past_end"], flat))
 
 
 def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:

@@ -196,3 +196,21 @@ def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
     assert report["line"] == "solver" and report["unroll_steps"] == 2
     assert script.main([str(path), "--random", "8", "--sims", "0", "--line", "model"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["root"]["positions"] == 8
+
+
+def test_the_per_step_metrics_reach_metrics_jsonl(tmp_path):
+    import json
+
+    from selfplay.config import load_config
+    from selfplay.training.trainer import train
+    from tests.conftest import TINY_TRAIN
+
+    config = load_config("tictactoe", None, [*TINY_TRAIN, "muzero.unroll_steps=2",
+                                             "run.log_every=1"], algorithm="muzero")
+    train("tictactoe", config, tmp_path / "run", steps=2, progress=False)
+    records = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    logged = set().union(*records)
+    assert {f"loss/{name}_k{k}" for name in ("policy", "value", "value_error")
+            for k in range(3)} <= logged
+    assert {"loss/reward_k1", "loss/reward_k2", "loss/reward_error_k1", "loss/reward_error_k2",
+            "loss/value_error_past_end"} <= logged
