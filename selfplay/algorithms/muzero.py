@@ -228,6 +228,11 @@ def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return (x * mask).sum(0) / mask.sum(0).clamp_min(1.0)
 
 
+def _pooled_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """[1] the mean of x over every entry where mask holds; 0 where none."""
+    return _masked_mean(x.reshape(-1, 1), mask.reshape(-1, 1))
+
+
 def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor,
                    inside: torch.Tensor, targets: torch.Tensor) -> dict[str, float]:
     """Per unroll step k = 0..K, from the tensors the loss already has (no extra inference):
@@ -238,7 +243,9 @@ def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor
     - ``value_error_k<k>``: mean |predicted - target| in scalar space over the rows whose step k
       lies inside the game; ``reward_error_k<k>`` (k >= 1) the same for the reward of the step
       into k over the rows whose step k - 1 was inside (real moves, the last one included);
-    - ``value_error_past_end``: the same for the values of the absorbing steps (target 0).
+    - ``value_error_past_end``: the same for the values of the absorbing steps (target 0), all
+      k >= 1 together; ``reward_error_nonzero`` for the rewards of the real moves whose reward
+      is not 0 (a board game's winning and losing moves), all k together.
 
     values, rewards [N, K+1] float targets; inside, targets [N, K+1] bool."""
     with torch.no_grad():
@@ -252,11 +259,15 @@ def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor
                     "reward": (1, reward[:, 1:].mean(0)),
                     "value_error": (0, _masked_mean(value_errors, inside)),
                     "reward_error": (1, _masked_mean(reward_errors, inside[:, :-1]))}
-        past_end = _masked_mean(value_errors[:, 1:].reshape(-1, 1), ~inside[:, 1:].reshape(-1, 1))
+        # name -> a mean over every step k >= 1 at once
+        pooled = {"value_error_past_end": _pooled_mean(value_errors[:, 1:], ~inside[:, 1:]),
+                  "reward_error_nonzero": _pooled_mean(
+                      reward_errors, inside[:, :-1] & (rewards[:, 1:] != 0))}
         names = [f"{name}_k{first + k}" for name, (first, means) in per_step.items()
-                 for k in range(len(means))]
-        flat = torch.cat([means for _, means in per_step.values()] + [past_end]).cpu().tolist()
-    return dict(zip(names + ["value_error_past_end"], flat))
+                 for k in range(len(means))] + list(pooled)
+        flat = torch.cat([means for _, means in per_step.values()]
+                         + list(pooled.values())).cpu().tolist()
+    return dict(zip(names, flat))
 
 
 def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:

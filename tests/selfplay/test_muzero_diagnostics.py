@@ -88,6 +88,8 @@ def test_the_loss_reports_each_unroll_steps_losses_and_errors():
     assert metrics["reward_error_k2"] == pytest.approx(0.1)
     # the absorbing steps of row 1 (targets 0): 0.2 and 0.3
     assert metrics["value_error_past_end"] == pytest.approx(0.25)
+    # the moves with a reward: row 1's win at k1 (|0.4 - 1|) and row 0's 0.5 at k2 (|0.6 - 0.5|)
+    assert metrics["reward_error_nonzero"] == pytest.approx((0.6 + 0.1) / 2)
     # the totals are the steps' terms, the unrolled ones weighted 1/K
     assert metrics["value_loss"] == pytest.approx(uniform * (1 + 2 / 2))
     assert metrics["value_error"] == pytest.approx(metrics["value_error_k0"])
@@ -213,4 +215,4 @@ def test_the_per_step_metrics_reach_metrics_jsonl(tmp_path):
     assert {f"loss/{name}_k{k}" for name in ("policy", "value", "value_error")
             for k in range(3)} <= logged
     assert {"loss/reward_k1", "loss/reward_k2", "loss/reward_error_k1", "loss/reward_error_k2",
-            "loss/value_error_past_end"} <= logged
+            "loss/value_error_past_end", "loss/reward_error_nonzero"} <= logged
