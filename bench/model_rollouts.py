@@ -17,7 +17,8 @@ per unroll step k:
   position there (k = 0 the root; k >= 1 the moves the tree below the root would favour);
 
 and at the root, how often the policy head's best move and the search's choice at ``--sims``
-simulations are legal, and winning where a win in one move exists (found with the real rules).
+simulations are legal, and winning where a win in one move exists (found with the real rules),
+and for Pons roots their mistake rates as ``zeroplay eval`` counts them.
 Values and rewards are in scalar space (the supports' mean through h^-1). A table, then one
 JSON line.
 
@@ -206,14 +207,15 @@ def print_table(report: dict) -> None:
 
 
 def pons_roots(game, benchmark: str, limit: int):
-    """(states, solver's best first moves [P], solver values [P]) of a Pons set."""
+    """(states, solver's best first moves [P], solver values [P], the labelled positions) of a
+    Pons set."""
     from selfplay.commands.evaluate import benchmark_files, read_benchmark
 
     positions = [p for f in benchmark_files([benchmark]) for p in read_benchmark(f.path, limit)]
     states = [games.play_actions(game, p.actions) for p in positions]
     scores = [np.array([-1e9 if s is None else s for s in p.move_scores]) for p in positions]
     first = np.array([int(s.argmax()) for s in scores])  # the best score wins soonest
-    return states, first, np.array([np.sign(s.max()) for s in scores], np.float32)
+    return states, first, np.array([np.sign(s.max()) for s in scores], np.float32), positions
 
 
 def random_roots(game, count: int, rng: np.random.Generator, max_plies: int = 40):
@@ -246,12 +248,13 @@ def run(args) -> dict:
     net = network_from_checkpoint(checkpoint)
     rng = np.random.default_rng(args.seed)
     first = solver_values = None
+    labelled = []
     if args.random:
         states = random_roots(game, args.random, rng)
     else:
         if game.name != "connect4":
             raise ValueError(f"Pons sets are connect4 positions; use --random N for {game.name}")
-        states, first, solver_values = pons_roots(game, args.benchmark, args.limit)
+        states, first, solver_values, labelled = pons_roots(game, args.benchmark, args.limit)
     if args.line == "model":
         first = None
     unroll = args.unroll or checkpoint.config["muzero"]["unroll_steps"]
@@ -266,6 +269,12 @@ def run(args) -> dict:
         search = np.concatenate([player.choose(states[i:i + CHUNK], rng)
                                  for i in range(0, len(states), CHUNK)])
     report = measures(real, model, solver_values=solver_values, search_moves=search)
+    if labelled:  # Pons' mistake rates, as `zeroplay eval` counts them
+        moves = {"argmax_mistakes": model.best_moves[:, 0], "search_mistakes": search}
+        for name, chosen in moves.items():
+            if chosen is not None:
+                report["root"][name] = float(np.mean([p.mistake(int(a))
+                                                      for p, a in zip(labelled, chosen)]))
     return {"checkpoint": str(args.checkpoint), "game": game.name, "step": checkpoint.step,
             "positions": args.benchmark if not args.random else f"random {args.random}",
             "line": "model" if first is None else "solver", "unroll_steps": unroll,

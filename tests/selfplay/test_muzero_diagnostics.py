@@ -196,6 +196,7 @@ def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
     assert [s["k"] for s in report["by_step"]] == [0, 1, 2]
     assert report["root"]["positions"] == 20 and report["root"]["search_legal"] == 1.0
     assert report["line"] == "solver" and report["unroll_steps"] == 2
+    assert 0 <= report["root"]["search_mistakes"] <= 1
     assert script.main([str(path), "--random", "8", "--sims", "0", "--line", "model"]) == 0
     assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["root"]["positions"] == 8
 
