@@ -2,8 +2,8 @@
 
 From each root position (a Pons set for connect4, or positions of random play for any
 two-player board game) a line of real moves is played in the real game: the solver's best move
-first (Pons sets, ``--line solver``) or the model's own, then the policy head's best legal move
-until the game ends. The model unrolls the same first K moves from the root's observation
+first (``--line solver``: Pons' labels, or for random positions a win in one where the rules
+find one) or the model's own, then the policy head's best legal move until the game ends. The model unrolls the same first K moves from the root's observation
 (h once, then g per move; random moves past the end, as in training) and the script reports,
 per unroll step k:
 
@@ -251,6 +251,9 @@ def run(args) -> dict:
     labelled = []
     if args.random:
         states = random_roots(game, args.random, rng)
+        # the real rules' best first move where they know it: a win in one
+        wins = np.stack([winning_moves(state) for state in states])
+        first = np.where(wins.any(1), wins.argmax(1), policy_best_legal(net, states))
     else:
         if game.name != "connect4":
             raise ValueError(f"Pons sets are connect4 positions; use --random N for {game.name}")
