@@ -19,11 +19,14 @@ per unroll step k:
 and at the root, how often the policy head's best move and the search's choice at ``--sims``
 simulations are legal, and winning where a win in one move exists (found with the real rules),
 and for Pons roots their mistake rates as ``zeroplay eval`` counts them.
-Values and rewards are in scalar space (the supports' mean through h^-1). A table, then one
-JSON line.
+Values and rewards are in scalar space (the supports' mean through h^-1). With
+``--batch-statistics`` the unroll normalises each step's batch as training does, against the
+running statistics search uses (the policy lines and the search keep the latter); the batch is
+then the roots' set, not the learner's mixture of positions. A table, then one JSON line.
 
 Usage: python bench/model_rollouts.py CKPT [--benchmark pons_L3_R1_end_easy] [--random N]
-       [--limit 1000] [--unroll 5] [--line solver|model] [--sims 100] [--seed 0]
+       [--limit 1000] [--unroll 5] [--line solver|model] [--sims 100] [--batch-statistics]
+       [--seed 0]
 """
 
 from __future__ import annotations
@@ -265,7 +268,10 @@ def run(args) -> dict:
         raise ValueError(f"--unroll must be >= 1, got {unroll}")
     real = real_lines(game, states, unroll, rng, first_moves=first,
                       choose=lambda s: policy_best_legal(net, s))
+    if args.batch_statistics:  # batch norm as in training: each step's batch normalised alone
+        net.train()
     model = model_rollouts(net, real.observations, real.actions)
+    net.eval()
     search = None
     if args.sims > 0:
         player = muzero.player(game, net, args.sims, name="model")
@@ -281,7 +287,7 @@ def run(args) -> dict:
     return {"checkpoint": str(args.checkpoint), "game": game.name, "step": checkpoint.step,
             "positions": args.benchmark if not args.random else f"random {args.random}",
             "line": "model" if first is None else "solver", "unroll_steps": unroll,
-            "sims": args.sims, **report}
+            "sims": args.sims, "batch_statistics": args.batch_statistics, **report}
 
 
 def main(argv=None) -> int:
@@ -296,6 +302,9 @@ def main(argv=None) -> int:
     parser.add_argument("--line", choices=("solver", "model"), default="solver",
                         help="the first move of each line: the solver's best (Pons) or the model's")
     parser.add_argument("--sims", type=int, default=100, help="the search's simulations; 0: none")
+    parser.add_argument("--batch-statistics", action="store_true",
+                        help="unroll with batch norm over each step's batch (as the learner "
+                             "does) instead of the running statistics that search uses")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args(argv)

@@ -197,8 +197,17 @@ def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
     assert report["root"]["positions"] == 20 and report["root"]["search_legal"] == 1.0
     assert report["line"] == "solver" and report["unroll_steps"] == 2
     assert 0 <= report["root"]["search_mistakes"] <= 1
-    assert script.main([str(path), "--random", "8", "--sims", "0", "--line", "model"]) == 0
-    assert json.loads(capsys.readouterr().out.strip().splitlines()[-1])["root"]["positions"] == 8
+    assert script.main([str(path), "--random", "8", "--sims", "0", "--line", "model",
+                        "--batch-statistics"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["root"]["positions"] == 8 and report["batch_statistics"]
+    assert "search_legal" not in report["root"]
+    alphazero = tmp_path / "az.pt"
+    save_checkpoint(alphazero, model_state={}, config={}, game="connect4", game_options={},
+                    step=0, network_version=0, network_spec={"kind": "alphazero"})
+    assert script.main([str(alphazero)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "reads MuZero checkpoints" in err  # one line, no traceback
 
 
 def test_the_per_step_metrics_reach_metrics_jsonl(tmp_path):
