@@ -156,7 +156,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
         reanalyze(buffer, sample, net, game, config, rng)
     windows = buffer.windows(sample.indices, unroll_steps=muzero.unroll_steps,
                              td_steps=_td_steps(muzero), discount=game.discount, rng=rng,
-                             with_observations=muzero.consistency_weight > 0)
+                             with_observations=muzero.consistency_weight > 0,
+                             num_players=game.num_players)
     full_search = (None if np.array_equal(windows.full_search, windows.inside)
                    else windows.full_search)
     batch = UnrollBatch(
@@ -204,6 +205,71 @@ def _cross_entropy(logits: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     return -(target * F.log_softmax(logits.float(), dim=-1)).sum(-1)
 
 
+@dataclass(frozen=True)
+class StepTerms:
+    """The unroll's terms step by step, as the loss computes them: index k of each list is step
+    k's [N] float tensor (k = 0 the root; the rewards' entry at k = 0 is a zero placeholder)."""
+
+    policy: list  # K+1 x [N], policy cross-entropy, 0 where the step's policy is no target
+    value: list  # K+1 x [N], value cross-entropy against the two-hot n-step target
+    reward: list  # K+1 x [N], reward cross-entropy of the step into k
+    value_scalar: list  # K+1 x [N], the predicted value back in scalar space (h^-1 of the mean)
+    reward_scalar: list  # K+1 x [N], the predicted reward back in scalar space
+
+    def append(self, *terms: torch.Tensor) -> None:
+        """Adds one step's terms, in the fields' order."""
+        for field, term in zip(dataclasses.fields(self), terms, strict=True):
+            getattr(self, field.name).append(term)
+
+
+def _masked_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """[K] the mean of x [N, K] over the rows where mask [N, K] holds, per column; 0 where none."""
+    mask = mask.float()
+    return (x * mask).sum(0) / mask.sum(0).clamp_min(1.0)
+
+
+def _pooled_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    """[1] the mean of x over every entry where mask holds; 0 where none."""
+    return _masked_mean(x.reshape(-1, 1), mask.reshape(-1, 1))
+
+
+def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor,
+                   inside: torch.Tensor, targets: torch.Tensor) -> dict[str, float]:
+    """Per unroll step k = 0..K, from the tensors the loss already has (no extra inference):
+
+    - ``policy_k<k>``, ``value_k<k>``, ``reward_k<k>`` (k >= 1): the step's unscaled
+      cross-entropy, averaged over the rows the loss trains there (the policy's: where it is a
+      target; value and reward: every row, absorbing steps' zero targets included);
+    - ``value_error_k<k>``: mean |predicted - target| in scalar space over the rows whose step k
+      lies inside the game; ``reward_error_k<k>`` (k >= 1) the same for the reward of the step
+      into k over the rows whose step k - 1 was inside (real moves, the last one included);
+    - ``value_error_past_end``: the same for the values of the absorbing steps (target 0), all
+      k >= 1 together; ``reward_error_nonzero`` for the rewards of the real moves whose reward
+      is not 0 (a board game's winning and losing moves), all k together.
+
+    values, rewards [N, K+1] float targets; inside, targets [N, K+1] bool."""
+    with torch.no_grad():
+        policy, value, reward = (torch.stack([t.float() for t in ts], 1)
+                                 for ts in (terms.policy, terms.value, terms.reward))
+        value_errors = (torch.stack([v.float() for v in terms.value_scalar], 1) - values).abs()
+        reward_errors = (torch.stack([r.float() for r in terms.reward_scalar], 1)
+                         - rewards).abs()[:, 1:]
+        # name -> (the first step it has, its [K+1] or [K] per-step means)
+        per_step = {"policy": (0, _masked_mean(policy, targets)), "value": (0, value.mean(0)),
+                    "reward": (1, reward[:, 1:].mean(0)),
+                    "value_error": (0, _masked_mean(value_errors, inside)),
+                    "reward_error": (1, _masked_mean(reward_errors, inside[:, :-1]))}
+        # name -> a mean over every step k >= 1 at once
+        pooled = {"value_error_past_end": _pooled_mean(value_errors[:, 1:], ~inside[:, 1:]),
+                  "reward_error_nonzero": _pooled_mean(
+                      reward_errors, inside[:, :-1] & (rewards[:, 1:] != 0))}
+        names = [f"{name}_k{first + k}" for name, (first, means) in per_step.items()
+                 for k in range(len(means))] + list(pooled)
+        flat = torch.cat([means for _, means in per_step.values()]
+                         + list(pooled.values())).cpu().tolist()
+    return dict(zip(names, flat))
+
+
 def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:
     """MuZero's loss over the unroll: policy and value cross-entropies at every step, reward
     cross-entropies at steps 1..K, the unrolled steps weighted 1/K and the dynamics' gradient
@@ -233,6 +299,10 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     value_loss = _cross_entropy(first.value_logits, value_targets[:, 0])
     reward_loss = torch.zeros_like(value_loss)
     consistency = torch.zeros_like(value_loss)
+    # Each step's unscaled terms and scalar predictions, for the per-step metrics.
+    per_step = StepTerms(policy=[policy_loss], value=[value_loss],
+                         reward=[torch.zeros_like(value_loss)], value_scalar=[first.value_scalar],
+                         reward_scalar=[torch.zeros_like(value_loss)])
     hidden = first.hidden
     for k in range(1, steps + 1):
         hidden = _scale_gradient(hidden, 0.5)
@@ -240,10 +310,14 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
             step = net.recurrent_inference(hidden, actions[:, k - 1])
         hidden = step.hidden
         scale = 1.0 / steps
-        policy_loss = policy_loss + scale * targets[:, k] * _cross_entropy(step.policy_logits,
-                                                                           policies[:, k])
-        value_loss = value_loss + scale * _cross_entropy(step.value_logits, value_targets[:, k])
-        reward_loss = reward_loss + scale * _cross_entropy(step.reward_logits, reward_targets[:, k])
+        step_policy = targets[:, k] * _cross_entropy(step.policy_logits, policies[:, k])
+        step_value = _cross_entropy(step.value_logits, value_targets[:, k])
+        step_reward = _cross_entropy(step.reward_logits, reward_targets[:, k])
+        policy_loss = policy_loss + scale * step_policy
+        value_loss = value_loss + scale * step_value
+        reward_loss = reward_loss + scale * step_reward
+        per_step.append(step_policy, step_value, step_reward, step.value_scalar,
+                        step.reward_scalar)
         if config.consistency_weight > 0 and batch.next_observations is not None:
             next_obs = learner.tensor(batch.next_observations[:, k])
             with torch.no_grad(), learner.autocast():
@@ -267,5 +341,6 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         "consistency_loss": float(consistency.detach().mean()),
         "policy_entropy": float(entropy),
         "value_error": float(value_errors.mean()),
+        **unroll_metrics(per_step, values, rewards, inside.bool(), targets.bool()),
     }
     return total, metrics, value_errors

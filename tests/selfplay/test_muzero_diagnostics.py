@@ -1,0 +1,228 @@
+"""MuZero's diagnostics: the per-unroll-step losses and errors the learner reports, and
+bench/model_rollouts.py's measures, on hand-set models whose errors are known."""
+
+import importlib.util
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from networks.muzero import InitialInference, RecurrentInference
+from selfplay.algorithms import muzero
+
+A = 3
+S = 4  # support size of the stub's values and rewards: 2 S + 1 = 9 logits
+ROOT = Path(__file__).resolve().parents[2]
+
+
+class StepNet:
+    """A MuZeroNet stand-in: the hidden state counts the steps unrolled; step k predicts the
+    value ``values[k]`` and the reward ``rewards[k]`` (scalars as given, uniform logits)."""
+
+    support_size = reward_support_size = S
+
+    def __init__(self, values, rewards, policy_logits=(0.0,) * A):
+        self.values, self.rewards = values, rewards
+        self.policy_logits = torch.tensor(policy_logits, dtype=torch.float32)
+
+    def _heads(self, hidden):
+        n, k = len(hidden), int(hidden[0, 0])
+        return (self.policy_logits.expand(n, -1).clone(), torch.zeros(n, 2 * S + 1),
+                torch.full((n,), float(self.values[k])))
+
+    def initial_inference(self, obs):
+        hidden = torch.zeros(len(obs), 1)
+        policy, value_logits, value = self._heads(hidden)
+        return InitialInference(hidden, policy, value, value_logits)
+
+    def recurrent_inference(self, hidden, actions):
+        hidden = hidden + 1
+        policy, value_logits, value = self._heads(hidden)
+        k = int(hidden[0, 0])
+        return RecurrentInference(hidden, torch.full((len(hidden),), float(self.rewards[k])),
+                                  torch.zeros(len(hidden), 2 * S + 1), policy, value,
+                                  value_logits)
+
+
+class Learner:  # what muzero.loss needs of the learner
+    class algorithm_config:
+        consistency_weight = 0.0
+        value_loss_weight = 1.0
+
+    tensor = staticmethod(lambda a, dtype=None: torch.as_tensor(np.asarray(a, dtype)))
+    prepare_input = staticmethod(lambda x: x)
+    autocast = staticmethod(lambda: torch.autocast("cpu", enabled=False))
+
+
+def _batch():
+    """Two unrolls of K = 2: row 0 stays inside its game; row 1's game ends with its first move
+    (a win, reward 1), so its steps 1 and 2 are absorbing."""
+    return muzero.UnrollBatch(
+        observations=np.zeros((2, 1), np.float32), legal_masks=np.ones((2, A), bool),
+        actions=np.zeros((2, 2), np.int64),
+        values=np.array([[0.5, -0.5, 0.25], [1.0, 0.0, 0.0]], np.float32),
+        rewards=np.array([[0, 0, 0.5], [0, 1, 0]], np.float32),
+        policies=np.full((2, 3, A), 1.0 / A, np.float32),
+        inside=np.array([[True, True, True], [True, False, False]]))
+
+
+def test_the_loss_reports_each_unroll_steps_losses_and_errors():
+    # predicted values 0.1, 0.2, 0.3 at k = 0, 1, 2; rewards 0.4 (k = 1), 0.6 (k = 2)
+    net = StepNet(values=[0.1, 0.2, 0.3], rewards=[0.0, 0.4, 0.6])
+    _, metrics, _ = muzero.loss(net, _batch(), Learner())
+    uniform = math.log(2 * S + 1)  # cross-entropy of any target under uniform logits
+    for k in range(3):
+        assert metrics[f"value_k{k}"] == pytest.approx(uniform)
+        assert metrics[f"policy_k{k}"] == pytest.approx(math.log(A))
+    assert "reward_k0" not in metrics and "reward_error_k0" not in metrics
+    for k in (1, 2):
+        assert metrics[f"reward_k{k}"] == pytest.approx(uniform)
+    # value errors over the rows inside: k0 |0.1-0.5|, |0.1-1|; k1 |0.2+0.5|; k2 |0.3-0.25|
+    assert metrics["value_error_k0"] == pytest.approx((0.4 + 0.9) / 2)
+    assert metrics["value_error_k1"] == pytest.approx(0.7)
+    assert metrics["value_error_k2"] == pytest.approx(0.05)
+    # rewards of real moves: k1 from both rows (|0.4-0|, |0.4-1|); k2 from row 0 (|0.6-0.5|)
+    assert metrics["reward_error_k1"] == pytest.approx((0.4 + 0.6) / 2)
+    assert metrics["reward_error_k2"] == pytest.approx(0.1)
+    # the absorbing steps of row 1 (targets 0): 0.2 and 0.3
+    assert metrics["value_error_past_end"] == pytest.approx(0.25)
+    # the moves with a reward: row 1's win at k1 (|0.4 - 1|) and row 0's 0.5 at k2 (|0.6 - 0.5|)
+    assert metrics["reward_error_nonzero"] == pytest.approx((0.6 + 0.1) / 2)
+    # the totals are the steps' terms, the unrolled ones weighted 1/K
+    assert metrics["value_loss"] == pytest.approx(uniform * (1 + 2 / 2))
+    assert metrics["value_error"] == pytest.approx(metrics["value_error_k0"])
+
+
+def test_policy_losses_per_step_count_only_the_steps_with_a_policy_target():
+    batch = _batch()
+    batch = muzero.UnrollBatch(**{**batch.__dict__, "policies": np.tile(
+        np.array([1.0, 0, 0], np.float32), (2, 3, 1)),
+        "full_search": np.array([[True, False, True], [True, False, False]])})
+    net = StepNet(values=[0, 0, 0], rewards=[0, 0, 0], policy_logits=(math.log(2), 0, 0))
+    _, metrics, _ = muzero.loss(net, batch, Learner())
+    expected = -math.log(2 / 4)  # probability 2/4 on the target move
+    assert metrics["policy_k0"] == pytest.approx(expected)
+    assert metrics["policy_k1"] == 0.0  # no row has a policy target at k = 1
+    assert metrics["policy_k2"] == pytest.approx(expected)
+
+
+def _script():
+    spec = importlib.util.spec_from_file_location("model_rollouts",
+                                                  ROOT / "bench" / "model_rollouts.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _tictactoe(moves):
+    import games
+
+    return games.play_actions(games.make("tictactoe"), moves)
+
+
+def test_the_rollout_script_measures_a_hand_set_model():
+    """X (player 0) to move at both roots; the line's first move is given, then the stub's policy
+    (always the centre, 4, where legal)."""
+    import games
+
+    script = _script()
+    game = games.make("tictactoe")
+    # root 0: X wins at once with 2 (X on 0, 1; O on 3, 4: the centre is taken); the real value
+    # of the line is 1 for X, the model says 0.5
+    # root 1: the empty board, X plays the centre first
+    roots = [_tictactoe([0, 3, 1, 4]), _tictactoe([])]
+    net = StepNet(values=[0.5, -0.25, 0.0], rewards=[0.0, 1.0, 0.0],
+                  policy_logits=(0, 0, 0, 0, 1, 0, 0, 0, 0))
+
+    def choose(states):  # the centre where legal, else the first legal move
+        return np.array([4 if s.legal_actions_mask()[4] else int(np.flatnonzero(
+            s.legal_actions_mask())[0]) for s in states])
+
+    real = script.real_lines(game, roots, 2, np.random.default_rng(0),
+                             first_moves=np.array([2, 4]), choose=choose)
+    np.testing.assert_array_equal(real.inside, [[True, False, False], [True, True, True]])
+    np.testing.assert_allclose(real.rewards[0], [0, 1, 0])  # the winning move's reward
+    assert real.wins[0].tolist() == [False, False, True] + [False] * 6 and not real.wins[1].any()
+    np.testing.assert_array_equal(real.actions[1], [4, 0])  # the centre, then O's first legal
+    # root 0's line is X's win (1 for X, 0 past the end); root 1's, X 4 then the first legal
+    # move each time (O 0, X 1, O 2, ... X 8), a draw
+    np.testing.assert_allclose(real.values, [[1, 0, 0], [0, 0, 0]])
+    model = script.model_rollouts(net, real.observations, real.actions)
+    np.testing.assert_allclose(model.values, [[0.5, -0.25, 0.0]] * 2)
+    np.testing.assert_allclose(model.rewards, [[0.0, 1.0, 0.0]] * 2)
+    report = script.measures(real, model, solver_values=np.array([1.0, 0.0], np.float32),
+                             search_moves=np.array([2, 4]))
+    k0, k1, k2 = report["by_step"]
+    assert k0["inside"] == 2 and k1["inside"] == 1
+    assert k0["value_error"] == pytest.approx((0.5 + 0.5) / 2)  # |0.5 - 1| and |0.5 - 0|
+    assert k1["value_error"] == pytest.approx(0.25)
+    assert k1["value_past_end"] == pytest.approx(0.25)  # root 0 after its winning move
+    # the reward of the move into k1: root 0 won (1 predicted, 1 real), root 1 did not (1 vs 0)
+    assert k1["reward_error"] == pytest.approx(0.5)
+    assert k2["reward_error"] == pytest.approx(0.0)  # root 1's second move, 0 both
+    assert k2["reward_past_end"] == pytest.approx(0.0)
+    # the stub's best move is the centre: taken at root 0, free at root 1, taken after X's 4
+    assert k0["illegal_argmax"] == pytest.approx(0.5)
+    assert k1["illegal_argmax"] == pytest.approx(1.0)
+    root = report["root"]
+    assert root["with_win_in_one"] == 1 and root["argmax_wins"] == 0.0
+    assert root["argmax_legal"] == pytest.approx(0.5)
+    assert root["search_legal"] == 1.0 and root["search_wins"] == 1.0
+    assert root["reward_of_winning_first_move"] == pytest.approx(1.0)
+    assert root["value_error_vs_solver"] == pytest.approx((0.5 + 0.5) / 2)
+
+
+def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
+    import json
+
+    import games
+    from selfplay.checkpoint import save_checkpoint
+    from selfplay.config import config_to_dict, load_config
+    from selfplay.model_io import build_network, network_spec
+    from tests.conftest import TINY_NET
+
+    game = games.make("connect4")
+    config = load_config("connect4", None, [*TINY_NET, "muzero.unroll_steps=2"],
+                         algorithm="muzero")
+    net = build_network(game, config, seed=0)
+    path = save_checkpoint(tmp_path / "ckpt_0.pt", model_state=net.state_dict(),
+                           config=config_to_dict(config), game="connect4", game_options={},
+                           step=0, network_version=0, network_spec=network_spec(net))
+    script = _script()
+    assert script.main([str(path), "--limit", "20", "--sims", "4"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert [s["k"] for s in report["by_step"]] == [0, 1, 2]
+    assert report["root"]["positions"] == 20 and report["root"]["search_legal"] == 1.0
+    assert report["line"] == "solver" and report["unroll_steps"] == 2
+    assert 0 <= report["root"]["search_mistakes"] <= 1
+    assert script.main([str(path), "--random", "8", "--sims", "0", "--line", "model",
+                        "--batch-statistics"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["root"]["positions"] == 8 and report["batch_statistics"]
+    assert "search_legal" not in report["root"]
+    alphazero = tmp_path / "az.pt"
+    save_checkpoint(alphazero, model_state={}, config={}, game="connect4", game_options={},
+                    step=0, network_version=0, network_spec={"kind": "alphazero"})
+    assert script.main([str(alphazero)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "reads MuZero checkpoints" in err  # one line, no traceback
+
+
+def test_the_per_step_metrics_reach_metrics_jsonl(tmp_path):
+    import json
+
+    from selfplay.config import load_config
+    from selfplay.training.trainer import train
+    from tests.conftest import TINY_TRAIN
+
+    config = load_config("tictactoe", None, [*TINY_TRAIN, "muzero.unroll_steps=2",
+                                             "run.log_every=1"], algorithm="muzero")
+    train("tictactoe", config, tmp_path / "run", steps=2, progress=False)
+    records = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    logged = set().union(*records)
+    assert {f"loss/{name}_k{k}" for name in ("policy", "value", "value_error")
+            for k in range(3)} <= logged
+    assert {"loss/reward_k1", "loss/reward_k2", "loss/reward_error_k1", "loss/reward_error_k2",
+            "loss/value_error_past_end", "loss/reward_error_nonzero"} <= logged
