@@ -132,3 +132,34 @@ class PhaseClock:
             yield
         finally:
             self.seconds[name] += time.monotonic() - start
+
+
+def step_scalars(*, selfplay: SelfPlayTally, buffer, learner, source, last_metrics: dict,
+                 seconds: float, elapsed_before: float) -> list[dict]:
+    """The groups of scalars a run logs at a logging step (metrics.jsonl and TensorBoard):
+    single-player returns, the buffer, then the losses with the rates and self-play's metrics."""
+    groups = []
+    if selfplay.recent_returns:
+        groups.append({"selfplay/episode_return": selfplay.mean_return,
+                       "selfplay/frames": selfplay.total_positions,
+                       "run/minutes": (elapsed_before + seconds) / 60})
+    groups.append({"buffer/positions": len(buffer), "buffer/bytes": buffer.nbytes})
+    groups.append({
+        **{f"loss/{k}": v for k, v in last_metrics.items()},
+        "selfplay/positions_per_s": selfplay.positions / seconds,
+        "selfplay/games": selfplay.games,
+        "learner/samples_per_s": learner.samples_per_second,
+        "selfplay/resign_false_positive_rate": source.resign_stats.false_positive_rate,
+        **source.metrics(),
+    })
+    return groups
+
+
+def progress_postfix(*, selfplay: SelfPlayTally, buffer_positions: int, learning: bool,
+                     seconds: float, step: int, last_metrics: dict) -> dict:
+    """What the progress bar shows after its count: the buffer while it fills, then rates."""
+    if not learning:
+        return {"games": selfplay.games, "buffer": buffer_positions}
+    return {"games": selfplay.games, "pos/s": f"{selfplay.positions / seconds:.0f}",
+            "step": step, "loss": f"{last_metrics.get('loss', float('nan')):.3f}"}
+

@@ -28,7 +28,8 @@ from selfplay.sources import RAY_MISSING, make_source
 from selfplay.training.budget import Budget, time_arena_search
 from selfplay.training.gating import CheckpointArena
 from selfplay.training.learner import Learner
-from selfplay.training.report import PhaseClock, Progress, SelfPlayTally, TrainSummary
+from selfplay.training.report import (PhaseClock, Progress, SelfPlayTally, TrainSummary,
+                                      progress_postfix, step_scalars)
 from selfplay.training.stall import StallWatch
 from selfplay.training.run_folder import (BUFFER_FILE, GAMES_FILE, METRICS_FILE,
                                           SELFPLAY_GAMES_KEPT, TRAINED_WEIGHTS_KEY, RunFolder,
@@ -222,23 +223,12 @@ class Trainer:
             self._log_step()
 
     def _log_step(self) -> None:
-        step, seconds = self.learner.step, max(self.budget.seconds(), 1e-9)
-        selfplay = self.selfplay
-        if selfplay.recent_returns:
-            self.folder.log_scalars(step, {
-                "selfplay/episode_return": selfplay.mean_return,
-                "selfplay/frames": selfplay.total_positions,
-                "run/minutes": (self.budget.elapsed_before + seconds) / 60})
-        self.folder.log_scalars(step, {"buffer/positions": len(self.buffer),
-                                       "buffer/bytes": self.buffer.nbytes})
-        self.folder.log_scalars(step, {
-            **{f"loss/{k}": v for k, v in self.last_metrics.items()},
-            "selfplay/positions_per_s": selfplay.positions / seconds,
-            "selfplay/games": selfplay.games,
-            "learner/samples_per_s": self.learner.samples_per_second,
-            "selfplay/resign_false_positive_rate": self.source.resign_stats.false_positive_rate,
-            **self.source.metrics(),
-        })
+        for scalars in step_scalars(selfplay=self.selfplay, buffer=self.buffer,
+                                    learner=self.learner, source=self.source,
+                                    last_metrics=self.last_metrics,
+                                    seconds=max(self.budget.seconds(), 1e-9),
+                                    elapsed_before=self.budget.elapsed_before):
+            self.folder.log_scalars(self.learner.step, scalars)
 
     def _checkpoint(self) -> None:
         """Save, rate the new checkpoint in the arena, then drop what retention lets go."""
@@ -293,16 +283,12 @@ class Trainer:
     # --- reporting -----------------------------------------------------------------------
 
     def _show_progress(self) -> None:
-        budget, selfplay = self.budget, self.selfplay
-        seconds = max(budget.seconds(), 1e-9)
+        budget, seconds = self.budget, max(self.budget.seconds(), 1e-9)
         done = self.learner.step - budget.start_step if budget.max_steps is not None else seconds
-        if not self._buffer_ready():
-            self.progress.show(done, {"games": selfplay.games, "buffer": len(self.buffer)})
-            return
-        self.progress.show(done, {
-            "games": selfplay.games, "pos/s": f"{selfplay.positions / seconds:.0f}",
-            "step": self.learner.step,
-            "loss": f"{self.last_metrics.get('loss', float('nan')):.3f}"})
+        self.progress.show(done, progress_postfix(
+            selfplay=self.selfplay, buffer_positions=len(self.buffer),
+            learning=self._buffer_ready(), seconds=seconds, step=self.learner.step,
+            last_metrics=self.last_metrics))
 
     def _summary(self) -> TrainSummary:
         seconds, selfplay = self.budget.seconds(), self.selfplay
