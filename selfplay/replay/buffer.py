@@ -284,10 +284,11 @@ class ReplayBuffer:
         ``G = sum_{j<n} discount^j s_j r_{t+j} + discount^n s_n root_value_{t+n}``, where s_j is
         +1 when the player to move at t + j is the one at t and -1 otherwise. Without a
         bootstrap inside the game it is the stored value to the end: a terminated game adds
-        nothing after its last reward, a truncated one its stored bootstrap. This uses the
-        identity ``G_t = G^n_t + discount^n s_n (G_{t+n} - root_value_{t+n})`` on the stored
-        values to the end, so ``discount`` must be the one those were computed with.
-        ``num_players`` (the game's) gives the point of view of the step after a truncated end.
+        nothing after its last reward, a truncated or resigned one its stored bootstrap. This
+        uses the identity ``G_t = G^n_t + discount^n s_n (G_{t+n} - root_value_{t+n})`` on the
+        stored values to the end, so ``discount`` must be the one those were computed with.
+        ``num_players`` (the game's) gives the point of view of the step after a truncated or
+        resigned end.
         """
         return unroll(self._columns(), indices, unroll_steps=unroll_steps, td_steps=td_steps,
                       discount=discount, rng=rng,

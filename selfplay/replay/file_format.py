@@ -7,6 +7,12 @@ settings and its ring counters. Files are written atomically (temporary file, fs
 Versions: 1 kept observations, masks, policies, values, players, game ids, move indices and
 priorities; 2 added actions, rewards, root values, game lengths and ends; 3 the full-search
 flags. Older versions still load: :func:`_upgrade` fills in what they lack.
+
+A resigned game's rewards changed meaning without a version: files written before the
+resignation's outcome became a bootstrap hold it as the last move's reward. They read as
+written, with no migration: z (the values to the end) is the same either way, and the K-step
+windows give such a game's last move its reward of 1 and the step after it a bootstrap of
+value - reward = 0, the absorbing end those files recorded.
 """
 
 from __future__ import annotations

@@ -14,9 +14,11 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-from selfplay.trajectory import ENDS
+from selfplay.trajectory import BOOTSTRAPPED_ENDS, ENDS
 
 __all__ = ["Windows", "next_actions", "unroll"]
+
+_BOOTSTRAPPED = [ENDS.index(end) for end in BOOTSTRAPPED_ENDS]  # as stored in the ends column
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,15 +82,17 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
     previous = np.where(came_from_inside, (indices[:, None] + offsets - 1) % capacity,
                         indices[:, None])
     rewards = np.where(came_from_inside, stored_rewards[previous], 0.0).astype(np.float32)
-    # The first absorbing position after a truncated game still has a value: the bootstrap
+    # The first position after a truncated or resigned game still has a value: the bootstrap
     # the stored values carry, (G_{T-1} - r_{T-1}) / discount, which is for the last mover; the
-    # target at T is for the player to move there, the opponent in a two-player game.
-    after_truncation = (came_from_inside & ~inside
-                        & (columns["ends"][previous] == ENDS.index("truncated")) & (discount > 0))
+    # target at T is for the player to move there, the opponent in a two-player game (the
+    # resigner: its loss). A resigned game in an old file has its outcome as the last reward,
+    # so its bootstrap is 0 and it reads as written: a winning last move, then absorbing.
+    after_open_end = (came_from_inside & ~inside
+                      & np.isin(columns["ends"][previous], _BOOTSTRAPPED) & (discount > 0))
     next_sign = -1.0 if num_players == 2 else 1.0
     bootstrap = (next_sign * (stored_values[previous] - stored_rewards[previous])
                  / max(discount, 1e-12))
-    values = np.where(inside, values, np.where(after_truncation, bootstrap, 0.0))
+    values = np.where(inside, values, np.where(after_open_end, bootstrap, 0.0))
     values = values.astype(np.float32)
     policies = np.where(inside[..., None], columns["policies"][slots], np.float32(1.0 / a))
     random_actions = rng.integers(0, a, size=(n, unroll_steps))

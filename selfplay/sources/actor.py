@@ -204,9 +204,11 @@ class Actor:
         if resigned_player is not None:
             returns = np.full(self.game.num_players, 1.0)
             returns[resigned_player] = -1.0
-            if len(rewards):  # the outcome, as the last step's reward for its mover
-                rewards[-1] = returns[record.players[-1]]
-                record.discounts[-1] = 0.0  # the game ends there
+            # The outcome as the bootstrap after the last move, for its mover, as a truncated
+            # end's: that move neither won nor ended the game (its reward and discount stay the
+            # game's), so a learned model sees no reward or game end that did not happen.
+            if len(rewards):
+                final_value = float(returns[record.players[-1]])
         else:
             returns = np.asarray(self.states[row].returns(), np.float64)
             if record.would_resign is not None:

@@ -329,3 +329,94 @@ def test_replies_go_through_the_same_symmetry_as_the_position():
     moved = out.replies >= 0
     np.testing.assert_array_equal(out.replies[moved], out.policies[moved].argmax(axis=1))
     assert (out.replies[:4] == -1).all() and (out.replies != replies).any()
+
+
+def _resigned_tictactoe(moves=(4, 0, 8), root_values=(0.1, -0.2, 0.9)):
+    """A tic-tac-toe game as the actor records it when O, to move after X 4, O 0, X 8, resigns
+    (X, the last mover, wins): the moves' records by hand, the end by the actor's ``_finish``."""
+    import games
+    from selfplay.config import load_config
+    from selfplay.model_io import build_network
+    from selfplay.sources.actor import Actor
+
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, ["selfplay.num_parallel_games=1",
+                                             "network.channels=8", "network.hidden=16"])
+    actor = Actor(game, build_network(game, config, seed=0), config.search, config.selfplay,
+                  np.random.default_rng(0))
+    record, state = actor.records[0], game.new_initial_state()
+    for move, value in zip(moves, root_values):
+        player = state.current_player()
+        entries = (state.observation(player), state.legal_actions_mask(), move,
+                   np.eye(game.num_actions, dtype=np.float32)[move], value, player, True, 0.0,
+                   float(game.discount))
+        for field, entry in zip(("observations", "legal", "actions", "policies", "values",
+                                 "players", "full_search", "rewards", "discounts"), entries):
+            getattr(record, field).append(entry)
+        state.apply_action(move)
+    return game, actor._finish(0, resigned_player=state.current_player())
+
+
+def test_alphazero_targets_of_a_resigned_game_are_its_outcome_z():
+    """Every recorded position of a resigned game has z = the resignation's outcome for the
+    player to move there: X (who moved at 0 and 2) wins, O (at 1) resigned."""
+    from selfplay.algorithms import alphazero
+    from selfplay.config import load_config
+
+    board, trajectory = _resigned_tictactoe()
+    assert trajectory.resigned and list(trajectory.players) == [0, 1, 0]
+    np.testing.assert_array_equal(trajectory.returns, [1.0, -1.0])
+    buffer = ReplayBuffer(64, board.observation_shape, board.num_actions)
+    buffer.add_trajectory(trajectory)
+    config = load_config("tictactoe", None, ["learner.value_target_mix=0",
+                                             "selfplay.augment_symmetries=false"])
+    sample = buffer.sample(32, np.random.default_rng(0))
+    batch = alphazero.make_batch(buffer, sample, np.random.default_rng(0), game=board,
+                                 config=config)
+    np.testing.assert_array_equal(batch.values, np.array([1, -1, 1], np.float32)[sample.move_indices])
+    np.testing.assert_array_equal(trajectory.value_targets, [1, -1, 1])
+
+
+def test_a_resigned_game_has_no_winning_last_move_and_its_end_carries_the_resigners_loss():
+    """The learned model's windows over a resigned game: X's last move earns the game's reward
+    (0, not a win's 1), the step after it is the resigner's position with its loss (-1 for O,
+    to move there), not an absorbing 0 of a game that ended; z before is unchanged."""
+    from selfplay.algorithms import muzero
+    from selfplay.config import load_config
+
+    board, trajectory = _resigned_tictactoe()
+    buffer = ReplayBuffer(64, board.observation_shape, board.num_actions)
+    buffer.add_trajectory(trajectory)
+    # n to the end: O's loss; n = 1: X's root value at the last move, in O's view
+    for td_steps, first_value in ((0, -1.0), (1, -0.9)):
+        config = load_config("tictactoe", None, [
+            "muzero.unroll_steps=2", f"muzero.td_steps={td_steps}",
+            "selfplay.augment_symmetries=false"], algorithm="muzero")
+        sample = buffer.sample(32, np.random.default_rng(0))
+        batch = muzero.make_batch(buffer, sample, np.random.default_rng(0), game=board,
+                                  config=config)
+        rows = sample.move_indices == 1  # from O's move: O, X's last move, O's resignation
+        assert rows.any()
+        np.testing.assert_allclose(batch.rewards[rows], [[0, 0, 0]] * int(rows.sum()))
+        np.testing.assert_allclose(batch.values[rows], [[first_value, 1, -1]] * int(rows.sum()),
+                                   atol=1e-6)
+        last = sample.move_indices == 2  # from X's last move: the resigner's loss at k = 1
+        np.testing.assert_allclose(batch.values[last], [[1, -1, 0]] * int(last.sum()), atol=1e-6)
+        np.testing.assert_allclose(batch.rewards[last], 0)
+
+
+def test_a_resigned_game_in_an_old_file_reads_as_written(tmp_path):
+    """Files from before the resignation's bootstrap hold its outcome as the last move's reward
+    (final_value 0): they still load and unroll as they did, a winning last move then an
+    absorbing end, with z unchanged."""
+    old = _trajectory(rewards=[0, 0, 1], root_values=[0, 0, 0], players=[0, 1, 0],
+                      end="resigned", returns=[1, -1])
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(old, discount=1.0)
+    loaded = ReplayBuffer.load(buffer.save(tmp_path / "old.npz"))
+    w = loaded.windows(np.arange(3), unroll_steps=2, td_steps=None, discount=1.0,
+                       rng=np.random.default_rng(0), num_players=2)
+    np.testing.assert_allclose(w.values[:, 0], [1, -1, 1], atol=1e-6)
+    np.testing.assert_allclose(w.rewards[1], [0, 0, 1], atol=1e-6)
+    np.testing.assert_allclose(w.values[1], [-1, 1, 0], atol=1e-6)
+    np.testing.assert_allclose(w.values[2], [1, 0, 0], atol=1e-6)
