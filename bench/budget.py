@@ -23,7 +23,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from selfplay.config import load_config  # noqa: E402
 from selfplay.training.trainer import train  # noqa: E402
 
-# The test suite's tiny tic-tac-toe run with a long arena (tests/selfplay/test_budget_and_retention.py).
+# The test suite's tiny tic-tac-toe run with a long arena
+# (tests/selfplay/test_budget_and_retention.py).
 OVERRIDES = ["selfplay.num_parallel_games=8", "search.num_simulations=4",
              "learner.min_buffer_positions=50", "learner.batch_size=16", "learner.optimizer=adam",
              "network.blocks=1", "network.channels=8", "network.hidden=16", "run.log_every=1000",
@@ -48,8 +49,8 @@ def main() -> None:
                 walls.append(time.monotonic() - start)
             print(f"budget {budget:.0f} s: wall {walls[-1]:.1f} s ({walls[-1] / budget:.2f}x), "
                   f"{summary.steps} steps, notes: {'; '.join(summary.notes) or 'none'}")
-        results[str(budget)] = {"wall_seconds": walls,
-                                "within_10pct": all(0.9 * budget <= w <= 1.1 * budget for w in walls)}
+        within = all(0.9 * budget <= wall <= 1.1 * budget for wall in walls)
+        results[str(budget)] = {"wall_seconds": walls, "within_10pct": within}
     print(json.dumps(results))
 
 

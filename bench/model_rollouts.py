@@ -3,9 +3,9 @@
 From each root position (a Pons set for connect4, or positions of random play for any
 two-player board game) a line of real moves is played in the real game: the solver's best move
 first (``--line solver``: Pons' labels, or for random positions a win in one where the rules
-find one) or the model's own, then the policy head's best legal move until the game ends. The model unrolls the same first K moves from the root's observation
-(h once, then g per move; random moves past the end, as in training) and the script reports,
-per unroll step k:
+find one) or the model's own, then the policy head's best legal move until the game ends. The
+model unrolls the same first K moves from the root's observation (h once, then g per move;
+random moves past the end, as in training) and the script reports, per unroll step k:
 
 - ``value_error``: mean |v_k - z_k| over the steps inside the game, z_k the line's outcome for
   the player to move at k (for Pons roots at k = 0 also against the solver's value);
