@@ -29,17 +29,27 @@ from .trunks import (DownsampleStem, PolicyHead, ResidualBlock, ResidualMLPBlock
                      SpecMixin, check_nonnegative, check_positive, check_shape, downsampled_size,
                      make_tower)
 
-ACTION_ENCODINGS = ("auto", "spatial", "onehot")
+ACTION_ENCODINGS = ("auto", "spatial", "columns", "onehot")
 """How a board model's dynamics sees the action (flat models always take a one-hot vector):
 
 - ``spatial``: one plane, 1 at the action's cell, for A == H * W, or A == H * W + 1 with a second
   plane of ones for the last action (pass), as MuZero does for Go;
+- ``columns``: one plane, 1 on the action's column, for A == W (a move names a column, as in
+  connect4): the dynamics sees where the move lands instead of having to work out which
+  column a constant plane stands for from the board's edges
+  (docs/muzero.md#how-the-dynamics-sees-a-move);
 - ``onehot``: A constant planes, plane ``a`` all ones, as MuZero does for Atari;
-- ``auto``: ``spatial`` when A fits the board that way, else ``onehot``.
+- ``auto``: ``spatial`` when A fits the board's cells, else ``columns`` when it fits its columns,
+  else ``onehot``. A net's spec keeps the encoding ``auto`` chose; a spec written before
+  ``columns`` existed says ``auto`` and is read with the rule of then (``spatial``, else
+  ``onehot``), so old checkpoints load as they were trained.
 
 Behind a downsampling stem the hidden grid no longer matches the board's cells, so only
 ``onehot`` planes (beside the hidden state, as in MuZero's Atari dynamics) apply there.
 """
+
+VALUE_TRANSFORMS = ("h", "none")
+"""How the value and reward supports see a scalar: through MuZero's h, or as it is."""
 
 STEMS = ("plain", "downsample")
 """The representation's stem for ``[C, H, W]`` observations:
@@ -83,25 +93,33 @@ def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
 
 
 def resolve_action_encoding(encoding: str, observation_shape: tuple[int, ...],
-                            num_actions: int, *, downsampled: bool = False) -> str:
-    """The concrete encoding (``spatial``, ``onehot``; ``onehot`` for flat observations and behind
-    a downsampling stem)."""
+                            num_actions: int, *, downsampled: bool = False,
+                            columns: bool = True) -> str:
+    """The concrete encoding (``spatial``, ``columns``, ``onehot``; ``onehot`` for flat
+    observations and behind a downsampling stem). ``columns=False``: ``auto`` as it was before
+    the ``columns`` encoding (old specs)."""
     if encoding not in ACTION_ENCODINGS:
         raise ValueError(f"action_encoding must be one of {ACTION_ENCODINGS}, got {encoding!r}")
     if len(observation_shape) == 1:
         return "onehot"
     if downsampled:
-        if encoding == "spatial":
-            raise ValueError("action_encoding 'spatial' needs a full-resolution hidden state; "
-                             "with stem 'downsample' use 'onehot' or 'auto'")
+        if encoding in ("spatial", "columns"):
+            raise ValueError(f"action_encoding {encoding!r} needs a full-resolution hidden "
+                             "state; with stem 'downsample' use 'onehot' or 'auto'")
         return "onehot"
     cells = observation_shape[1] * observation_shape[2]
+    width = observation_shape[2]
     fits = num_actions in (cells, cells + 1)
     if encoding == "spatial" and not fits:
         raise ValueError(f"action_encoding 'spatial' needs num_actions == H * W ({cells}) or "
                          f"H * W + 1, got {num_actions}")
+    if encoding == "columns" and num_actions != width:
+        raise ValueError(f"action_encoding 'columns' needs num_actions == W ({width}), got "
+                         f"{num_actions}")
     if encoding == "auto":
-        return "spatial" if fits else "onehot"
+        if fits:
+            return "spatial"
+        return "columns" if columns and num_actions == width else "onehot"
     return encoding
 
 
@@ -109,6 +127,8 @@ def action_planes(encoding: str, num_actions: int, board: tuple[int, int]) -> in
     """How many planes ``encode_actions`` gives a board model."""
     if encoding == "onehot":
         return num_actions
+    if encoding == "columns":
+        return 1
     return 1 if num_actions == board[0] * board[1] else 2
 
 
@@ -121,6 +141,8 @@ def encode_actions(actions: torch.Tensor, encoding: str, num_actions: int,
     h, w = board
     if encoding == "onehot":
         return onehot[:, :, None, None].expand(-1, -1, h, w)
+    if encoding == "columns":
+        return onehot[:, None, None, :].expand(-1, 1, h, w)
     cells = onehot[:, : h * w].view(-1, 1, h, w)
     if num_actions == h * w:
         return cells
@@ -236,6 +258,9 @@ class MuZeroNet(SpecMixin, nn.Module):
         stem_blocks: residual blocks per stage of the downsampling stem (MuZero: 2, 3, 3).
         projection: width of EfficientZero's projector and predictor heads (``project``);
             0 = none (no parameters added). EfficientZero: 256 for Atari.
+        value_transform: ``"h"`` (MuZero's supports over h(x)) or ``"none"`` (over x itself,
+            for values and rewards on a few integers: board games), for both supports; see
+            ``networks.support``.
     """
 
     def __init__(self, observation_shape, num_actions: int, *, blocks: int = 5,
@@ -243,8 +268,11 @@ class MuZeroNet(SpecMixin, nn.Module):
                  reward_support_size: int = 300, prediction_blocks: int = 0,
                  action_encoding: str = "auto", policy_channels: int = 2,
                  value_channels: int = 1, stem: str = "plain", stem_blocks: int = 1,
-                 projection: int = 0):
+                 projection: int = 0, value_transform: str = "h"):
         super().__init__()
+        if value_transform not in VALUE_TRANSFORMS:
+            raise ValueError(f"value_transform must be one of {VALUE_TRANSFORMS}, got "
+                             f"{value_transform!r}")
         shape = check_shape(observation_shape)
         check_positive(num_actions=num_actions, channels=channels, hidden=hidden,
                        support_size=support_size, reward_support_size=reward_support_size,
@@ -256,20 +284,26 @@ class MuZeroNet(SpecMixin, nn.Module):
         if stem == "downsample" and len(shape) != 3:
             raise ValueError("stem 'downsample' needs image observations [C, H, W], got "
                              f"{list(shape)}")
+        downsampled = stem == "downsample"
+        self.action_encoding = resolve_action_encoding(action_encoding, shape, num_actions,
+                                                       downsampled=downsampled)
+        # The spec keeps the encoding chosen, so that "auto" may choose differently later.
         self._spec = dict(observation_shape=list(shape), num_actions=num_actions, blocks=blocks,
                           channels=channels, hidden=hidden, support_size=support_size,
                           reward_support_size=reward_support_size,
-                          prediction_blocks=prediction_blocks, action_encoding=action_encoding,
+                          prediction_blocks=prediction_blocks,
+                          action_encoding=self.action_encoding,
                           policy_channels=policy_channels, value_channels=value_channels,
                           stem=stem, stem_blocks=stem_blocks, projection=projection)
+        if value_transform != "h":  # absent from the spec of the nets built before the option
+            self._spec["value_transform"] = value_transform
         self.observation_shape = shape
         self.num_actions = num_actions
         self.support_size = support_size
         self.reward_support_size = reward_support_size
+        self.value_transform = value_transform
+        self.transformed = value_transform == "h"  # the supports' argument to networks.support
         self.stem = stem
-        downsampled = stem == "downsample"
-        self.action_encoding = resolve_action_encoding(action_encoding, shape, num_actions,
-                                                       downsampled=downsampled)
         if len(shape) == 1:
             self.hidden_shape = (channels,)
         elif downsampled:
@@ -290,12 +324,24 @@ class MuZeroNet(SpecMixin, nn.Module):
         # Only built when asked, so checkpoints of nets without it keep their state_dict keys.
         self.projection_heads = Projection(self.hidden_shape, projection) if projection else None
 
+    @classmethod
+    def from_spec(cls, spec: dict) -> "MuZeroNet":
+        """As ``SpecMixin.from_spec``; a spec that says ``action_encoding="auto"`` was written
+        before specs kept the concrete encoding, and gets the one ``auto`` chose then."""
+        spec = dict(spec)
+        if spec.get("action_encoding", "auto") == "auto":
+            spec["action_encoding"] = resolve_action_encoding(
+                "auto", tuple(spec["observation_shape"]), spec["num_actions"],
+                downsampled=spec.get("stem", "plain") == "downsample", columns=False)
+        return super().from_spec(spec)
+
     def initial_inference(self, obs: torch.Tensor) -> InitialInference:
         """obs [B, *observation_shape] float32 -> h(obs) and f of it."""
         hidden_state = self.representation(obs)
         policy_logits, value_logits = self.prediction(hidden_state)
         return InitialInference(hidden_state, policy_logits,
-                                support_to_scalar(value_logits, self.support_size), value_logits)
+                                support_to_scalar(value_logits, self.support_size, self.transformed),
+                                value_logits)
 
     def recurrent_inference(self, hidden_state: torch.Tensor, actions: torch.Tensor
                             ) -> RecurrentInference:
@@ -306,9 +352,10 @@ class MuZeroNet(SpecMixin, nn.Module):
         reward_logits, next_hidden = self.dynamics(hidden_state, encoded)
         policy_logits, value_logits = self.prediction(next_hidden)
         return RecurrentInference(
-            next_hidden, support_to_scalar(reward_logits, self.reward_support_size),
-            reward_logits, policy_logits, support_to_scalar(value_logits, self.support_size),
-            value_logits)
+            next_hidden,
+            support_to_scalar(reward_logits, self.reward_support_size, self.transformed),
+            reward_logits, policy_logits,
+            support_to_scalar(value_logits, self.support_size, self.transformed), value_logits)
 
     def project(self, hidden_state: torch.Tensor, *, predictor: bool = True) -> torch.Tensor:
         """hidden [B, *hidden_shape] -> [B, projection]: EfficientZero's projection of a hidden

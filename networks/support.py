@@ -5,6 +5,11 @@ and spread over the ``2 S + 1`` integers ``-S .. S`` as a two-hot distribution (
 around ``h(x)``, weighted so that their mean is ``h(x)``). Back: the mean of a softmax over the
 support, then ``h^-1``. Both directions are written without the ``sqrt(1 + z) - 1`` cancellation,
 so float32 round trips are exact to float32 resolution.
+
+``transform=False`` spreads ``x`` itself over the integers (no h): for values and rewards that
+already lie on a few integers, as a board game's -1 / 0 / 1, the support is then the outcome's
+classes (with S = 1: loss, draw, win) and the softmax's mean is the expected outcome, where the
+mean through h^-1 of E[h(z)] is not E[z] (docs/muzero.md#value-support).
 """
 
 from __future__ import annotations
@@ -33,16 +38,17 @@ def inverse_value_transform(y: torch.Tensor, eps: float = TRANSFORM_EPS) -> torc
     return torch.sign(y) * ((r - 1) * (r + 1))
 
 
-def scalar_to_support(x: torch.Tensor, support_size: int) -> torch.Tensor:
+def scalar_to_support(x: torch.Tensor, support_size: int, transform: bool = True
+                      ) -> torch.Tensor:
     """Two-hot targets: x [...] -> probabilities [..., 2 * support_size + 1] over ``-S .. S``.
 
-    ``h(x)`` is clipped to ``[-S, S]``; within that range ``support_to_scalar`` of the log of the
+    ``h(x)`` (``x`` itself when not ``transform``) is clipped to ``[-S, S]``; within that range ``support_to_scalar`` of the log of the
     result gives back ``x``. Rows sum to 1.
     """
     size = _check_support_size(support_size)
     if not x.is_floating_point():
         x = x.float()
-    y = value_transform(x).clamp(-support_size, support_size)
+    y = (value_transform(x) if transform else x).clamp(-support_size, support_size)
     low = y.floor()
     upper_weight = y - low
     index = (low + support_size).long()
@@ -54,9 +60,10 @@ def scalar_to_support(x: torch.Tensor, support_size: int) -> torch.Tensor:
     return probs
 
 
-def support_to_scalar(logits: torch.Tensor, support_size: int) -> torch.Tensor:
+def support_to_scalar(logits: torch.Tensor, support_size: int, transform: bool = True
+                      ) -> torch.Tensor:
     """logits [..., 2 * support_size + 1] over ``-S .. S`` -> scalars [...]: the support's mean
-    under softmax(logits), mapped back by ``h^-1``. Half-precision logits are computed in float32.
+    under softmax(logits), mapped back by ``h^-1`` (kept as it is when not ``transform``). Half-precision logits are computed in float32.
     """
     size = _check_support_size(support_size)
     if logits.shape[-1] != size:
@@ -67,7 +74,7 @@ def support_to_scalar(logits: torch.Tensor, support_size: int) -> torch.Tensor:
     support = torch.arange(-support_size, support_size + 1, dtype=logits.dtype,
                            device=logits.device)
     mean = (torch.softmax(logits, dim=-1) * support).sum(-1)
-    return inverse_value_transform(mean)
+    return inverse_value_transform(mean) if transform else mean
 
 
 def _check_support_size(support_size: int) -> int:

@@ -64,7 +64,9 @@ def build_network(game, config, *, seed: int) -> MuZeroNet:
                          support_size=muzero.support_size,
                          reward_support_size=muzero.reward_support_size,
                          stem="downsample" if image else "plain",
-                         projection=muzero.projection if muzero.consistency_weight > 0 else 0)
+                         projection=muzero.projection if muzero.consistency_weight > 0 else 0,
+                         value_transform=muzero.value_transform,
+                         action_encoding=muzero.action_encoding)
 
 
 def _learned_model(game, net, batch_size: int, node_capacity: int) -> LearnedModel:
@@ -287,13 +289,18 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     targets = inside if batch.full_search is None else learner.tensor(batch.full_search).float()
     weights = (torch.ones(len(values), device=values.device) if batch.weights is None
                else learner.tensor(batch.weights, np.float32))
-    value_targets = scalar_to_support(values, net.support_size)
-    reward_targets = scalar_to_support(rewards, net.reward_support_size)
+    value_targets = scalar_to_support(values, net.support_size, net.transformed)
+    reward_targets = scalar_to_support(rewards, net.reward_support_size, net.transformed)
 
     with learner.autocast():
         first = net.initial_inference(obs)
     root_logits = first.policy_logits.float().masked_fill(~legal, ILLEGAL_LOGIT)
-    policy_loss = _cross_entropy(root_logits, policies[:, 0])
+    # The root's policy loss on the unmasked logits, as at every other step (MuZero's
+    # pseudocode): the target puts nothing on illegal moves, so f learns to give them no prior
+    # from every real position, the prior the tree below the root relies on, where no rules
+    # mask them (docs/muzero.md#illegal-moves-below-the-root).
+    trained_logits = root_logits if config.mask_root_policy else first.policy_logits
+    policy_loss = _cross_entropy(trained_logits, policies[:, 0])
     if batch.full_search is not None:
         policy_loss = policy_loss * targets[:, 0]
     value_loss = _cross_entropy(first.value_logits, value_targets[:, 0])

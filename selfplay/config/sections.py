@@ -105,6 +105,9 @@ class MuZeroConfig(_Section):
     td_steps: int = _f(10, ge=0)  # n of the n-step value targets (bootstrapped from the stored root value); 0 = to the end of the game (board games); MuZero: 10 for Atari, to the end for board games
     support_size: int = _f(300, ge=1)  # S of the categorical value support over h(x) (2 S + 1 bins); MuZero: 300
     reward_support_size: int = _f(300, ge=1)  # S of the reward support; MuZero: 300
+    mask_root_policy: bool = False  # train the root's policy on logits masked to the legal moves (zeroplay before this option); False: unmasked, as every unrolled step and MuZero's pseudocode, so the prediction head learns to give illegal moves no prior (the tree below the root has no mask); docs/muzero.md#illegal-moves-below-the-root
+    action_encoding: Literal["auto", "spatial", "columns", "onehot"] = "auto"  # how the dynamics sees a move on a board: "spatial" a plane with the move's cell, "columns" a plane with its column (A == board width: connect4), "onehot" A constant planes (MuZero's Atari); "auto" the first that fits in that order; docs/muzero.md#how-the-dynamics-sees-a-move
+    value_transform: Literal["h", "none"] = "h"  # the supports over h(x) ("h", MuZero's Atari) or over x itself ("none": board games' -1/0/1 as classes, whose mean is the expected outcome); docs/muzero.md#value-support
     value_loss_weight: float = _f(0.25, ge=0)  # weight of the value cross-entropy; MuZero Reanalyze: 0.25
     consistency_weight: float = _f(0.0, ge=0)  # weight of EfficientZero's self-supervised consistency loss (predicted vs encoded next latent); 0 = off; EfficientZero: 2
     projection: int = _f(64, ge=1)  # width of the consistency loss's projector and predictor heads; EfficientZero: 256 (Atari)

@@ -91,6 +91,36 @@ def test_support_to_scalar_of_uniform_logits_is_zero_and_checks_size():
         scalar_to_support(torch.zeros(3), 0)
 
 
+def test_an_untransformed_support_holds_board_outcomes_as_classes():
+    """value_transform "none": -1 / 0 / 1 are one-hot on S = 1, and the softmax's mean is the
+    expected outcome, where through h the mean of E[h(z)] comes back off E[z]."""
+    outcomes = torch.tensor([-1.0, 0.0, 1.0])
+    assert torch.equal(scalar_to_support(outcomes, 1, transform=False), torch.eye(3))
+    half = scalar_to_support(torch.tensor([0.5]), 1, transform=False)
+    assert half.tolist() == [[0.0, 0.5, 0.5]]
+    # a position won 3 times in 4 and lost once: E[z] = 0.5
+    targets = 0.75 * scalar_to_support(torch.tensor([1.0]), 1, transform=False) + \
+        0.25 * scalar_to_support(torch.tensor([-1.0]), 1, transform=False)
+    assert support_to_scalar(targets.log(), 1, transform=False).item() == pytest.approx(0.5)
+    through_h = 0.75 * scalar_to_support(torch.tensor([1.0]), 1) + \
+        0.25 * scalar_to_support(torch.tensor([-1.0]), 1)
+    assert support_to_scalar(through_h.clamp_min(1e-12).log(), 1).item() == pytest.approx(
+        0.4572, abs=1e-3)
+
+
+def test_a_net_with_untransformed_supports_predicts_and_keeps_it_in_its_spec():
+    net = make(BOARD, support_size=1, reward_support_size=1, value_transform="none")
+    assert net.spec()["value_transform"] == "none"
+    assert MuZeroNet.from_spec(net.spec()).transformed is False
+    assert "value_transform" not in make(BOARD).spec()  # old specs and new defaults agree
+    with torch.no_grad():
+        out = net.initial_inference(obs_for(BOARD))
+    probs = torch.softmax(out.value_logits, -1)
+    assert torch.allclose(out.value_scalar, probs[:, 2] - probs[:, 0], atol=1e-6)
+    with pytest.raises(ValueError, match="value_transform"):
+        make(BOARD, value_transform="log")
+
+
 # --- hidden-state scaling ------------------------------------------------------------------
 
 def test_min_max_scale_maps_each_row_onto_unit_interval():
@@ -165,18 +195,39 @@ def test_action_encodings():
     assert onehot.shape == (1, 7, 6, 7) and torch.all(onehot[0, 2] == 1) and onehot.sum() == 42
     flat = encode_actions(torch.tensor([1]), "onehot", 2, None, torch.float32)
     assert torch.equal(flat, torch.tensor([[0.0, 1.0]]))
+    columns = encode_actions(torch.tensor([2, 6]), "columns", 7, (6, 7), torch.float32)
+    assert columns.shape == (2, 1, 6, 7)
+    assert torch.all(columns[0, 0, :, 2] == 1) and columns[0].sum() == 6  # column 2, every row
+    assert torch.all(columns[1, 0, :, 6] == 1) and columns[1].sum() == 6
 
 
 def test_action_encoding_is_chosen_from_the_board():
     small = dict(BOARD, observation_shape=(2, 3, 3))
     assert make(small, num_actions=9).action_encoding == "spatial"
     assert make(small, num_actions=10).action_encoding == "spatial"
-    assert make(BOARD).action_encoding == "onehot"  # connect4: 7 columns on a 6x7 board
+    assert make(BOARD).action_encoding == "columns"  # connect4: 7 columns on a 6x7 board
+    assert make(BOARD, action_encoding="onehot").action_encoding == "onehot"
+    assert make(small, num_actions=4).action_encoding == "onehot"  # neither cells nor columns
     assert make(FLAT).action_encoding == "onehot"
     with pytest.raises(ValueError, match="spatial"):
         make(BOARD, action_encoding="spatial")
+    with pytest.raises(ValueError, match="columns"):
+        make(small, num_actions=9, action_encoding="columns")
     with pytest.raises(ValueError, match="action_encoding"):
         make(BOARD, action_encoding="tiles")
+
+
+def test_a_spec_keeps_the_chosen_encoding_and_an_old_auto_spec_reads_as_it_was_trained():
+    net = make(BOARD)
+    assert net.spec()["action_encoding"] == "columns"
+    assert MuZeroNet.from_spec(net.spec()).action_encoding == "columns"
+    old = dict(net.spec(), action_encoding="auto")  # written before specs kept the encoding
+    rebuilt = MuZeroNet.from_spec(old)
+    assert rebuilt.action_encoding == "onehot"  # what auto chose for connect4 then
+    assert rebuilt.dynamics.state_dict()["tower.0.weight"].shape[1] == net.hidden_shape[0] + 7
+    small = dict(BOARD, observation_shape=(2, 3, 3), num_actions=9)
+    assert MuZeroNet.from_spec(dict(make(small).spec(), action_encoding="auto")
+                               ).action_encoding == "spatial"
 
 
 @pytest.mark.parametrize("kwargs", [BOARD, FLAT], ids=["conv", "mlp"])

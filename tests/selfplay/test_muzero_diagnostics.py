@@ -22,6 +22,7 @@ class StepNet:
     value ``values[k]`` and the reward ``rewards[k]`` (scalars as given, uniform logits)."""
 
     support_size = reward_support_size = S
+    transformed = True  # supports over h(x), as MuZeroNet's default
 
     def __init__(self, values, rewards, policy_logits=(0.0,) * A):
         self.values, self.rewards = values, rewards
@@ -50,6 +51,7 @@ class Learner:  # what muzero.loss needs of the learner
     class algorithm_config:
         consistency_weight = 0.0
         value_loss_weight = 1.0
+        mask_root_policy = False
 
     tensor = staticmethod(lambda a, dtype=None: torch.as_tensor(np.asarray(a, dtype)))
     prepare_input = staticmethod(lambda x: x)
@@ -106,6 +108,27 @@ def test_policy_losses_per_step_count_only_the_steps_with_a_policy_target():
     assert metrics["policy_k0"] == pytest.approx(expected)
     assert metrics["policy_k1"] == 0.0  # no row has a policy target at k = 1
     assert metrics["policy_k2"] == pytest.approx(expected)
+
+
+def test_the_roots_policy_learns_that_illegal_moves_get_no_prior():
+    """The root's policy loss is on the unmasked logits (as every unrolled step's): prior on an
+    illegal move costs loss there, so f learns what the tree below the root, with no mask, needs.
+    muzero.mask_root_policy keeps the old loss, which never sees the illegal moves."""
+    batch = _batch()
+    legal = np.array([[False, True, True]] * 2)  # move 0 is illegal at both roots
+    batch = muzero.UnrollBatch(**{**batch.__dict__, "legal_masks": legal, "policies": np.tile(
+        np.array([0.0, 1.0, 0.0], np.float32), (2, 3, 1))})
+    net = StepNet(values=[0, 0, 0], rewards=[0, 0, 0], policy_logits=(math.log(2), 0, 0))
+    _, metrics, _ = muzero.loss(net, batch, Learner())
+    assert metrics["policy_k0"] == pytest.approx(math.log(4))  # 1/4 left on the target move
+
+    class MaskedLearner(Learner):
+        class algorithm_config(Learner.algorithm_config):
+            mask_root_policy = True
+
+    _, masked, _ = muzero.loss(net, batch, MaskedLearner())
+    assert masked["policy_k0"] == pytest.approx(math.log(2))  # the illegal move's share unseen
+    assert masked["policy_k1"] == metrics["policy_k1"] == pytest.approx(math.log(4))
 
 
 def _script():
