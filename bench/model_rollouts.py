@@ -24,9 +24,17 @@ Values and rewards are in scalar space (the supports' mean through h^-1). With
 running statistics search uses (the policy lines and the search keep the latter); the batch is
 then the roots' set, not the learner's mixture of positions. A table, then one JSON line.
 
+With ``--threats N`` it measures one tactic instead, on N positions of random play where the
+opponent threatens to win at once and exactly one move stops it: how often the search at
+``--sims`` (and the policy head alone) plays the block, and along the losing line (a move that
+does not block, then the opponent's winning move) what the model predicts: the value for the
+opponent after the first move (real: 1), the reward of the win (real: 1) and its prior. A
+perfect model of the rules blocks in every such position at 100 simulations
+(tests/engine/test_learned_search_oracle.py, docs/muzero.md).
+
 Usage: python bench/model_rollouts.py CKPT [--benchmark pons_L3_R1_end_easy] [--random N]
-       [--limit 1000] [--unroll 5] [--line solver|model] [--sims 100] [--batch-statistics]
-       [--seed 0]
+       [--threats N] [--limit 1000] [--unroll 5] [--line solver|model] [--sims 100]
+       [--batch-statistics] [--seed 0]
 """
 
 from __future__ import annotations
@@ -235,6 +243,57 @@ def random_roots(game, count: int, rng: np.random.Generator, max_plies: int = 40
     return states
 
 
+def threat_roots(game, count: int, rng: np.random.Generator, plies=(6, 16)):
+    """``count`` positions of random play (``plies`` moves) where the player to move has no win
+    in one, at least three legal moves, and exactly one move after which the opponent has no
+    win in one. Returns (states, the blocking moves [P], a losing line per root [P, 2]: a move
+    that does not block and the opponent's win after it)."""
+    states, blocks, lines = [], [], []
+    while len(states) < count:
+        state = random_roots(game, 1, rng, max_plies=plies[1])[0]
+        if len(state.history()) < plies[0] or winning_moves(state).any():
+            continue
+        replies = {}
+        for action in np.flatnonzero(state.legal_actions_mask()):
+            child = state.clone()
+            child.apply_action(int(action))
+            if not child.is_terminal():
+                replies[int(action)] = winning_moves(child)
+        safe = [a for a, wins in replies.items() if not wins.any()]
+        if len(safe) == 1 and len(replies) >= 3:
+            losing = next(a for a, wins in replies.items() if wins.any())
+            states.append(state)
+            blocks.append(safe[0])
+            lines.append((losing, int(replies[losing].argmax())))
+    return states, np.array(blocks), np.array(lines, np.int64)
+
+
+@torch.no_grad()
+def threat_report(net, game, states, blocks: np.ndarray, lines: np.ndarray, sims: int,
+                  rng: np.random.Generator) -> dict:
+    """The ``--threats`` figures for the roots of :func:`threat_roots`."""
+    from selfplay.algorithms import muzero
+
+    report = {"positions": len(states),
+              "argmax_blocks": float(np.mean(policy_best_legal(net, states) == blocks))}
+    if sims > 0:
+        chosen = muzero.player(game, net, sims, name="model").choose(states, rng)
+        report["search_blocks"] = float(np.mean(chosen == blocks))
+    first = net.initial_inference(torch.as_tensor(_observations(states)))
+    after = net.recurrent_inference(first.hidden, torch.as_tensor(lines[:, 0]))
+    win = net.recurrent_inference(after.hidden, torch.as_tensor(lines[:, 1]))
+    prior = torch.softmax(after.policy_logits.float(), -1)
+    rows = torch.arange(len(states))
+    report.update({
+        "value_for_opponent_after_no_block": float(after.value_scalar.float().mean()),
+        "reward_of_the_opponents_win": float(win.reward_scalar.float().mean()),
+        "reward_of_the_opponents_win_above_half": float(
+            (win.reward_scalar.float() > 0.5).float().mean()),
+        "prior_of_the_opponents_win": float(prior[rows, torch.as_tensor(lines[:, 1])].mean()),
+    })
+    return report
+
+
 def run(args) -> dict:
     from selfplay.algorithms import muzero
     from selfplay.checkpoint import load_checkpoint
@@ -250,6 +309,11 @@ def run(args) -> dict:
                          f"{game.num_players} player(s)")
     net = network_from_checkpoint(checkpoint)
     rng = np.random.default_rng(args.seed)
+    if args.threats:
+        states, blocks, lines = threat_roots(game, args.threats, rng)
+        return {"checkpoint": str(args.checkpoint), "game": game.name, "step": checkpoint.step,
+                "sims": args.sims, "threats": threat_report(net, game, states, blocks, lines,
+                                                            args.sims, rng)}
     first = solver_values = None
     labelled = []
     if args.random:
@@ -297,6 +361,8 @@ def main(argv=None) -> int:
                         help="a Pons set's name or file (connect4)")
     parser.add_argument("--random", type=int, default=0,
                         help="N positions of random play instead (any two-player board game)")
+    parser.add_argument("--threats", type=int, default=0,
+                        help="N positions of random play with one threat to block instead")
     parser.add_argument("--limit", type=int, default=1000, help="the set's first N positions")
     parser.add_argument("--unroll", type=int, default=0, help="K (default: the checkpoint's)")
     parser.add_argument("--line", choices=("solver", "model"), default="solver",
@@ -314,7 +380,11 @@ def main(argv=None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    print_table(report)
+    if "threats" in report:
+        for name, value in report["threats"].items():
+            print(f"threats {name}: {value if isinstance(value, int) else _fmt(value).strip()}")
+    else:
+        print_table(report)
     print(json.dumps(report))
     return 0
 

@@ -233,6 +233,41 @@ def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
     assert err.count("\n") == 1 and "reads MuZero checkpoints" in err  # one line, no traceback
 
 
+def _offline_training_on_the_runs_buffer(tmp_path):
+    """bench/muzero_offline.py trains a fresh net on a run's saved buffer and writes a
+    checkpoint that loads; a bad key is one line, exit 2, nothing written."""
+    import contextlib
+    import io
+    import json
+
+    from selfplay.checkpoint import load_checkpoint
+    from selfplay.model_io import network_from_checkpoint
+    from tests.conftest import TINY_NET
+
+    spec = importlib.util.spec_from_file_location("muzero_offline",
+                                                  ROOT / "bench" / "muzero_offline.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    buffer, out = str(tmp_path / "run" / "buffer.npz"), tmp_path / "offline.pt"
+    settings = [x for key in [*TINY_NET, "learner.batch_size=8", "muzero.unroll_steps=2"]
+                for x in ("--set", key)]
+    printed = io.StringIO()
+    with contextlib.redirect_stdout(printed):
+        code = script.main([buffer, str(out), "--game", "tictactoe", "--steps", "3", *settings])
+    assert code == 0
+    report = json.loads(printed.getvalue().strip().splitlines()[-1])
+    assert report["steps"] == 3 and 0 <= report["value_error_k0"] <= 2
+    assert report["buffer"]["mean_stones"] >= 0
+    net = network_from_checkpoint(load_checkpoint(out))
+    assert net.spec()["channels"] == 8
+    errors = io.StringIO()
+    with contextlib.redirect_stderr(errors):
+        code = script.main([buffer, str(tmp_path / "bad.pt"), "--game", "tictactoe",
+                            "--set", "muzero.unrol_steps=2"])
+    assert code == 2 and errors.getvalue().count("\n") == 1
+    assert not (tmp_path / "bad.pt").exists()
+
+
 def test_the_per_step_metrics_reach_metrics_jsonl(tmp_path):
     import json
 
@@ -243,9 +278,35 @@ def test_the_per_step_metrics_reach_metrics_jsonl(tmp_path):
     config = load_config("tictactoe", None, [*TINY_TRAIN, "muzero.unroll_steps=2",
                                              "run.log_every=1"], algorithm="muzero")
     train("tictactoe", config, tmp_path / "run", steps=2, progress=False)
+    _offline_training_on_the_runs_buffer(tmp_path)
     records = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
     logged = set().union(*records)
     assert {f"loss/{name}_k{k}" for name in ("policy", "value", "value_error")
             for k in range(3)} <= logged
     assert {"loss/reward_k1", "loss/reward_k2", "loss/reward_error_k1", "loss/reward_error_k2",
             "loss/value_error_past_end", "loss/reward_error_nonzero"} <= logged
+
+
+def test_the_threat_measure_on_a_perfect_model_of_connect4():
+    """--threats: every root has one blocking move and a losing line whose second move wins; a
+    perfect model blocks at 100 simulations and predicts the opponent's win exactly."""
+    import games
+    from tests.engine.connect4_rules_model import Connect4RulesModel, bottom_row
+
+    script, game = _script(), games.make("connect4")
+    states, blocks, lines = script.threat_roots(game, 20, np.random.default_rng(3))
+    for state, block, (losing, win) in zip(states, blocks, lines):
+        assert not script.winning_moves(state).any()
+        child = state.clone()
+        child.apply_action(int(block))
+        assert not script.winning_moves(child).any()
+        child = state.clone()
+        child.apply_action(int(losing))
+        assert script.winning_moves(child)[win]
+    report = script.threat_report(Connect4RulesModel(bottom_row(game)), game, states, blocks,
+                                  lines, 100, np.random.default_rng(0))
+    assert report["positions"] == 20
+    assert report["search_blocks"] == 1.0
+    assert report["reward_of_the_opponents_win"] == 1.0
+    assert report["reward_of_the_opponents_win_above_half"] == 1.0
+    assert report["value_for_opponent_after_no_block"] == 0.0  # the rules model's f says 0
