@@ -247,3 +247,17 @@ def test_symmetry_augmentation_moves_a_whole_unroll_consistently():
         assert set(out.actions[:, 0][sample.move_indices < 3]) <= (
             set(first) | ({6 - a for a in first} if mirrors else set()))
         assert (out.policies[:, 0].argmax(1) != first).any() == mirrors
+
+
+def test_board_games_learn_outcome_classes_and_connect4_sees_moves_as_columns():
+    """muzero/board.json: supports over the value itself, loss / draw / win; connect4's dynamics
+    gets the move's column, tic-tac-toe's its cell (docs/muzero.md#how-the-dynamics-sees-a-move)."""
+    for name, encoding in (("connect4", "columns"), ("tictactoe", "spatial")):
+        config = load_config(name, algorithm="muzero")
+        net = build_network(games.make(name), config, seed=0)
+        assert (net.value_transform, net.support_size, net.reward_support_size) == ("none", 1, 1)
+        assert net.action_encoding == encoding
+        assert config.muzero.mask_root_policy is False
+    assert build_network(games.make("connect4"), load_config(
+        "connect4", overrides=["muzero.action_encoding=onehot"], algorithm="muzero"),
+        seed=0).action_encoding == "onehot"
