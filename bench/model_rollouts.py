@@ -30,7 +30,7 @@ opponent threatens to win at once and exactly one move stops it: how often the s
 does not block, then the opponent's winning move) what the model predicts: the value for the
 opponent after the first move (real: 1), the reward of the win (real: 1) and its prior. A
 perfect model of the rules blocks in every such position at 100 simulations
-(tests/engine/test_learned_search_oracle.py, docs/muzero.md).
+(tests/selfplay/test_muzero_diagnostics.py, docs/muzero.md).
 
 Usage: python bench/model_rollouts.py CKPT [--benchmark pons_L3_R1_end_easy] [--random N]
        [--threats N] [--limit 1000] [--unroll 5] [--line solver|model] [--sims 100]
@@ -213,8 +213,13 @@ def print_table(report: dict) -> None:
         print(f"{s['k']:2d}  {s['inside']:6d}     {_fmt(s['value_error'])}      "
               f"{_fmt(s['reward_error'])}          {_fmt(s['illegal_argmax'])}          "
               f"{_fmt(s['value_past_end'])}           {_fmt(s['reward_past_end'])}")
-    for name, value in report["root"].items():
-        print(f"root {name}: {value if isinstance(value, int) else _fmt(value).strip()}")
+    print_figures("root", report["root"])
+
+
+def print_figures(prefix: str, figures: dict) -> None:
+    """One line per named figure: counts as they are, shares and errors as _fmt writes them."""
+    for name, value in figures.items():
+        print(f"{prefix} {name}: {value if isinstance(value, int) else _fmt(value).strip()}")
 
 
 def pons_roots(game, benchmark: str, limit: int):
@@ -244,7 +249,7 @@ def random_roots(game, count: int, rng: np.random.Generator, max_plies: int = 40
 
 
 def threat_roots(game, count: int, rng: np.random.Generator, plies=(6, 16)):
-    """``count`` positions of random play (``plies`` moves) where the player to move has no win
+    """``count`` positions of random play (``plies[0]`` to ``plies[1] - 1`` moves) where the player to move has no win
     in one, at least three legal moves, and exactly one move after which the opponent has no
     win in one. Returns (states, the blocking moves [P], a losing line per root [P, 2]: a move
     that does not block and the opponent's win after it)."""
@@ -381,8 +386,7 @@ def main(argv=None) -> int:
         print(f"error: {error}", file=sys.stderr)
         return 2
     if "threats" in report:
-        for name, value in report["threats"].items():
-            print(f"threats {name}: {value if isinstance(value, int) else _fmt(value).strip()}")
+        print_figures("threats", report["threats"])
     else:
         print_table(report)
     print(json.dumps(report))

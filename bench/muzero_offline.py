@@ -28,18 +28,20 @@ import games  # noqa: E402
 
 SHOWN = ("value_error", "value_error_k0", "value_error_k5", "reward_error_nonzero",
          "value_k0", "reward_k1", "policy_k0")
-STONE_BANDS = (0, 10, 20, 30, 43)
+STONE_BANDS = (0, 10, 20, 30)  # lower edges; the last band runs to a full board
 
 
 def stones_by_band(buffer, rng: np.random.Generator, count: int = 20000) -> dict:
     """The share of the buffer's positions (a sample of ``count``) by stones on the board, for
     observations whose first two planes are the two players' stones."""
     sample = buffer.sample(min(count, len(buffer)), rng)
-    stones = sample.observations[:, :2].reshape(len(sample.observations), -1).sum(-1)
-    shares = np.histogram(stones, bins=STONE_BANDS)[0] / len(stones)
+    planes = sample.observations[:, :2].reshape(len(sample.observations), -1)
+    cells = planes.shape[1] // 2
+    stones = planes.sum(-1)
+    edges = [b for b in STONE_BANDS if b <= cells] + [cells + 1]
+    shares = np.histogram(stones, bins=edges)[0] / len(stones)
     return {"mean_stones": float(stones.mean()),
-            **{f"{lo}-{hi - 1}": float(x) for lo, hi, x in zip(STONE_BANDS, STONE_BANDS[1:],
-                                                              shares)}}
+            **{f"{lo}-{hi - 1}": float(x) for lo, hi, x in zip(edges, edges[1:], shares)}}
 
 
 def main(argv=None) -> int:
@@ -49,6 +51,7 @@ def main(argv=None) -> int:
     from selfplay.model_io import build_network, network_spec
     from selfplay.replay.buffer import ReplayBuffer
     from selfplay.training.learner import Learner
+    from selfplay.training.trainer import learning_step
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("buffer")
@@ -68,17 +71,12 @@ def main(argv=None) -> int:
     except ValueError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    algorithm = algorithms.get(args.algo)
     net = build_network(game, config, seed=args.seed)
     learner = Learner(net, config.learner, rng=np.random.default_rng([args.seed, 1]),
-                      algorithm=algorithm,
-                      algorithm_config=config.muzero if args.algo == "muzero" else None)
+                      algorithm=algorithms.get(args.algo), algorithm_config=config.muzero)
     start, seen = time.perf_counter(), {}
     for step in range(1, args.steps + 1):
-        sample = buffer.sample(config.learner.batch_size, learner.rng)
-        batch = algorithm.make_batch(buffer, sample, learner.rng, game=game, config=config,
-                                     net=net)
-        metrics = learner.train_step(batch)
+        metrics = learning_step(buffer, learner, game=game, config=config)
         for name in SHOWN:
             if name in metrics:
                 seen.setdefault(name, []).append(metrics[name])

@@ -302,7 +302,6 @@ class MuZeroNet(SpecMixin, nn.Module):
         self.support_size = support_size
         self.reward_support_size = reward_support_size
         self.value_transform = value_transform
-        self.transformed = value_transform == "h"  # the supports' argument to networks.support
         self.stem = stem
         if len(shape) == 1:
             self.hidden_shape = (channels,)
@@ -324,6 +323,12 @@ class MuZeroNet(SpecMixin, nn.Module):
         # Only built when asked, so checkpoints of nets without it keep their state_dict keys.
         self.projection_heads = Projection(self.hidden_shape, projection) if projection else None
 
+    @property
+    def transformed(self) -> bool:
+        """Whether the supports are over h(x): the ``transform`` argument of
+        ``networks.support``'s functions."""
+        return self.value_transform == "h"
+
     @classmethod
     def from_spec(cls, spec: dict) -> "MuZeroNet":
         """As ``SpecMixin.from_spec``; a spec that says ``action_encoding="auto"`` was written
@@ -339,9 +344,8 @@ class MuZeroNet(SpecMixin, nn.Module):
         """obs [B, *observation_shape] float32 -> h(obs) and f of it."""
         hidden_state = self.representation(obs)
         policy_logits, value_logits = self.prediction(hidden_state)
-        return InitialInference(hidden_state, policy_logits,
-                                support_to_scalar(value_logits, self.support_size, self.transformed),
-                                value_logits)
+        value = support_to_scalar(value_logits, self.support_size, self.transformed)
+        return InitialInference(hidden_state, policy_logits, value, value_logits)
 
     def recurrent_inference(self, hidden_state: torch.Tensor, actions: torch.Tensor
                             ) -> RecurrentInference:

@@ -42,8 +42,8 @@ def scalar_to_support(x: torch.Tensor, support_size: int, transform: bool = True
                       ) -> torch.Tensor:
     """Two-hot targets: x [...] -> probabilities [..., 2 * support_size + 1] over ``-S .. S``.
 
-    ``h(x)`` (``x`` itself when not ``transform``) is clipped to ``[-S, S]``; within that range ``support_to_scalar`` of the log of the
-    result gives back ``x``. Rows sum to 1.
+    ``h(x)`` (``x`` itself when not ``transform``) is clipped to ``[-S, S]``; within that range
+    ``support_to_scalar`` of the log of the result gives back ``x``. Rows sum to 1.
     """
     size = _check_support_size(support_size)
     if not x.is_floating_point():
@@ -63,7 +63,8 @@ def scalar_to_support(x: torch.Tensor, support_size: int, transform: bool = True
 def support_to_scalar(logits: torch.Tensor, support_size: int, transform: bool = True
                       ) -> torch.Tensor:
     """logits [..., 2 * support_size + 1] over ``-S .. S`` -> scalars [...]: the support's mean
-    under softmax(logits), mapped back by ``h^-1`` (kept as it is when not ``transform``). Half-precision logits are computed in float32.
+    under softmax(logits), mapped back by ``h^-1`` (kept as it is when not ``transform``).
+    Half-precision logits are computed in float32.
     """
     size = _check_support_size(support_size)
     if logits.shape[-1] != size:

@@ -222,13 +222,10 @@ class RunFolder:
         else:
             then = (f"the newest complete checkpoint is {newest.name}: `zeroplay train "
                     f"{self.game} --run-dir {self.path} --resume` continues from it")
-        return f"could not write {what} in {str(self.path)!r} ({reason}); {then} once the cause is fixed"
+        return (f"could not write {what} in {str(self.path)!r} ({reason}); {then} once the "
+                f"cause is fixed")
 
     # --- checkpoints -------------------------------------------------------------------------
-
-    def save_buffer(self, buffer: ReplayBuffer) -> None:
-        with self._writing(BUFFER_FILE):
-            buffer.save(self.path / BUFFER_FILE)
 
     def save_checkpoint(self, snapshot: Snapshot, buffer: ReplayBuffer | None = None) -> Path:
         """Writes the checkpoint of ``snapshot.step`` (atomically) and adds it to the history;

@@ -211,12 +211,8 @@ class Trainer:
 
     def _train_step(self) -> None:
         config, learner = self.config, self.learner
-        sample = self.buffer.sample(config.learner.batch_size, learner.rng)
-        batch = self.algorithm.make_batch(self.buffer, sample, learner.rng, game=self.game,
-                                          config=config, net=self.net)
-        self.last_metrics = learner.train_step(batch, self.budget.spent_share(learner.step))
-        if config.buffer.prioritized:
-            self.buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)
+        self.last_metrics = learning_step(self.buffer, learner, game=self.game, config=config,
+                                          budget_spent=self.budget.spent_share(learner.step))
         self.owed_samples -= config.learner.batch_size
         self.learner_samples += config.learner.batch_size
         if learner.step % config.run.log_every == 0:
@@ -301,6 +297,20 @@ class Trainer:
             elo=self.arena.last_elo, phase_seconds=dict(self.clock.seconds),
             notes=tuple(self.arena.notes), mean_return=selfplay.mean_return,
             buffer_positions=len(self.buffer), buffer_bytes=self.buffer.nbytes)
+
+
+def learning_step(buffer: ReplayBuffer, learner: Learner, *, game, config: TrainConfig,
+                  budget_spent: float | None = None) -> dict:
+    """One training step on a batch sampled from ``buffer``: the learner's algorithm builds the
+    batch (with the learner's net, for reanalyze), the learner trains on it, and prioritised
+    replay takes the new value errors as priorities. Returns the step's metrics."""
+    sample = buffer.sample(config.learner.batch_size, learner.rng)
+    batch = learner.algorithm.make_batch(buffer, sample, learner.rng, game=game, config=config,
+                                         net=learner.net)
+    metrics = learner.train_step(batch, budget_spent)
+    if config.buffer.prioritized:
+        buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)
+    return metrics
 
 
 def _new_buffer(game, config: TrainConfig) -> ReplayBuffer:

@@ -131,9 +131,8 @@ def test_the_roots_policy_learns_that_illegal_moves_get_no_prior():
     assert masked["policy_k1"] == metrics["policy_k1"] == pytest.approx(math.log(4))
 
 
-def _script():
-    spec = importlib.util.spec_from_file_location("model_rollouts",
-                                                  ROOT / "bench" / "model_rollouts.py")
+def _script(name="model_rollouts"):
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -233,7 +232,21 @@ def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
     assert err.count("\n") == 1 and "reads MuZero checkpoints" in err  # one line, no traceback
 
 
-def _offline_training_on_the_runs_buffer(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A 2-step MuZero tic-tac-toe run with K = 2, logging every step: its folder."""
+    from selfplay.config import load_config
+    from selfplay.training.trainer import train
+    from tests.conftest import TINY_TRAIN
+
+    folder = tmp_path_factory.mktemp("muzero") / "run"
+    config = load_config("tictactoe", None, [*TINY_TRAIN, "muzero.unroll_steps=2",
+                                             "run.log_every=1"], algorithm="muzero")
+    train("tictactoe", config, folder, steps=2, progress=False)
+    return folder
+
+
+def test_offline_training_on_a_runs_buffer(tiny_run, tmp_path):
     """bench/muzero_offline.py trains a fresh net on a run's saved buffer and writes a
     checkpoint that loads; a bad key is one line, exit 2, nothing written."""
     import contextlib
@@ -244,11 +257,8 @@ def _offline_training_on_the_runs_buffer(tmp_path):
     from selfplay.model_io import network_from_checkpoint
     from tests.conftest import TINY_NET
 
-    spec = importlib.util.spec_from_file_location("muzero_offline",
-                                                  ROOT / "bench" / "muzero_offline.py")
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
-    buffer, out = str(tmp_path / "run" / "buffer.npz"), tmp_path / "offline.pt"
+    script = _script("muzero_offline")
+    buffer, out = str(tiny_run / "buffer.npz"), tmp_path / "offline.pt"
     settings = [x for key in [*TINY_NET, "learner.batch_size=8", "muzero.unroll_steps=2"]
                 for x in ("--set", key)]
     printed = io.StringIO()
@@ -268,18 +278,10 @@ def _offline_training_on_the_runs_buffer(tmp_path):
     assert not (tmp_path / "bad.pt").exists()
 
 
-def test_the_per_step_metrics_reach_metrics_jsonl(tmp_path):
+def test_the_per_step_metrics_reach_metrics_jsonl(tiny_run):
     import json
 
-    from selfplay.config import load_config
-    from selfplay.training.trainer import train
-    from tests.conftest import TINY_TRAIN
-
-    config = load_config("tictactoe", None, [*TINY_TRAIN, "muzero.unroll_steps=2",
-                                             "run.log_every=1"], algorithm="muzero")
-    train("tictactoe", config, tmp_path / "run", steps=2, progress=False)
-    _offline_training_on_the_runs_buffer(tmp_path)
-    records = [json.loads(line) for line in (tmp_path / "run" / "metrics.jsonl").open()]
+    records = [json.loads(line) for line in (tiny_run / "metrics.jsonl").open()]
     logged = set().union(*records)
     assert {f"loss/{name}_k{k}" for name in ("policy", "value", "value_error")
             for k in range(3)} <= logged
