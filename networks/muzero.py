@@ -86,8 +86,7 @@ def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
     A constant row maps to 0 (its range is floored at 1e-5 to avoid dividing by zero).
     """
     flat = hidden.flatten(1)
-    low = flat.min(dim=1, keepdim=True).values
-    high = flat.max(dim=1, keepdim=True).values
+    low, high = torch.aminmax(flat, dim=1, keepdim=True)  # one pass over the row, not two
     scaled = (flat - low) / (high - low).clamp_min(1e-5)
     return scaled.view_as(hidden)
 
@@ -244,7 +243,11 @@ class MuZeroNet(SpecMixin, nn.Module):
     Args:
         observation_shape: ``[C, H, W]`` (conv trunks) or ``[F]`` (MLP trunks).
         num_actions: A.
-        blocks: residual blocks of the representation and of the dynamics trunk (each).
+        blocks: residual blocks of the representation (and of the dynamics trunk unless
+            ``dynamics_blocks`` says otherwise).
+        dynamics_blocks: residual blocks of the dynamics trunk; None = ``blocks``. Every
+            simulation and every unrolled step runs g, so its depth sets most of the model's
+            cost (EfficientZero, Atari: 1).
         channels: trunk width (conv channels or MLP units): the hidden state's leading size.
         hidden: units of the hidden layer of the value and reward heads.
         support_size: S of the value support (2 S + 1 logits); 300 in MuZero (Atari).
@@ -268,7 +271,8 @@ class MuZeroNet(SpecMixin, nn.Module):
                  reward_support_size: int = 300, prediction_blocks: int = 0,
                  action_encoding: str = "auto", policy_channels: int = 2,
                  value_channels: int = 1, stem: str = "plain", stem_blocks: int = 1,
-                 projection: int = 0, value_transform: str = "h"):
+                 projection: int = 0, value_transform: str = "h",
+                 dynamics_blocks: int | None = None):
         super().__init__()
         if value_transform not in VALUE_TRANSFORMS:
             raise ValueError(f"value_transform must be one of {VALUE_TRANSFORMS}, got "
@@ -279,6 +283,8 @@ class MuZeroNet(SpecMixin, nn.Module):
                        policy_channels=policy_channels, value_channels=value_channels)
         check_nonnegative(blocks=blocks, prediction_blocks=prediction_blocks,
                           stem_blocks=stem_blocks, projection=projection)
+        if dynamics_blocks is not None:
+            check_nonnegative(dynamics_blocks=dynamics_blocks)
         if stem not in STEMS:
             raise ValueError(f"stem must be one of {STEMS}, got {stem!r}")
         if stem == "downsample" and len(shape) != 3:
@@ -295,8 +301,11 @@ class MuZeroNet(SpecMixin, nn.Module):
                           action_encoding=self.action_encoding,
                           policy_channels=policy_channels, value_channels=value_channels,
                           stem=stem, stem_blocks=stem_blocks, projection=projection)
-        if value_transform != "h":  # absent from the spec of the nets built before the option
+        # Absent from the spec of the nets built before each option, and so left out at its default.
+        if value_transform != "h":
             self._spec["value_transform"] = value_transform
+        if dynamics_blocks is not None:
+            self._spec["dynamics_blocks"] = dynamics_blocks
         self.observation_shape = shape
         self.num_actions = num_actions
         self.support_size = support_size
@@ -316,7 +325,8 @@ class MuZeroNet(SpecMixin, nn.Module):
         else:
             action_channels = action_planes(self.action_encoding, num_actions, self._board)
         self.representation = Representation(shape, channels, blocks, stem, stem_blocks)
-        self.dynamics = Dynamics(self.hidden_shape, action_channels, blocks, hidden,
+        self.dynamics = Dynamics(self.hidden_shape, action_channels,
+                                 blocks if dynamics_blocks is None else dynamics_blocks, hidden,
                                  2 * reward_support_size + 1, value_channels)
         self.prediction = Prediction(self.hidden_shape, num_actions, prediction_blocks, hidden,
                                      2 * support_size + 1, policy_channels, value_channels)

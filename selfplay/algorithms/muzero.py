@@ -66,7 +66,8 @@ def build_network(game, config, *, seed: int) -> MuZeroNet:
                          stem="downsample" if image else "plain",
                          projection=muzero.projection if muzero.consistency_weight > 0 else 0,
                          value_transform=muzero.value_transform,
-                         action_encoding=muzero.action_encoding)
+                         action_encoding=muzero.action_encoding,
+                         dynamics_blocks=muzero.dynamics_blocks)
 
 
 def _learned_model(game, net, batch_size: int, node_capacity: int) -> LearnedModel:

@@ -121,6 +121,30 @@ def test_a_net_with_untransformed_supports_predicts_and_keeps_it_in_its_spec():
         make(BOARD, value_transform="log")
 
 
+
+def _residual_blocks(module) -> int:
+    return sum(type(m).__name__ in ("ResidualBlock", "ResidualMLPBlock") for m in module.modules())
+
+
+@pytest.mark.parametrize("kwargs", [BOARD, FLAT])
+def test_the_dynamics_takes_its_own_depth_and_keeps_it_in_its_spec(kwargs):
+    kwargs = dict(kwargs, blocks=2)
+    alike = make(kwargs)
+    assert _residual_blocks(alike.dynamics) == _residual_blocks(alike.representation) == 2
+    assert "dynamics_blocks" not in alike.spec()  # old specs and new defaults agree
+    shallow = make(kwargs, dynamics_blocks=0)
+    assert _residual_blocks(shallow.dynamics) == 0
+    assert _residual_blocks(shallow.representation) == 2
+    rebuilt = MuZeroNet.from_spec(shallow.spec())
+    assert _residual_blocks(rebuilt.dynamics) == 0
+    rebuilt.load_state_dict(shallow.state_dict())  # the same parameters, key for key
+    with torch.no_grad():
+        out = shallow.recurrent_inference(shallow.initial_inference(obs_for(kwargs)).hidden,
+                                          torch.zeros(3, dtype=torch.long))
+    assert out.hidden.shape[1:] == shallow.hidden_shape
+    with pytest.raises(ValueError, match="dynamics_blocks"):
+        make(kwargs, dynamics_blocks=-1)
+
 # --- hidden-state scaling ------------------------------------------------------------------
 
 def test_min_max_scale_maps_each_row_onto_unit_interval():

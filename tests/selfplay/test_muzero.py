@@ -261,3 +261,16 @@ def test_board_games_learn_outcome_classes_and_connect4_sees_moves_as_columns():
     assert build_network(games.make("connect4"), load_config(
         "connect4", overrides=["muzero.action_encoding=onehot"], algorithm="muzero"),
         seed=0).action_encoding == "onehot"
+
+
+def test_the_dynamics_depth_comes_from_its_key_and_else_from_network_blocks():
+    game = games.make("connect4")
+
+    def dynamics_blocks(*overrides):
+        config = load_config("connect4", overrides=list(overrides), algorithm="muzero")
+        net = build_network(game, config, seed=0)
+        return sum(type(m).__name__ == "ResidualBlock" for m in net.dynamics.modules())
+
+    assert dynamics_blocks() == 1  # muzero/connect4.json: 3 blocks in h, 1 in g
+    assert dynamics_blocks("network.blocks=2", "muzero.dynamics_blocks=null") == 2
+    assert dynamics_blocks("network.blocks=2", "muzero.dynamics_blocks=1") == 1
