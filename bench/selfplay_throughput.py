@@ -8,8 +8,17 @@ OpenVINO is installed and are named as skipped elsewhere. The last line is one J
 ``baseline_positions_per_s``, ``positions_per_s`` (the default), the cache's hit rate by ply and
 the ``skipped`` variants.
 
+``--algo muzero``: the game's default MuZero config searching inside its (untrained) learned
+model; the forward share is the time in ``initial_inference`` and ``recurrent_inference``; the
+known-rules variants above do not apply, so ``default`` runs unless ``--variants`` names others.
+
+``--variant NAME:KEY=VALUE[,KEY=VALUE...]`` (either algorithm) adds a variant with those config
+overrides, timed beside the others; the JSON's ``ratio`` gives each variant's positions/s over the
+default's.
+
 Usage: python bench/selfplay_throughput.py [--game connect4] [--moves 20] [--repeats 1]
        [--variants baseline cache openvino cache_openvino default] [--set key=value ...]
+       python bench/selfplay_throughput.py --algo muzero [--variant dyn1:muzero.dynamics_blocks=1]
 """
 
 from __future__ import annotations
@@ -27,11 +36,13 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
+from selfplay import algorithms  # noqa: E402
 from selfplay.sources.actor import Actor  # noqa: E402
 from selfplay.config import apply_overrides, load_config  # noqa: E402
 from selfplay.model_io import build_network  # noqa: E402
 
 from bench.extras import runnable  # noqa: E402
+from bench.learner import parse_variant  # noqa: E402
 
 
 class TimedEvaluator:
@@ -112,38 +123,92 @@ def time_variant(game, config, moves: int, ply_hits=None) -> dict:
     for _ in range(moves):
         actor.play_move()
     seconds = time.perf_counter() - start
-    positions = actor.positions_played - before
     inner = evaluator.inner
+    return figures(actor.positions_played - before, seconds, config, evaluator,
+                   evaluator.forward_seconds,
+                   round(inner.hit_rate, 3) if hasattr(inner, "hit_rate") else None)
+
+
+def figures(positions: int, seconds: float, config, timer, forward_seconds: float,
+            cache_hit_rate) -> dict:
+    """One timed run's figures; ``timer`` has ``seconds``, ``calls`` and ``positions``."""
     return {
         "positions_per_s": round(positions / seconds, 1),
         "simulations_per_s": round(positions * config.search.num_simulations / seconds),
-        "forward_share": round(evaluator.forward_seconds / seconds, 3),
-        "evaluator_share": round(evaluator.seconds / seconds, 3),
-        "mean_forward_batch": round(evaluator.positions / max(evaluator.calls, 1), 1),
-        "cache_hit_rate": round(inner.hit_rate, 3) if hasattr(inner, "hit_rate") else None,
+        "forward_share": round(forward_seconds / seconds, 3),
+        "evaluator_share": round(timer.seconds / seconds, 3),
+        "mean_forward_batch": round(timer.positions / max(timer.calls, 1), 1),
+        "cache_hit_rate": cache_hit_rate,
     }
+
+
+class TimedNet:
+    """Adds up the seconds a MuZero net spends in its two inference methods (the learned
+    model's forward passes), patched onto the instance."""
+
+    def __init__(self, net):
+        self.seconds = 0.0
+        self.calls = 0
+        self.positions = 0
+        for name in ("initial_inference", "recurrent_inference"):
+            setattr(net, name, self._timed(getattr(net, name)))
+
+    def _timed(self, method):
+        def timed(first, *rest):
+            start = time.perf_counter()
+            out = method(first, *rest)
+            self.seconds += time.perf_counter() - start
+            self.calls += 1
+            self.positions += len(first)
+            return out
+        return timed
+
+
+def time_learned_variant(game, config, moves: int) -> dict:
+    """As ``time_variant`` for MuZero: search inside the net's learned model."""
+    net = build_network(game, config, seed=0).eval()  # config.run.algorithm is muzero
+    actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0),
+                  algorithm=algorithms.get("muzero"))
+    actor.play_move()  # warm-up
+    timer = TimedNet(net)
+    before = actor.positions_played
+    start = time.perf_counter()
+    for _ in range(moves):
+        actor.play_move()
+    seconds = time.perf_counter() - start
+    return figures(actor.positions_played - before, seconds, config, timer, timer.seconds, None)
 
 
 def main():
     parser = argparse.ArgumentParser()
+    parser.add_argument("--algo", choices=("alphazero", "muzero"), default="alphazero")
+    parser.add_argument("--variant", action="append", default=[],
+                        help="NAME:KEY=VALUE[,KEY=VALUE...], a variant timed beside the others")
     parser.add_argument("--game", default="connect4")
     parser.add_argument("--moves", type=int, default=20, help="moves of all B games to time")
     parser.add_argument("--repeats", type=int, default=1, help="runs of each variant (medians)")
-    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--variants", nargs="+", default=None, choices=list(VARIANTS))
     parser.add_argument("--set", action="append", default=[])
     args = parser.parse_args()
     torch.set_num_threads(1)
     game = games.make(args.game)
-    config = load_config(args.game, None, args.set)
-    variants, skipped = runnable(args.variants, VARIANT_NEEDS)
-    runs: dict[str, list[dict]] = {v: [] for v in variants}
+    config = load_config(args.game, None, args.set, algorithm=args.algo)
+    named = args.variants or (list(VARIANTS) if args.algo == "alphazero" else ["default"])
+    variants, skipped = runnable(named, VARIANT_NEEDS)
+    overrides = {v: VARIANTS[v] for v in variants}
+    overrides.update(parse_variant(v) for v in args.variant)
+    runs: dict[str, list[dict]] = {v: [] for v in overrides}
     ply_hits = PlyHits()
     for _ in range(args.repeats):
-        for variant in variants:  # interleaved, so that load from elsewhere hits all alike
-            variant_config = apply_overrides(config, [*VARIANTS[variant], *args.set])
-            runs[variant].append(time_variant(game, variant_config, args.moves,
-                                              ply_hits if variant == "cache" else None))
-    medians = {v: {k: (statistics.median(r[k] for r in rs) if rs[0][k] is not None else None)
+        for variant, changes in overrides.items():  # interleaved: load from elsewhere hits all alike
+            variant_config = apply_overrides(config, [*changes, *args.set])
+            if args.algo == "muzero":
+                runs[variant].append(time_learned_variant(game, variant_config, args.moves))
+            else:
+                runs[variant].append(time_variant(game, variant_config, args.moves,
+                                                  ply_hits if variant == "cache" else None))
+    medians = {v: {k: (round(statistics.median(r[k] for r in rs), 3)
+                       if rs[0][k] is not None else None)
                    for k in rs[0]} for v, rs in runs.items()}
     for variant, figures in medians.items():
         print(f"{args.game} {variant:9s}: {figures['positions_per_s']:.1f} positions/s "
@@ -152,6 +217,7 @@ def main():
               f"{figures['mean_forward_batch']}, cache hit rate {figures['cache_hit_rate']}")
     out = {
         "game": args.game,
+        "algo": args.algo,
         "num_parallel_games": config.selfplay.num_parallel_games,
         "num_simulations": config.search.num_simulations,
         "gumbel": config.search.gumbel,
@@ -168,6 +234,9 @@ def main():
         out["forward_share"] = medians["default"]["forward_share"]
     if "baseline" in medians and "default" in medians:
         out["speedup"] = round(out["positions_per_s"] / out["baseline_positions_per_s"], 2)
+    if "default" in medians:
+        out["ratio"] = {v: round(f["positions_per_s"] / out["positions_per_s"], 3)
+                        for v, f in medians.items()}
     print(json.dumps(out))
 
 
