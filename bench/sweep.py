@@ -7,7 +7,8 @@ seeds), score their checkpoints over time on the Pons connect4 sets, and write a
         --config pcr=selfplay.full_search_fraction=0.25,selfplay.fast_simulations=8
 
 Each config is ``NAME=KEY=VALUE,KEY=VALUE`` (``--set`` overrides of `zeroplay train`; an empty
-list is the game's default config). Runs go to ``OUT/runs/NAME_sSEED`` with every checkpoint
+list is the game's default config); ``--algo muzero`` trains every run with MuZero (its default
+config under the overrides; one algorithm per folder) and scores its checkpoints the same way. Runs go to ``OUT/runs/NAME_sSEED`` with every checkpoint
 kept (``run.keep_checkpoints=0``); the sweep's state is ``OUT/sweep.json``, written after every
 step, so a sweep stopped anywhere (a session's end) continues where it was when started again
 with the same arguments: a run cut short resumes from its newest checkpoint (``--resume``) for
@@ -35,7 +36,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import fcntl
-import glob
 import json
 import math
 import os
@@ -47,7 +47,10 @@ from pathlib import Path
 import torch
 
 ROOT = Path(__file__).resolve().parents[1]
-PONS = sorted(glob.glob(str(ROOT.parent / "shared" / "data" / "connect4" / "pons_*.jsonl")))
+sys.path.insert(0, str(ROOT))
+from selfplay.commands.evaluate import BENCHMARKS  # noqa: E402
+
+PONS = [str(path) for path in BENCHMARKS["pons"]]  # the six sets that ship with zeroplay
 SET_NAMES = {"begin_easy": "BE", "middle_easy": "ME", "end_easy": "EE",
              "begin_medium": "BM", "middle_medium": "MM", "begin_hard": "BH"}
 ORDER = ["BE", "ME", "EE", "BM", "MM", "BH"]
@@ -135,7 +138,7 @@ def train(args, run_dir: Path, overrides: list[str], seed: int) -> None:
             if done and owed < 0.5:  # within the final checkpoint's reserve
                 return
             budget = ["--minutes", f"{owed:.2f}"]
-        command = [*ZEROPLAY, "train", args.game, *budget, "--run-dir",
+        command = [*ZEROPLAY, "train", args.game, "--algo", args.algo, *budget, "--run-dir",
                    str(run_dir), "--set", f"run.seed={seed}", "--set", "run.keep_checkpoints=0"]
         for override in overrides:
             command += ["--set", override]
@@ -232,7 +235,8 @@ def seed_mean(final: dict) -> float:
 def report(args, state: dict, out: Path) -> None:
     configs = {run["config"]: run["overrides"] for run in state["runs"].values()}
     budget = f"{args.steps} steps" if args.steps is not None else f"{args.minutes:g} min"
-    lines = [f"# Sweep: {args.game}, {budget} per run, {args.sims} simulations, "
+    lines = [f"# Sweep: {args.game} ({state.get('algo', 'alphazero')}), {budget} per run, "
+             f"{args.sims} simulations, "
              f"{args.positions or 'all'} positions per set", "",
              "Mistake rates (%) of each run's last checkpoint; a config's first line is the mean over "
              "its seeds (the 95% interval of the pooled counts), then one line per seed.", "",
@@ -318,6 +322,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, type=Path)
     parser.add_argument("--game", default="connect4")
+    parser.add_argument("--algo", choices=("alphazero", "muzero"), default="alphazero",
+                        help="every run's algorithm (`zeroplay train --algo`), its default "
+                             "config under the --config overrides")
     budget = parser.add_mutually_exclusive_group()
     budget.add_argument("--minutes", type=float, default=15.0, help="wall minutes per run")
     budget.add_argument("--steps", type=int, default=None,
@@ -357,6 +364,11 @@ def sweep(args, configs: list[tuple[str, list[str]]]) -> int:
     if state.setdefault("budget", unit) != unit and not args.report_only:
         raise SystemExit(f"{args.out} holds a sweep budgeted in {state['budget']}, now {unit}: "
                          f"use --{state['budget']} or another --out")
+    # A folder written before --algo held AlphaZero runs.
+    if state.setdefault("algo", args.algo if not state["runs"] else "alphazero") != args.algo \
+            and not args.report_only:
+        raise SystemExit(f"{args.out} holds a sweep of {state['algo']} runs, now {args.algo}: "
+                         f"use --algo {state['algo']} or another --out")
     sets = subset(args, args.out)
     for name, overrides in configs:
         for seed in args.seeds:

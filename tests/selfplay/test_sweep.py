@@ -182,3 +182,27 @@ def test_wilson_interval_and_config_parsing(sweep):
     assert sweep.parse_config("base=") == ("base", [])
     with pytest.raises(SystemExit, match="NAME=KEY=VALUE"):
         sweep.parse_config("=a=1")
+
+
+def test_the_default_benchmark_is_the_six_pons_sets_inside_the_repository(sweep):
+    """A clean clone has no ../shared: the sweep scores on the sets zeroplay ships."""
+    assert len(sweep.PONS) == 6
+    for path in map(Path, sweep.PONS):
+        assert path.is_file() and ROOT in path.parents
+    assert sorted(sweep.set_name(p) for p in sweep.PONS) == sorted(sweep.ORDER)
+
+
+def test_a_muzero_sweep_trains_with_muzero_and_keeps_its_folder_to_it(sweep, tmp_path,
+                                                                        monkeypatch):
+    fake = _install_fake(sweep, monkeypatch)
+    pons = _one_position_set(tmp_path)
+    out = tmp_path / "out"
+    args = ["--out", str(out), "--minutes", "2", "--seeds", "0", "--benchmark", str(pons),
+            "--algo", "muzero"]
+    assert sweep.main(args) == 0
+    trains = [c for c in fake.calls if c[0] == "train"]
+    assert trains and all(c[c.index("--algo") + 1] == "muzero" for c in trains)
+    assert any(c[0] == "eval" for c in fake.calls)  # its checkpoints scored as AlphaZero's are
+    assert "connect4 (muzero)" in (out / "table.md").read_text()
+    with pytest.raises(SystemExit, match="sweep of muzero runs, now alphazero"):
+        sweep.main(args[:-2])
