@@ -28,32 +28,21 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
-from games.minimax import Minimax, MinimaxPlayer, reachable_states  # noqa: E402
 from selfplay.arena.players import load_player  # noqa: E402
-from selfplay.arena.matches import play_match  # noqa: E402
+from selfplay.commands.evaluate import perfect_play  # noqa: E402
 from selfplay.checkpoint import list_checkpoints, load_checkpoint  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
 from selfplay.training.trainer import train  # noqa: E402
 
 
-def optimal_share(player, positions, oracle, rng) -> float:
-    correct = 0
-    for start in range(0, len(positions), 512):
-        chunk = positions[start:start + 512]
-        actions = player.choose(chunk, rng)
-        correct += sum(int(a) in oracle.optimal_actions(s) for a, s in zip(actions, chunk))
-    return correct / len(positions)
-
-
-def rate(game, path, sims, positions, oracle, rng):
+def rate(game, path, sims, rng):
     checkpoint = load_checkpoint(path, expected_game="tictactoe")
     engine = load_player(str(path), game, sims, name="engine")  # either algorithm's
-    share = optimal_share(engine, positions, oracle, rng)
-    result = play_match(game, engine, MinimaxPlayer(), 200, rng)  # 100 with each colour
+    result = perfect_play(game, engine, rng)  # `zeroplay eval tictactoe`'s measure
     return {"step": checkpoint.step,
             "minutes": round(checkpoint.extra.get("elapsed_seconds", float("nan")) / 60, 2),
-            "optimal_share": round(share, 4), "losses_vs_perfect_200_games": result.losses,
-            "draws": result.draws}
+            "optimal_share": round(result.optimal_share, 4), "positions": result.positions,
+            "losses_vs_perfect_200_games": result.losses, "draws": result.draws}
 
 
 def main():
@@ -74,16 +63,14 @@ def main():
         summary = train("tictactoe", config, run_dir, minutes=args.minutes, progress=False)
         print(summary.line())
     game = games.make("tictactoe")
-    oracle = Minimax()
-    positions = reachable_states(game)
     rng = np.random.default_rng(0)
     rows = []
     perfect_at = None
     for _, path in list_checkpoints(run_dir):
-        row = rate(game, path, args.sims, positions, oracle, rng)
+        row = rate(game, path, args.sims, rng)
         rows.append(row)
         print(f"step {row['step']:>6} at {row['minutes']:>5} min: optimal move in "
-              f"{100 * row['optimal_share']:.2f}% of {len(positions)} positions, "
+              f"{100 * row['optimal_share']:.2f}% of {row['positions']} positions, "
               f"{row['losses_vs_perfect_200_games']} losses / {row['draws']} draws in 200 games "
               f"vs perfect play ({args.sims} sims)", flush=True)
         if (perfect_at is None and row["optimal_share"] >= 0.99

@@ -161,10 +161,13 @@ def build_parser() -> argparse.ArgumentParser:
     _inference_arguments(p)
     p.set_defaults(run=_cmd_play)
 
-    p = verb("eval", "mistake rates on solver-labelled positions (connect4), or the mean "
-                     "episode return (single-player games)",
+    p = verb("eval", "mistake rates on solver-labelled positions (connect4), play against "
+                     "exact minimax (tictactoe), or the mean episode return (single-player "
+                     "games)",
              "--benchmark pons scores connect4 on the six Pons sets that ship with zeroplay; "
-             "a move is a mistake when another legal move has a better win/draw/loss outcome.")
+             "a move is a mistake when another legal move has a better win/draw/loss outcome. "
+             "tictactoe: the share of its 4,520 reachable positions where the move keeps the "
+             "minimax value, and 200 games against a perfect player.")
     p.add_argument("game")
     p.add_argument("--checkpoint", required=True, metavar="PATH")
     p.add_argument("--benchmark", nargs="+", metavar="NAME|FILE",
@@ -175,7 +178,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=_positive_int, metavar="N",
                    help="single-player games: episodes to play (seeded by --seed)")
     p.add_argument("--sims", type=_positive_int, default=None,
-                   help="simulations per move (default 600 for connect4, 50 for episodes)")
+                   help="simulations per move (default 600 for connect4, 16 for tictactoe, "
+                        "50 for episodes)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     _inference_arguments(p)

@@ -195,9 +195,12 @@ def run_eval(args) -> int:
     game = games.make(args.game)
     if game.num_players == 1:
         return _eval_episodes(game, args)
+    if game.name == "tictactoe":
+        return _eval_perfect_play(game, args)
     if game.name != "connect4":
-        raise ValueError(f"eval has labelled benchmarks for connect4 only and episode returns "
-                         f"for single-player games, got {game.name!r}")
+        raise ValueError(f"eval has labelled benchmarks for connect4, exact minimax for "
+                         f"tictactoe and episode returns for single-player games, got "
+                         f"{game.name!r}")
     from selfplay.commands.evaluate import benchmark_files, mistake_rate, read_benchmark
 
     if not args.benchmark:
@@ -218,6 +221,28 @@ def run_eval(args) -> int:
                   f"({100 * mistakes / max(total, 1):.1f}%)", flush=True)
     if args.json:
         print(json.dumps(rows))
+    return 0
+
+
+def _eval_perfect_play(game, args) -> int:
+    from selfplay.arena.players import load_player
+    from selfplay.commands.evaluate import perfect_play
+
+    for flag, given in (("--benchmark", args.benchmark), ("--limit", args.limit),
+                        ("--episodes", args.episodes)):
+        if given:
+            raise ValueError(f"{flag} does not apply to tictactoe, which is measured against "
+                             f"exact minimax in every reachable position")
+    sims = args.sims or 16
+    player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
+                         leaves_per_step=args.leaves_per_step)
+    result = perfect_play(game, player, np.random.default_rng(args.seed))
+    if args.json:
+        print(json.dumps(result.as_dict()))
+    else:
+        print(f"tictactoe: optimal move in {100 * result.optimal_share:.2f}% of "
+              f"{result.positions} positions, {result.losses} losses / {result.draws} draws in "
+              f"{result.games} games against perfect play ({sims} simulations per move)")
     return 0
 
 

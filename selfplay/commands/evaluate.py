@@ -1,4 +1,5 @@
-"""`zeroplay eval`: Pons-style mistake rates on solver-labelled Connect Four positions, and the
+"""`zeroplay eval`: Pons-style mistake rates on solver-labelled Connect Four positions, tic-tac-toe
+against exact minimax (every reachable position, and games against a perfect player), and the
 returns of single-player episodes.
 
 A benchmark file has one JSON object per line: ``moves`` (1-indexed columns, Pons' notation) and
@@ -123,3 +124,46 @@ def episode_returns(game, player, episodes: int, *, seed: int = 0) -> np.ndarray
         for i, action in zip(live, actions):
             states[i].apply_action(int(action))
     return np.array([state.returns()[0] for state in states], np.float64)
+
+
+PERFECT_PLAY_GAMES = 200  # games against the perfect player, half with each colour
+
+
+@dataclass(frozen=True)
+class PerfectPlay:
+    """A player measured against exact minimax (tic-tac-toe): its move in every reachable
+    non-terminal position, and its games against a perfect player."""
+
+    positions: int  # reachable non-terminal positions (4,520 in tic-tac-toe)
+    non_optimal: int  # of them, where the move chosen loses minimax value
+    games: int
+    losses: int
+    draws: int
+
+    @property
+    def optimal_share(self) -> float:
+        return 1.0 - self.non_optimal / self.positions if self.positions else 0.0
+
+    def as_dict(self) -> dict:
+        return {"positions": self.positions, "non_optimal": self.non_optimal,
+                "optimal_share": self.optimal_share, "games": self.games,
+                "losses": self.losses, "draws": self.draws}
+
+
+def perfect_play(game, player, rng: np.random.Generator, *,
+                 games: int = PERFECT_PLAY_GAMES) -> PerfectPlay:
+    """``player`` (an ``engine.Player``) against exact minimax: its move in each reachable
+    non-terminal position of ``game`` (small games only: tic-tac-toe) counts as optimal when it
+    keeps the position's minimax value; then ``games`` games against a perfect player."""
+    from games.minimax import Minimax, MinimaxPlayer, reachable_states
+    from selfplay.arena.matches import play_match
+
+    oracle = Minimax()
+    positions = reachable_states(game)
+    non_optimal = 0
+    for start in range(0, len(positions), EVAL_BATCH):
+        chunk = positions[start:start + EVAL_BATCH]
+        actions = player.choose(chunk, rng)
+        non_optimal += sum(int(a) not in oracle.optimal_actions(s) for a, s in zip(actions, chunk))
+    result = play_match(game, player, MinimaxPlayer(), games, rng)
+    return PerfectPlay(len(positions), non_optimal, games, result.losses, result.draws)

@@ -292,6 +292,16 @@ def test_eval_pons_scores_the_six_shipped_sets(checkpoints):
     assert all("/3 mistakes (" in line for line in lines)
 
 
+def test_eval_tictactoe_measures_every_reachable_position_and_200_games(checkpoints, capsys):
+    assert main(["eval", "tictactoe", "--checkpoint", str(checkpoints["tictactoe"]),
+                 "--sims", "2", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["positions"] == 4520 and result["games"] == 200
+    assert 0 <= result["non_optimal"] <= 4520
+    assert result["optimal_share"] == pytest.approx(1 - result["non_optimal"] / 4520)
+    assert 0 <= result["losses"] + result["draws"] <= 200
+
+
 def test_eval_pons_json_names_the_package_files(checkpoints, capsys):
     assert main(["eval", "connect4", "--checkpoint", str(checkpoints["connect4"]),
                  "--benchmark", "pons", "--limit", "2", "--sims", "2", "--json"]) == 0
@@ -324,8 +334,10 @@ ERROR_CASES = {
     "train-unknown-game": ("train nogame --steps 1 --run-dir {dir}/nogame", "unknown game"),
     "arena-unknown-game": ("arena random mcts:2 --game nogame", "unknown game"),
     "play-unknown-game": ("play nogame --checkpoint {tictactoe}", "unknown game"),
-    "eval-other-game": ("eval tictactoe --checkpoint {tictactoe} --benchmark {sample}",
-                        "connect4 only"),
+    "eval-other-game": ("eval othello --checkpoint {tictactoe}",
+                        "connect4, exact minimax for tictactoe and episode returns"),
+    "eval-tictactoe-benchmark": ("eval tictactoe --checkpoint {tictactoe} --benchmark {sample}",
+                                 "--benchmark does not apply to tictactoe"),
     "play-corrupt": ("play tictactoe --checkpoint {corrupt}", "is not a torch file"),
     "play-truncated": ("play tictactoe --checkpoint {truncated}", "truncated.pt"),
     "analyze-corrupt": ("analyze tictactoe --checkpoint {corrupt}", "is not a torch file"),

@@ -172,3 +172,18 @@ def test_an_unknown_name_is_a_one_line_error_naming_the_known_ones():
 def test_limit_reads_the_first_positions():
     first = read_benchmark(SAMPLE, limit=3)
     assert first == read_benchmark(SAMPLE, limit=SAMPLE_SIZE)[:3]
+
+
+def test_perfect_play_of_minimax_is_perfect_and_of_a_random_player_is_not():
+    from engine import RandomPlayer
+    from games.minimax import MinimaxPlayer
+    from selfplay.commands.evaluate import perfect_play
+
+    game = games.make("tictactoe")
+    perfect = perfect_play(game, MinimaxPlayer(), np.random.default_rng(0), games=20)
+    assert (perfect.positions, perfect.non_optimal, perfect.losses, perfect.draws) == (
+        4520, 0, 0, 20)
+    assert perfect.optimal_share == 1.0
+    chance = perfect_play(game, RandomPlayer(), np.random.default_rng(0), games=20)
+    assert chance.non_optimal > 500 and chance.losses > 5
+    assert chance.as_dict()["optimal_share"] == pytest.approx(1 - chance.non_optimal / 4520)
