@@ -1,6 +1,9 @@
 """Learning efficiency by measurement: train several configs for N minutes each (on several
-seeds), score their checkpoints over time on the Pons connect4 sets, and write a table
-(markdown and JSON) and a plot of mistake rate against wall time per config.
+seeds), score their checkpoints over time, and write a table (markdown and JSON) and a plot of
+each measure against wall time per config. The measures are `zeroplay eval`'s: connect4's
+mistake rates on the Pons sets; tic-tac-toe's non-optimal moves over every reachable position
+and losses in 200 games against a perfect player; a single-player game's mean return over
+``--episodes`` episodes.
 
     python bench/sweep.py --out bench/results/sweep_c4 --minutes 15 --seeds 0 1 \\
         --config base= --config mix50=learner.value_target_mix=0.5 \\
@@ -26,8 +29,9 @@ wall time stays visible.
 
 Scores: checkpoint by checkpoint at the wall-time marks ``--score-every`` apart (the first
 checkpoint at or after each mark, and the last one), ``zeroplay eval`` at ``--sims`` simulations
-on the first ``--positions`` positions of every set. Each rate comes with its 95% Wilson
-interval; a config's row gives the mean over seeds and each seed's rates, so configs are
+(eval's default for the game unless given), connect4 on the first ``--positions`` positions of
+every set. Each rate comes with its 95% Wilson interval, a return with the 95% normal interval
+of its episodes; a config's row gives the mean over seeds and each seed's rates, so configs are
 compared on seeds, not on one run's noise.
 """
 
@@ -189,27 +193,87 @@ def subset(args, out: Path) -> list[str]:
     return paths
 
 
+TICTACTOE = ["non-optimal", "losses"]  # tic-tac-toe's measures, as rates (count, of how many)
+RETURN = "return"  # a single-player game's measure
+
+
+def columns(game: str) -> list[str]:
+    """The measures a game's checkpoints are scored on, in the table's order: the six Pons sets
+    (connect4), the non-optimal moves and the losses against perfect play (tic-tac-toe), or
+    the mean episode return (single-player games)."""
+    if game == "tictactoe":
+        return TICTACTOE
+    if game == "connect4":
+        return ORDER
+    return [RETURN]
+
+
+def eval_command(args, checkpoint: Path) -> list[str]:
+    command = [*ZEROPLAY, "eval", args.game, "--checkpoint", str(checkpoint), "--json"]
+    return command + (["--sims", str(args.sims)] if args.sims is not None else [])
+
+
 def score(args, checkpoint: Path, sets: list[str]) -> dict:
-    command = [*ZEROPLAY, "eval", args.game, "--checkpoint", str(checkpoint), "--sims",
-               str(args.sims), "--json", "--benchmark", *sets]
+    """One checkpoint's measures (``zeroplay eval``): name -> [count, of how many] for a rate
+    (lower is better), or {"mean", "std", "n"} for the episode return (higher is better)."""
+    command = eval_command(args, checkpoint)
+    kind = columns(args.game)
+    if kind is ORDER:
+        command += ["--benchmark", *sets]
+    elif kind is not TICTACTOE:
+        command += ["--episodes", str(args.episodes)]
     started = time.time()
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         raise SystemExit(f"eval of {checkpoint} failed: {done.stderr.strip()[-400:]}")
-    rows = json.loads(done.stdout)
-    result = {set_name(row["file"]): [row["mistakes"], row["positions"]] for row in rows}
+    out = json.loads(done.stdout)
+    if kind is ORDER:
+        result = {set_name(row["file"]): [row["mistakes"], row["positions"]] for row in out}
+    elif kind is TICTACTOE:
+        result = {"non-optimal": [out["non_optimal"], out["positions"]],
+                  "losses": [out["losses"], out["games"]]}
+    else:
+        result = {RETURN: {"mean": out["mean_return"], "std": out["std_return"],
+                           "n": out["episodes"]}}
     print(f"  scored {checkpoint.name} in {time.time() - started:.0f} s: "
-          + " ".join(f"{k} {100 * m / t:.1f}" for k, (m, t) in result.items()), flush=True)
+          + " ".join(f"{k} {display(v):.1f}" for k, v in result.items()), flush=True)
     return result
 
 
+def display(value) -> float:
+    """A measure as the table shows it: a rate in %, a return as it is."""
+    if isinstance(value, dict):
+        return value["mean"]
+    count, total = value
+    return 100 * count / total if total else float("nan")
+
+
+def pooled_return(values: list[dict]) -> tuple[float, float, float]:
+    """(mean, low, high) of the episodes of several runs together: the mean of all their
+    episodes and its 95% normal interval."""
+    n = sum(v["n"] for v in values)
+    mean = sum(v["mean"] * v["n"] for v in values) / n
+    # E[x^2] from each run's mean and (population) std, then the pooled sample variance.
+    square = sum((v["std"] ** 2 + v["mean"] ** 2) * v["n"] for v in values) / n
+    var = max(square - mean * mean, 0.0) * n / max(n - 1, 1)
+    half = 1.96 * math.sqrt(var / n)
+    return mean, mean - half, mean + half
+
+
 def log_score(run_dir: Path, path: Path, scored: dict) -> None:
-    """The checkpoint's mistake rates as a line of the run's metrics.jsonl (``step``, ``time``
-    of the checkpoint file, ``eval/pons_<set>_mistake_rate``), where `zeroplay serve`'s
-    Training view plots them beside the run's own curves."""
-    line = {"step": scored["step"], "time": path.stat().st_mtime,
-            **{f"eval/pons_{key}_mistake_rate": m / t
-               for key, (m, t) in scored["sets"].items() if t}}
+    """The checkpoint's measures as a line of the run's metrics.jsonl (``step``, ``time`` of the
+    checkpoint file, ``eval/pons_<set>_mistake_rate``, ``eval/tictactoe_<measure>_rate`` or
+    ``eval/mean_return``), beside the run's own curves; `zeroplay serve`'s Training view plots
+    the Pons rates."""
+    measures = {}
+    for key, value in scored["sets"].items():
+        if isinstance(value, dict):
+            measures["eval/mean_return"] = value["mean"]
+        elif value[1]:
+            name = (f"pons_{key}_mistake_rate" if key in ORDER
+                    else f"tictactoe_{key.replace('-', '_')}_rate")
+            measures[f"eval/{name}"] = value[0] / value[1]
+    line = {"step": scored["step"], "time": path.stat().st_mtime, **measures}
     with open(run_dir / "metrics.jsonl", "a") as f:
         f.write(json.dumps(line) + "\n")
 
@@ -227,38 +291,64 @@ def final_scores(state: dict, name: str) -> list[dict]:
 
 
 def seed_mean(final: dict) -> float:
-    """One run's mean mistake rate (%) over the sets it was scored on."""
-    rates = [100 * m / t for m, t in final["sets"].values() if t]
-    return sum(rates) / max(len(rates), 1)
+    """One run's summary: its mean rate (%) over the measures it was scored on, or its mean
+    return."""
+    shown = [display(v) for v in final["sets"].values()]
+    shown = [v for v in shown if not math.isnan(v)]
+    return sum(shown) / max(len(shown), 1)
+
+
+def pooled_cell(key: str, finals: list[dict]):
+    """(the pooled measure, its table cell, its value) of one column over a config's seeds: a
+    rate's pooled counts with their 95% Wilson interval, or the return of all the episodes with
+    its 95% normal interval."""
+    values = [f["sets"][key] for f in finals if key in f["sets"]]
+    if values and isinstance(values[0], dict):
+        mean, low, high = pooled_return(values)
+        return ({"mean": mean, "low": low, "high": high, "n": sum(v["n"] for v in values)},
+                f"{mean:.1f} [{low:.1f}, {high:.1f}]", mean)
+    m, t = sum(v[0] for v in values), sum(v[1] for v in values)
+    if not t:
+        return (m, t), "-", None
+    low, high = wilson(m, t)
+    return (m, t), f"{100 * m / t:.1f} [{100 * low:.1f}, {100 * high:.1f}]", 100 * m / t
 
 
 def report(args, state: dict, out: Path) -> None:
     configs = {run["config"]: run["overrides"] for run in state["runs"].values()}
     budget = f"{args.steps} steps" if args.steps is not None else f"{args.minutes:g} min"
+    keys = columns(args.game)
+    returns = keys == [RETURN]
+    sims = f"{args.sims} simulations" if args.sims is not None else "eval's default simulations"
+    scored_on = (f"{args.episodes} episodes per checkpoint" if returns
+                 else "every reachable position and 200 games against perfect play"
+                 if keys is TICTACTOE else f"{args.positions or 'all'} positions per set")
+    what = ("Mean returns" if returns else
+            "Non-optimal moves and losses against perfect play (%)" if keys is TICTACTOE
+            else "Mistake rates (%)")
+    better = "positive: a higher return" if returns else "negative: fewer mistakes"
     lines = [f"# Sweep: {args.game} ({state.get('algo', 'alphazero')}), {budget} per run, "
-             f"{args.sims} simulations, "
-             f"{args.positions or 'all'} positions per set", "",
-             "Mistake rates (%) of each run's last checkpoint; a config's first line is the mean over "
-             "its seeds (the 95% interval of the pooled counts), then one line per seed.", "",
+             f"{sims}, {scored_on}", "",
+             f"{what} of each run's last checkpoint; a config's first line pools its seeds "
+             "(with a 95% interval), then one line per seed.", "",
              f"The last column is the mean's difference from `{args.baseline}` on the same seed "
-             "(negative: fewer mistakes); seed-to-seed spread, not the intervals, is what decides.",
+             f"({better}); seed-to-seed spread, not the intervals, is what decides.",
              "",
-             "| config | seed | minutes | steps | " + " | ".join(ORDER) + f" | mean | vs {args.baseline} |",
-             "|---|---|---|---|" + "---|" * (len(ORDER) + 2)]
+             "| config | seed | minutes | steps | " + " | ".join(keys)
+             + f" | mean | vs {args.baseline} |",
+             "|---|---|---|---|" + "---|" * (len(keys) + 2)]
     base_means = {f["seed"]: seed_mean(f) for f in final_scores(state, args.baseline)}
     table = {}
     for name, overrides in configs.items():
         finals = final_scores(state, name)
         if not finals:
             continue
-        pooled = {}
-        for key in ORDER:
-            m = sum(f["sets"][key][0] for f in finals if key in f["sets"])
-            t = sum(f["sets"][key][1] for f in finals if key in f["sets"])
-            pooled[key] = (m, t)
-        rates = {k: 100 * m / t for k, (m, t) in pooled.items() if t}
-        cells = [f"{rates[k]:.1f} [{100 * wilson(*pooled[k])[0]:.1f}, "
-                 f"{100 * wilson(*pooled[k])[1]:.1f}]" if k in rates else "-" for k in ORDER]
+        pooled, cells, rates = {}, [], {}
+        for key in keys:
+            pooled[key], cell, value = pooled_cell(key, finals)
+            cells.append(cell)
+            if value is not None:
+                rates[key] = value
         mean = sum(rates.values()) / max(len(rates), 1)
         label = f"{name} (`{', '.join(overrides) or 'default'}`)"
         deltas = {f["seed"]: seed_mean(f) - base_means[f["seed"]] for f in finals
@@ -269,21 +359,21 @@ def report(args, state: dict, out: Path) -> None:
                      f"{sum(f['step'] for f in finals) // len(finals)} | " + " | ".join(cells)
                      + f" | **{mean:.2f}** | {overall} |")
         for f in finals:
-            seed_rates = [100 * f["sets"][k][0] / f["sets"][k][1] if k in f["sets"] else float("nan")
-                          for k in ORDER]
+            seed_values = [display(f["sets"][k]) if k in f["sets"] else float("nan")
+                           for k in keys]
             delta = f"{deltas[f['seed']]:+.2f}" if f["seed"] in deltas else ""
             lines.append(f"| | {f['seed']} | {f['seconds'] / 60:.0f} | {f['step']} | "
-                         + " | ".join(f"{r:.1f}" for r in seed_rates)
+                         + " | ".join(f"{r:.1f}" for r in seed_values)
                          + f" | {seed_mean(f):.2f} | {delta} |")
         table[name] = {"overrides": overrides, "pooled": pooled, "rates": rates, "mean": mean,
                        "seeds": finals, "vs_baseline": deltas}
     (out / "table.md").write_text("\n".join(lines) + "\n")
     (out / "table.json").write_text(json.dumps(table, indent=1))
     print("\n".join(lines))
-    plot(state, out, by_steps=args.steps is not None)
+    plot(state, out, keys, by_steps=args.steps is not None)
 
 
-def plot(state: dict, out: Path, by_steps: bool = False) -> None:
+def plot(state: dict, out: Path, keys: list[str] = ORDER, by_steps: bool = False) -> None:
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -291,29 +381,31 @@ def plot(state: dict, out: Path, by_steps: bool = False) -> None:
     except ImportError:
         print("(no matplotlib: no plot; pip install matplotlib)")
         return
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7), sharex=True)
+    rows, cols = (2, 3) if len(keys) > 3 else (1, len(keys))
+    fig, axes = plt.subplots(rows, cols, figsize=(4.4 * cols, 3.5 * rows), sharex=True,
+                             squeeze=False)
     colours = {}
     for run in sorted(state["runs"].values(), key=lambda r: (r["config"], r["seed"])):
         colour = colours.setdefault(run["config"], f"C{len(colours)}")
         scores = sorted(run["scores"].values(), key=lambda s: s["seconds"])
-        for ax, key in zip(axes.flat, ORDER):
-            points = [(s["step"] if by_steps else s["seconds"] / 60,
-                       100 * s["sets"][key][0] / s["sets"][key][1])
+        for ax, key in zip(axes.flat, keys):
+            points = [(s["step"] if by_steps else s["seconds"] / 60, display(s["sets"][key]))
                       for s in scores if key in s["sets"]]
             if points:
                 ax.plot(*zip(*points), "o-", color=colour, alpha=0.8, ms=3,
                         label=run["config"] if run["seed"] == min(
                             r["seed"] for r in state["runs"].values()
                             if r["config"] == run["config"]) else None)
-    for ax, key in zip(axes.flat, ORDER):
+    for ax, key in zip(axes.flat, keys):
         ax.set_title(key)
-        ax.set_ylabel("mistakes (%)")
+        ax.set_ylabel("mean return" if key == RETURN else "%")
         ax.grid(alpha=0.3)
-    for ax in axes[1]:
+    for ax in axes[-1]:
         ax.set_xlabel("training steps" if by_steps else "wall minutes")
     axes.flat[0].legend(fontsize=8)
     fig.tight_layout()
-    path = out / ("mistakes_vs_steps.png" if by_steps else "mistakes_vs_minutes.png")
+    measure = "return" if keys == [RETURN] else "mistakes"
+    path = out / f"{measure}_vs_{'steps' if by_steps else 'minutes'}.png"
     fig.savefig(path, dpi=90)
     print(f"plot: {path}")
 
@@ -331,7 +423,11 @@ def main(argv=None) -> int:
                         help="training steps per run instead of minutes")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     parser.add_argument("--config", action="append", default=[], metavar="NAME=OVERRIDES")
-    parser.add_argument("--sims", type=int, default=600)
+    parser.add_argument("--sims", type=int, default=None,
+                        help="simulations per move when scoring (default eval's: connect4 600, "
+                             "tictactoe 16, episodes 50)")
+    parser.add_argument("--episodes", type=int, default=20,
+                        help="single-player games: episodes per scored checkpoint")
     parser.add_argument("--positions", type=int, default=None,
                         help="positions per set (the first N; default all)")
     parser.add_argument("--score-every", type=float, default=5.0, metavar="MINUTES")

@@ -58,6 +58,14 @@ class FakeZeroplay:
         checkpoint = Path(args[args.index("--checkpoint") + 1])
         step = torch.load(checkpoint, weights_only=True)["step"]
         worse = 10 if checkpoint.parent.name.startswith("a_") else 0  # config a: 10 more
+        if args[1] == "tictactoe":  # non-optimal moves and losses fall with the steps
+            out = {"positions": 4520, "non_optimal": max(0, 900 - step) + worse,
+                   "games": 200, "losses": max(0, 40 - step // 25), "draws": 0}
+            return subprocess.CompletedProcess(command, 0, stdout=json.dumps(out), stderr="")
+        if "--episodes" in args:  # the return rises with the steps
+            n = int(args[args.index("--episodes") + 1])
+            out = {"episodes": n, "mean_return": step / 2 - worse, "std_return": 10.0}
+            return subprocess.CompletedProcess(command, 0, stdout=json.dumps(out), stderr="")
         files = args[args.index("--benchmark") + 1:]
         rows = [{"file": f, "positions": 100, "mistakes": max(0, 50 - step // 20) + worse}
                 for f in files]
@@ -206,3 +214,42 @@ def test_a_muzero_sweep_trains_with_muzero_and_keeps_its_folder_to_it(sweep, tmp
     assert "connect4 (muzero)" in (out / "table.md").read_text()
     with pytest.raises(SystemExit, match="sweep of muzero runs, now alphazero"):
         sweep.main(args[:-2])
+
+
+def test_tictactoe_and_single_player_sweeps_score_with_their_own_measures(sweep, tmp_path,
+                                                                           monkeypatch):
+    fake = _install_fake(sweep, monkeypatch)
+    ttt = tmp_path / "ttt"
+    assert sweep.main(["--out", str(ttt), "--game", "tictactoe", "--minutes", "3", "--seeds",
+                       "0", "1", "--config", "base=", "--config", "a="]) == 0
+    evals = [c for c in fake.calls if c[0] == "eval"]
+    assert evals and all("--benchmark" not in c and "--sims" not in c for c in evals)
+    table = (ttt / "table.md").read_text()
+    assert "| non-optimal | losses | mean |" in table
+    # step 300: 600 of 4520 non-optimal (config a: 610), 28 of 200 losses, both seeds pooled
+    low, high = sweep.wilson(1200, 9040)
+    assert f"13.3 [{100 * low:.1f}, {100 * high:.1f}]" in table
+    assert "14.0 [" in table  # the losses: 56 of 400
+    a = json.loads((ttt / "table.json").read_text())["a"]
+    assert a["vs_baseline"] == {"0": pytest.approx(100 * 10 / 4520 / 2),
+                                "1": pytest.approx(100 * 10 / 4520 / 2)}
+    metrics = [json.loads(line) for line in
+               (ttt / "runs" / "base_s0" / "metrics.jsonl").read_text().splitlines()]
+    assert metrics[-1]["eval/tictactoe_non_optimal_rate"] == pytest.approx(600 / 4520)
+    assert metrics[-1]["eval/tictactoe_losses_rate"] == pytest.approx(28 / 200)
+
+    cartpole = tmp_path / "cartpole"
+    assert sweep.main(["--out", str(cartpole), "--game", "gym:CartPole-v1", "--minutes", "3",
+                       "--seeds", "0", "1", "--episodes", "5", "--config", "base=",
+                       "--config", "a="]) == 0
+    evals = [c for c in fake.calls if c[0] == "eval" and c[1] == "gym:CartPole-v1"]
+    assert evals and all(c[c.index("--episodes") + 1] == "5" for c in evals)
+    result = json.loads((cartpole / "table.json").read_text())
+    base = result["base"]["pooled"]["return"]
+    # 10 episodes with mean 150 and population std 10: the sample std is 10 * sqrt(10 / 9)
+    assert base["mean"] == pytest.approx(150.0) and base["n"] == 10
+    assert base["high"] - base["mean"] == pytest.approx(1.96 * 10 * (10 / 9) ** 0.5 / 10 ** 0.5)
+    assert result["a"]["vs_baseline"] == {"0": pytest.approx(-10.0), "1": pytest.approx(-10.0)}
+    assert "| return | mean |" in (cartpole / "table.md").read_text()
+    metrics = (cartpole / "runs" / "a_s1" / "metrics.jsonl").read_text().splitlines()
+    assert json.loads(metrics[-1])["eval/mean_return"] == pytest.approx(140.0)
