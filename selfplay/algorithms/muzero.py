@@ -132,6 +132,17 @@ def _td_steps(muzero_config) -> int | None:
     return None if n == 0 else n
 
 
+def td_steps_by_age(muzero_config, ages: np.ndarray) -> int | np.ndarray | None:
+    """The n of each sample's value target: ``_td_steps``, or under EfficientZero's off-policy
+    correction (``muzero.td_steps_age_positions`` > 0) one less for every that many positions
+    added since the sample was played, down to 1: the older the data, the less of its stored
+    (older policy's) rewards and the sooner the bootstrap. ages: [N] ``buffer.ages``."""
+    n, every = _td_steps(muzero_config), muzero_config.td_steps_age_positions
+    if n is None or every == 0:
+        return n
+    return np.clip(n - np.asarray(ages, np.int64) // every, 1, n)
+
+
 def reanalyze(buffer, sample, net, game, config, rng: np.random.Generator) -> int:
     """Fresh policy and root-value targets from the newest network for a share
     (``muzero.reanalyze_fraction``) of the sampled start positions, written back into the buffer.
@@ -158,7 +169,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
     if net is not None and muzero.reanalyze_fraction > 0:
         reanalyze(buffer, sample, net, game, config, rng)
     windows = buffer.windows(sample.indices, unroll_steps=muzero.unroll_steps,
-                             td_steps=_td_steps(muzero), discount=game.discount, rng=rng,
+                             td_steps=td_steps_by_age(muzero, buffer.ages(sample.indices)),
+                             discount=game.discount, rng=rng,
                              with_observations=muzero.consistency_weight > 0,
                              num_players=game.num_players)
     full_search = (None if np.array_equal(windows.full_search, windows.inside)

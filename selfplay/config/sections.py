@@ -103,6 +103,7 @@ class MuZeroConfig(_Section):
 
     unroll_steps: int = _f(5, ge=0)  # K: steps unrolled through the dynamics per sample; MuZero: 5
     td_steps: int = _f(10, ge=0)  # n of the n-step value targets (bootstrapped from the stored root value); 0 = to the end of the game (board games); MuZero: 10 for Atari, to the end for board games
+    td_steps_age_positions: int = _f(0, ge=0)  # EfficientZero's off-policy correction: a sample's n falls by one for every this many positions added to the buffer since it was played (older data bootstraps sooner from the fresher root value), down to 1; 0 = off; needs td_steps > 0; EfficientZero: 0.3 of the run's positions (30,000 of Atari 100k)
     support_size: int = _f(300, ge=1)  # S of the categorical value support over h(x) (2 S + 1 bins); MuZero: 300
     reward_support_size: int = _f(300, ge=1)  # S of the reward support; MuZero: 300
     mask_root_policy: bool = False  # train the root's policy on logits masked to the legal moves (zeroplay before this option); False: unmasked, as every unrolled step and MuZero's pseudocode, so the prediction head learns to give illegal moves no prior (the tree below the root has no mask); docs/muzero.md#illegal-moves-below-the-root
@@ -113,6 +114,13 @@ class MuZeroConfig(_Section):
     consistency_weight: float = _f(0.0, ge=0)  # weight of EfficientZero's self-supervised consistency loss (predicted vs encoded next latent); 0 = off; EfficientZero: 2
     projection: int = _f(64, ge=1)  # width of the consistency loss's projector and predictor heads; EfficientZero: 256 (Atari)
     reanalyze_fraction: float = _f(0.0, ge=0, le=1)  # share of each batch's start positions re-searched with the newest network, fresh policy and root value written back; MuZero Reanalyze: 0.8 of the samples (with fresh data 0.2)
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.td_steps_age_positions > 0 and self.td_steps == 0:
+            raise ConfigError(f"muzero.td_steps_age_positions = {self.td_steps_age_positions} "
+                              f"shortens n-step value targets, but muzero.td_steps = 0 takes "
+                              f"them to the end of the game: set td_steps > 0 or leave it 0")
 
 
 @dataclass(frozen=True)

@@ -140,6 +140,12 @@ class ReplayBuffer:
         """Positions ever added, including those since overwritten."""
         return self._total_added
 
+    def ages(self, indices: np.ndarray) -> np.ndarray:
+        """[N] int64: positions added after those at slots ``indices`` [N] (0 = the newest);
+        the ring writes in order, so a slot's age is its distance behind the write position."""
+        indices = np.asarray(indices, dtype=np.int64).reshape(-1)
+        return (self._write_pos - 1 - indices) % self.capacity
+
     @property
     def nbytes(self) -> int:
         """Bytes of the preallocated arrays (the buffer's whole memory, full or not)."""
@@ -275,12 +281,14 @@ class ReplayBuffer:
         """[N] the action played at the position after each slot's (-1 after a game's last)."""
         return next_actions(self._columns(), self._size, indices)
 
-    def windows(self, indices: np.ndarray, *, unroll_steps: int, td_steps: int | None,
+    def windows(self, indices: np.ndarray, *, unroll_steps: int,
+                td_steps: int | np.ndarray | None,
                 discount: float, rng: np.random.Generator,
                 with_observations: bool = False, num_players: int = 1) -> Windows:
         """The K-step unroll windows starting at buffer slots ``indices`` [N].
 
-        Value targets are n-step (``td_steps`` = n; None = to the end of the game):
+        Value targets are n-step (``td_steps`` = n, one for all or [N], one per window; None =
+        to the end of the game):
         ``G = sum_{j<n} discount^j s_j r_{t+j} + discount^n s_n root_value_{t+n}``, where s_j is
         +1 when the player to move at t + j is the one at t and -1 otherwise. Without a
         bootstrap inside the game it is the stored value to the end: a terminated game adds

@@ -39,7 +39,7 @@ class Windows:
 
 
 def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_steps: int,
-           td_steps: int | None, discount: float, rng: np.random.Generator,
+           td_steps: int | np.ndarray | None, discount: float, rng: np.random.Generator,
            observations_at: Callable[[np.ndarray], np.ndarray] | None = None,
            num_players: int = 1) -> Windows:
     """The K-step windows starting at slots ``indices`` [N] (see ``ReplayBuffer.windows``).
@@ -47,13 +47,14 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
     Args:
       columns: the buffer's column arrays, by name.
       indices: [N] held slots.
-      unroll_steps, td_steps, discount, rng: as in ``ReplayBuffer.windows``.
+      unroll_steps, td_steps, discount, rng: as in ``ReplayBuffer.windows`` (``td_steps`` one
+        n for every window, or [N] ints, one per window).
       observations_at: the buffer's observations of slots [M] as [M, *observation_shape]
         float32, to return the windows' observations; None for none.
       num_players: the game's; with 2 the player to move after a game's last step is the
         opponent of its last mover (a learned model alternates turns).
     """
-    if unroll_steps < 0 or (td_steps is not None and td_steps < 1):
+    if unroll_steps < 0 or (td_steps is not None and np.any(np.asarray(td_steps) < 1)):
         raise ValueError(f"unroll_steps must be >= 0 and td_steps >= 1 or None, got "
                          f"{unroll_steps} and {td_steps}")
     stored_values, root_values = columns["values"], columns["root_values"]
@@ -70,6 +71,10 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
 
     values = stored_values[slots].astype(np.float64)
     if td_steps is not None:
+        # one n for all, or window i's n for every step of its window
+        td_steps = np.asarray(td_steps, dtype=np.int64).reshape(-1, 1)
+        if len(td_steps) not in (1, n):
+            raise ValueError(f"td_steps must be one int or [{n}] ints, got {len(td_steps)}")
         boot_inside = moves + td_steps < lengths
         boot = np.where(boot_inside, (slots + td_steps) % capacity, slots)
         same = players[boot] == players[slots]

@@ -54,6 +54,45 @@ def test_n_step_targets_bootstrap_from_the_stored_root_value():
     np.testing.assert_allclose(w.values[:, 0], [9.5, 13.5, 5, 4], atol=1e-6)
 
 
+def test_each_window_may_take_its_own_n():
+    """EfficientZero's off-policy correction gives each sample its own n: window i's targets are
+    those of a run with n = td_steps[i] (hand-computed above: n = 2 gives 9.5 and 13.5)."""
+    trajectory = _trajectory(**SINGLE)
+    w = _windows(trajectory, discount=GAMMA, unroll_steps=1, td_steps=np.array([2, 1, 2, 1]))
+    for n in (1, 2):
+        alone = _windows(trajectory, discount=GAMMA, unroll_steps=1, td_steps=n)
+        rows = [0, 2] if n == 2 else [1, 3]
+        np.testing.assert_allclose(w.values[rows], alone.values[rows], atol=1e-6)
+    # t1 at n = 1: 2 + 0.5 * root[2] = 17
+    assert w.values[1, 0] == pytest.approx(17.0)
+    with pytest.raises(ValueError, match="td_steps"):
+        _windows(trajectory, discount=GAMMA, unroll_steps=1, td_steps=np.array([2, 0, 2, 1]))
+    with pytest.raises(ValueError, match="td_steps"):
+        _windows(trajectory, discount=GAMMA, unroll_steps=1, td_steps=np.array([2, 2]))
+
+
+def test_older_samples_bootstrap_sooner_under_the_off_policy_correction():
+    from selfplay.algorithms.muzero import td_steps_by_age
+    from selfplay.config import load_config
+
+    def config(*overrides):
+        return load_config("gym:CartPole-v1", None, list(overrides), algorithm="muzero").muzero
+
+    ages = np.array([0, 99, 100, 250, 10_000])
+    assert td_steps_by_age(config("muzero.td_steps=5"), ages) == 5  # off: one n for all
+    np.testing.assert_array_equal(
+        td_steps_by_age(config("muzero.td_steps=5", "muzero.td_steps_age_positions=100"), ages),
+        [5, 5, 4, 3, 1])
+    # the ages come from the ring: 0 for the newest position, across the wrap
+    buffer = ReplayBuffer(4, (1,), A)
+    buffer.add_trajectory(_trajectory(**SINGLE), discount=GAMMA)
+    buffer.add_trajectory(dataclasses.replace(_trajectory(**SINGLE), end="terminated"),
+                          discount=GAMMA)  # 8 positions into 4 slots: slot 3 is the newest
+    np.testing.assert_array_equal(buffer.ages(np.array([3, 2, 1, 0])), [0, 1, 2, 3])
+    with pytest.raises(Exception, match="td_steps_age_positions"):
+        load_config("connect4", None, ["muzero.td_steps_age_positions=100"], algorithm="muzero")
+
+
 def test_a_truncated_episode_bootstraps_and_a_terminated_one_does_not():
     truncated = _trajectory(**SINGLE, end="truncated", final_value=8.0)
     # G3 = 4 + 0.5 * 8 = 8, G2 = 3 + 0.5 * 8 = 7, G1 = 2 + 3.5 = 5.5, G0 = 1 + 2.75 = 3.75
