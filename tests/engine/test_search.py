@@ -160,6 +160,41 @@ def test_gumbel_finds_the_good_arm_and_improved_policy():
     assert (out.visit_counts.sum(axis=1) == 16).all()
 
 
+@pytest.mark.parametrize("q_bounds", [(-1.0, 1.0), None])
+def test_gumbel_policy_target_is_the_completed_q_improved_policy(q_bounds):
+    """Gumbel MuZero's policy target, recomputed here from its definition: softmax(logits +
+    sigma(completed Q)), sigma(q) = (c_visit + max N) * c_scale * q; an unvisited action's Q is
+    v_mix, the root's value mixed with the prior-weighted Q of the visited ones; Q rescaled by
+    the fixed bounds, or by the node's own min and max."""
+    logits = np.array([0.5, 0.0, -0.5])
+    rewards = np.array([0.1, -0.2, 0.3])
+    raw_value = 0.2
+    nodes = {"root": {"value": raw_value, "logits": list(logits),
+                      "edges": {a: (f"t{a}", float(rewards[a]), 1.0) for a in range(3)}}}
+    nodes.update({f"t{a}": {} for a in range(3)})  # terminal: Q = the reward
+    model = ExplicitTreeModel(nodes, 3, batch_size=32, values_bounded=False)
+    out = gumbel_search(model, num_simulations=2, rng=np.random.default_rng(0),
+                        max_considered_actions=3, q_bounds=q_bounds)
+    prior = np.exp(logits) / np.exp(logits).sum()
+    unvisited_seen = set()
+    for row in range(32):
+        visits = out.visit_counts[row]
+        visited = visits > 0
+        unvisited_seen.update(np.flatnonzero(~visited).tolist())
+        v_mix = (raw_value + visits.sum() * (prior[visited] * rewards[visited]).sum()
+                 / prior[visited].sum()) / (1 + visits.sum())
+        completed = np.where(visited, rewards, v_mix)
+        if q_bounds is None:
+            scaled = (completed - completed.min()) / (completed.max() - completed.min())
+        else:
+            scaled = (np.clip(completed, -1, 1) + 1) / 2
+        improved = np.log(prior) + (50.0 + visits.max()) * 1.0 * scaled
+        expected = np.exp(improved - improved.max())
+        np.testing.assert_allclose(out.policy[row], expected / expected.sum(), rtol=1e-6,
+                                   atol=1e-9)
+    assert len(unvisited_seen) >= 2  # the Gumbel draws left different actions unvisited
+
+
 def test_keep_subtree_reroots_the_chosen_child():
     model = ExplicitTreeModel(three_move_game(), 2, batch_size=2)
     out = puct_search(model, num_simulations=20, rng=np.random.default_rng(0), node_capacity=64,
