@@ -3,9 +3,14 @@ final checkpoint's mean return over --episodes evaluation episodes, and the curv
 return against environment frames (from the run's metrics.jsonl), printed and optionally
 plotted.
 
+``--every-checkpoint`` (the run keeps all its checkpoints) scores each checkpoint the same way
+and gives the run's stability against ``--bar`` (CartPole: 475): of the checkpoints after the
+first that reaches the bar, the share that stay at or above it (a run whose last checkpoint is
+as good as its best scores 1.0).
+
 Usage: python bench/single_player.py gym:CartPole-v1 [--minutes 15] [--algo muzero]
        [--episodes 20] [--sims 16] [--run-dir DIR] [--skip-train] [--plot curve.png]
-       [--set section.key=value ...]
+       [--every-checkpoint] [--bar 475] [--set section.key=value ...]
 """
 
 from __future__ import annotations
@@ -16,14 +21,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
 from selfplay.arena.players import load_player  # noqa: E402
-from selfplay.checkpoint import latest_checkpoint  # noqa: E402
+from selfplay.checkpoint import latest_checkpoint, list_checkpoints  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
 from selfplay.commands.evaluate import episode_returns  # noqa: E402
 from selfplay.training.trainer import train  # noqa: E402
@@ -41,6 +45,17 @@ def curve(run_dir: Path) -> list[dict]:
     return rows
 
 
+def stability(scores: list[tuple[int, float]], bar: float) -> dict:
+    """Of (step, mean return) by increasing step: the first step at or above ``bar``, and of the
+    checkpoints after it, how many there are and the share at or above ``bar`` (None where no
+    checkpoint reached it or none came after)."""
+    first = next((i for i, (_, mean) in enumerate(scores) if mean >= bar), None)
+    later = [] if first is None else [mean for _, mean in scores[first + 1:]]
+    return {"bar": bar, "first_step_at_bar": None if first is None else scores[first][0],
+            "checkpoints_after": len(later),
+            "share_at_bar_after": (sum(m >= bar for m in later) / len(later)) if later else None}
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("game")
@@ -51,12 +66,17 @@ def main():
     parser.add_argument("--run-dir", default=None)
     parser.add_argument("--skip-train", action="store_true", help="evaluate an existing --run-dir")
     parser.add_argument("--plot", default=None, help="PNG of self-play return against frames")
+    parser.add_argument("--every-checkpoint", action="store_true",
+                        help="score every checkpoint and report the run's stability")
+    parser.add_argument("--bar", type=float, default=475.0,
+                        help="the return a checkpoint must hold (--every-checkpoint)")
     parser.add_argument("--set", action="append", default=[])
     args = parser.parse_args()
     torch.set_num_threads(1)  # what the CLI sets
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-1p-"))
     if not args.skip_train:
-        config = load_config(args.game, None, args.set, algorithm=args.algo)
+        keep = ["run.keep_checkpoints=0"] if args.every_checkpoint else []  # all of them
+        config = load_config(args.game, None, [*keep, *args.set], algorithm=args.algo)
         print(train(args.game, config, run_dir, minutes=args.minutes, progress=False).line())
     game = games.make(args.game)
     checkpoint = latest_checkpoint(run_dir)
@@ -82,9 +102,20 @@ def main():
         figure.tight_layout()
         figure.savefig(args.plot, dpi=100)
         print(f"plot: {args.plot}")
-    print(json.dumps({"game": args.game, "algo": args.algo, "checkpoint": checkpoint.name,
-                      "mean_return": float(returns.mean()), "std_return": float(returns.std()),
-                      "returns": returns.tolist(), "curve": rows}))
+    report = {"game": args.game, "algo": args.algo, "checkpoint": checkpoint.name,
+              "mean_return": float(returns.mean()), "std_return": float(returns.std()),
+              "returns": returns.tolist(), "curve": rows}
+    if args.every_checkpoint:
+        scores = []
+        for step, path in list_checkpoints(run_dir)[1:]:  # the first is the untrained net
+            each = load_player(str(path), game, args.sims, name=path.name)
+            mean = float(episode_returns(game, each, args.episodes, seed=0).mean())
+            scores.append((step, mean))
+            print(f"checkpoint step {step:>7}: mean return {mean:.1f}", flush=True)
+        report["checkpoints"] = scores
+        report["stability"] = stability(scores, args.bar)
+        print(f"stability: {report['stability']}")
+    print(json.dumps(report))
 
 
 if __name__ == "__main__":
