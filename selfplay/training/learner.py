@@ -8,6 +8,7 @@ policy + value + reward); the learner owns everything around it."""
 from __future__ import annotations
 
 import contextlib
+import copy
 import math
 import time
 
@@ -148,6 +149,20 @@ class Learner:
                     kept.lerp_(value, 1.0 - decay)
                 else:
                     kept.copy_(value)
+
+    def target_net(self, every: int) -> torch.nn.Module:
+        """A target network: a frozen copy of the net taken at most ``every`` steps ago, taken
+        again once it is that old (MuZero Reanalyze's value targets come from one); ``every`` 0
+        is the net itself. Not checkpointed: a resumed run takes its first copy at once."""
+        if every == 0:
+            return self.net
+        kept = getattr(self, "_target", None)
+        if kept is None or self.step - self._target_step >= every:
+            kept = copy.deepcopy(self.net).eval()
+            for parameter in kept.parameters():
+                parameter.requires_grad_(False)
+            self._target, self._target_step = kept, self.step
+        return kept
 
     def optimizer_state(self) -> dict:
         return self.optimizer.state_dict()

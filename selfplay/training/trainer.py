@@ -302,11 +302,13 @@ class Trainer:
 def learning_step(buffer: ReplayBuffer, learner: Learner, *, game, config: TrainConfig,
                   budget_spent: float | None = None) -> dict:
     """One training step on a batch sampled from ``buffer``: the learner's algorithm builds the
-    batch (with the learner's net, for reanalyze), the learner trains on it, and prioritised
+    batch (with the learner's net, or its target network under
+    ``muzero.reanalyze_target_steps``, for reanalyze), the learner trains on it, and prioritised
     replay takes the new value errors as priorities. Returns the step's metrics."""
     sample = buffer.sample(config.learner.batch_size, learner.rng)
     batch = learner.algorithm.make_batch(buffer, sample, learner.rng, game=game, config=config,
-                                         net=learner.net)
+                                         net=learner.target_net(
+                                             config.muzero.reanalyze_target_steps))
     metrics = learner.train_step(batch, budget_spent)
     if config.buffer.prioritized:
         buffer.update_priorities(sample.indices, learner.last_value_errors + 1e-3)

@@ -310,6 +310,44 @@ def test_under_ema_decay_the_weights_that_play_are_the_moving_average():
     assert all(torch.equal(plain.play_state()[k], own[k]) for k in own)
 
 
+def test_reanalysis_takes_a_target_network_copied_again_every_n_steps(monkeypatch):
+    from selfplay.training import trainer
+
+    game, config, net = _setup()
+    batch = _varied_batch(game, np.random.default_rng(0))
+    learner = Learner(net, dataclasses.replace(config.learner, lr=1e-2),
+                      rng=np.random.default_rng(0))
+    assert learner.target_net(0) is net  # off: reanalysis searches with the net itself
+    start = {k: v.clone() for k, v in net.state_dict().items()}
+    target = learner.target_net(3)
+    for _ in range(2):
+        learner.train_step(batch)
+        assert learner.target_net(3) is target  # under 3 steps old: the same copy
+    assert all(torch.equal(target.state_dict()[k], start[k]) for k in start)
+    assert not all(torch.equal(net.state_dict()[k], start[k]) for k in start)
+    assert not any(p.requires_grad for p in target.parameters())
+    learner.train_step(batch)
+    fresh = learner.target_net(3)
+    assert fresh is not target
+    assert all(torch.equal(fresh.state_dict()[k], net.state_dict()[k]) for k in start)
+    # the trainer's learning step hands the batch builder the target network
+    seen = []
+
+    def make_batch(buffer, sample, rng, *, game, config, net):
+        seen.append(net)
+        return batch
+
+    monkeypatch.setattr(learner.algorithm, "make_batch", make_batch)
+    buffer = trainer._new_buffer(game, config)
+    buffer.add_game(batch.observations, batch.legal_masks, batch.policies, batch.values,
+                    np.zeros(len(batch.values), np.int64))
+    aged = dataclasses.replace(config, muzero=dataclasses.replace(config.muzero,
+                                                                  reanalyze_target_steps=3))
+    trainer.learning_step(buffer, learner, game=game, config=aged)
+    trainer.learning_step(buffer, learner, game=game, config=config)
+    assert seen == [fresh, net]
+
+
 def test_augmentation_keeps_observation_policy_and_mask_consistent():
     game = games.make("connect4")
     state = game.state_from_actions([0, 0, 1])
