@@ -51,3 +51,15 @@ def run_search(model, *, gumbel: bool, num_simulations: int, rng, puct_knobs: di
                                     **gumbel_knobs, **shared_knobs)
     return engine.puct_search(model, num_simulations=num_simulations, rng=rng, **puct_knobs,
                               **shared_knobs)
+
+
+def gumbel_q_bounds(game, search_config) -> tuple[float, float] | None:
+    """The fixed bounds for Gumbel's Q rescaling, or None (per node), from
+    ``search.gumbel_q_bounds``; fixed bounds need a two-player game's values in [-1, 1]."""
+    if search_config.gumbel_q_bounds == "per_node":
+        return None
+    if game.num_players != 2:
+        raise ValueError(f"search.gumbel_q_bounds = fixed needs values bounded in [-1, 1] "
+                         f"(two-player games); {game.name} has {game.num_players} player, "
+                         f"with unbounded returns: use per_node")
+    return (-1.0, 1.0)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from selfplay.algorithms import run_search
+from selfplay.algorithms import gumbel_q_bounds, run_search
 from selfplay.trajectory import Trajectory
 
 
@@ -58,18 +58,6 @@ def resignation_values(out, gumbel: bool) -> np.ndarray:
     rows = np.arange(len(out.action))
     chosen_q = out.q_values[rows, np.maximum(out.action, 0)]
     return np.where(np.isfinite(chosen_q) & (out.action >= 0), chosen_q, out.root_value)
-
-
-def gumbel_q_bounds(game, search_config) -> tuple[float, float] | None:
-    """The fixed bounds for Gumbel's Q rescaling, or None (per node), from
-    ``search.gumbel_q_bounds``; fixed bounds need a two-player game's values in [-1, 1]."""
-    if search_config.gumbel_q_bounds == "per_node":
-        return None
-    if game.num_players != 2:
-        raise ValueError(f"search.gumbel_q_bounds = fixed needs values bounded in [-1, 1] "
-                         f"(two-player games); {game.name} has {game.num_players} player, "
-                         f"with unbounded returns: use per_node")
-    return (-1.0, 1.0)
 
 
 class Actor:
@@ -129,7 +117,8 @@ class Actor:
             self.model, gumbel=scfg.gumbel, num_simulations=simulations, rng=self.rng,
             solver=scfg.solver,
             gumbel_knobs=dict(max_considered_actions=scfg.max_considered_actions,
-                              gumbel_scale=scfg.gumbel_scale, q_bounds=self.q_bounds),
+                              gumbel_scale=scfg.gumbel_scale, q_bounds=self.q_bounds,
+                              c_scale=scfg.gumbel_c_scale),
             puct_knobs=dict(pb_c_init=scfg.pb_c_init, pb_c_base=scfg.pb_c_base,
                             dirichlet_alpha=scfg.dirichlet_alpha,
                             # A fast search is for playing, as KataGo's: no root noise.

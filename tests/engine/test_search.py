@@ -160,8 +160,8 @@ def test_gumbel_finds_the_good_arm_and_improved_policy():
     assert (out.visit_counts.sum(axis=1) == 16).all()
 
 
-@pytest.mark.parametrize("q_bounds", [(-1.0, 1.0), None])
-def test_gumbel_policy_target_is_the_completed_q_improved_policy(q_bounds):
+@pytest.mark.parametrize("q_bounds, c_scale", [((-1.0, 1.0), 1.0), (None, 1.0), (None, 0.1)])
+def test_gumbel_policy_target_is_the_completed_q_improved_policy(q_bounds, c_scale):
     """Gumbel MuZero's policy target, recomputed here from its definition: softmax(logits +
     sigma(completed Q)), sigma(q) = (c_visit + max N) * c_scale * q; an unvisited action's Q is
     v_mix, the root's value mixed with the prior-weighted Q of the visited ones; Q rescaled by
@@ -174,7 +174,7 @@ def test_gumbel_policy_target_is_the_completed_q_improved_policy(q_bounds):
     nodes.update({f"t{a}": {} for a in range(3)})  # terminal: Q = the reward
     model = ExplicitTreeModel(nodes, 3, batch_size=32, values_bounded=False)
     out = gumbel_search(model, num_simulations=2, rng=np.random.default_rng(0),
-                        max_considered_actions=3, q_bounds=q_bounds)
+                        max_considered_actions=3, q_bounds=q_bounds, c_scale=c_scale)
     prior = np.exp(logits) / np.exp(logits).sum()
     unvisited_seen = set()
     for row in range(32):
@@ -188,7 +188,7 @@ def test_gumbel_policy_target_is_the_completed_q_improved_policy(q_bounds):
             scaled = (completed - completed.min()) / (completed.max() - completed.min())
         else:
             scaled = (np.clip(completed, -1, 1) + 1) / 2
-        improved = np.log(prior) + (50.0 + visits.max()) * 1.0 * scaled
+        improved = np.log(prior) + (50.0 + visits.max()) * c_scale * scaled
         expected = np.exp(improved - improved.max())
         np.testing.assert_allclose(out.policy[row], expected / expected.sum(), rtol=1e-6,
                                    atol=1e-9)

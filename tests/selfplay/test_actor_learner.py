@@ -235,7 +235,7 @@ def test_self_play_with_the_solver_always_plays_and_targets_a_proven_win(solver,
 
 
 def test_fixed_gumbel_q_bounds_are_for_two_player_games():
-    from selfplay.sources.actor import gumbel_q_bounds
+    from selfplay.algorithms import gumbel_q_bounds
     from selfplay.config import SearchConfig
 
     fixed = SearchConfig(gumbel=True, gumbel_q_bounds="fixed")
@@ -243,6 +243,44 @@ def test_fixed_gumbel_q_bounds_are_for_two_player_games():
     assert gumbel_q_bounds(games.make("tictactoe"), SearchConfig()) is None
     with pytest.raises(ValueError, match="two-player"):
         gumbel_q_bounds(games.make("gym:CartPole-v1"), fixed)
+
+
+def test_gumbel_c_scale_sets_how_far_q_moves_the_policy_target(monkeypatch):
+    """search.gumbel_c_scale reaches self-play's search and reanalysis (with the fixed Q bounds
+    self-play uses; reanalysis took per-node bounds before). What c_scale does inside the search
+    is the engine's (tests/engine/test_search.py, the completed-Q target)."""
+    import engine
+    from selfplay.algorithms import muzero
+
+    game, config, net = _setup(overrides=["search.gumbel=true", "search.gumbel_c_scale=0.1",
+                                          "search.gumbel_q_bounds=fixed"])
+    seen = []
+    real = engine.gumbel_search
+    monkeypatch.setattr(engine, "gumbel_search",
+                        lambda model, **kw: seen.append(kw) or real(model, **kw))
+    Actor(game, net, config.search, config.selfplay, np.random.default_rng(0)).play_move()
+    assert seen[-1]["c_scale"] == 0.1 and seen[-1]["q_bounds"] == (-1.0, 1.0)
+    mz = load_config("tictactoe", None, ["search.gumbel=true", "search.gumbel_c_scale=0.1",
+                                         "search.gumbel_q_bounds=fixed",
+                                         "muzero.reanalyze_fraction=1"], algorithm="muzero")
+    mz_net = build_network(game, mz, seed=0)
+    buffer_actor = Actor(game, mz_net, mz.search, dataclasses.replace(
+        mz.selfplay, num_parallel_games=4), np.random.default_rng(0), algorithm=muzero)
+    trajectories = _play_games(buffer_actor, 4)
+    from selfplay.training.trainer import _new_buffer
+    buffer = _new_buffer(game, mz)
+    for trajectory in trajectories:
+        buffer.add_trajectory(trajectory, discount=game.discount)
+    muzero.reanalyze(buffer, buffer.sample(4, np.random.default_rng(1)), mz_net, game, mz,
+                     np.random.default_rng(2))
+    assert seen[-1]["c_scale"] == 0.1 and seen[-1]["q_bounds"] == (-1.0, 1.0)
+    # and the default, 1, as the Gumbel paper
+    sharp, soft = (Actor(game, net, dataclasses.replace(config.search, gumbel_c_scale=c),
+                         config.selfplay, np.random.default_rng(0)) for c in (1.0, 0.1))
+    for actor in (sharp, soft):
+        actor.play_move()
+    assert seen[-1]["c_scale"] == 0.1 and seen[-2]["c_scale"] == 1.0
+
 
 
 def test_learner_reduces_loss_on_a_fixed_batch():
