@@ -63,6 +63,9 @@ class Learner:
             net.to(memory_format=torch.channels_last)
         # The averaged weights, which play; None when learner.ema_decay is 0 (the net plays).
         self.average = (self._copy_state() if getattr(config, "ema_decay", 0.0) > 0 else None)
+        # target_net's frozen copy and the step it was taken at (None until first asked for)
+        self._target: torch.nn.Module | None = None
+        self._target_step = 0
         self.step = 0
         self.version = 0
         self.samples_seen = 0
@@ -156,7 +159,7 @@ class Learner:
         is the net itself. Not checkpointed: a resumed run takes its first copy at once."""
         if every == 0:
             return self.net
-        kept = getattr(self, "_target", None)
+        kept = self._target
         if kept is None or self.step - self._target_step >= every:
             kept = copy.deepcopy(self.net).eval()
             for parameter in kept.parameters():
