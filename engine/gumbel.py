@@ -26,7 +26,7 @@ def gumbel_search(
     gumbel_scale: float = 1.0,
     c_visit: float = 50.0,
     c_scale: float = 1.0,
-    q_bounds: tuple[float, float] | None = None,
+    q_bounds: tuple[float, float] | str | None = None,
     solver: bool | None = None,
 ) -> SearchOutput:
     """Searches the model's B roots with Gumbel MuZero's rules, ``num_simulations`` each.
@@ -49,7 +49,10 @@ def gumbel_search(
       c_visit, c_scale: sigma(q) = (c_visit + max visits) * c_scale * q (Gumbel MuZero: 50, 1).
       q_bounds: fixed bounds (lo, hi) for the rescaling of the completed Q to [0, 1] at the
         root and inside the tree, e.g. (-1, 1) for board games; None rescales over each node's
-        own Q values (mctx), which turns a tiny gap between noisy Q values into a full unit.
+        own Q values (mctx), which turns a tiny gap between noisy Q values into a full unit;
+        "tree" over the node's Q values and the tree's min and max Q so far (MuZero's
+        MinMaxStats, LightZero's Gumbel trees), for unbounded returns: a node's gap keeps its
+        size against the gaps the search has seen elsewhere.
       solver: MCTS-Solver, as in ``engine.puct_search``: at a root proven won (drawn, lost) the
         action, ``policy`` and ``action_policy`` keep only the edges proven at that value (the
         improved policy renormalised over them); at an unproven root the proven-lost edges get
@@ -64,7 +67,7 @@ def gumbel_search(
     if tree is not None and np.any(tree.num_nodes > 0):
         raise ValueError("Gumbel search starts from fresh roots; pass tree=None (sequential "
                          "halving assumes unvisited root edges)")
-    q_lo, q_hi = _check_q_bounds(q_bounds)
+    q_lo, q_hi, tree_bounds = _check_q_bounds(q_bounds)
     roots = start(model, num_simulations=num_simulations, tree=tree,
                   node_capacity=node_capacity, solver=solver)
     batch, num_actions = roots.prior.shape
@@ -72,23 +75,30 @@ def gumbel_search(
     num_considered = np.minimum(max_considered_actions, roots.tree.legal[:, 0, :].sum(axis=1))
     schedules = [considered_visit_schedule(int(m), num_simulations) for m in num_considered]
     root = kernels.RootInputs(roots.prior, draws, np.zeros(batch, np.int64), roots.active)
-    gumbel = kernels.GumbelKnobs(float(c_visit), float(c_scale), q_lo, q_hi)
+    gumbel = kernels.GumbelKnobs(float(c_visit), float(c_scale), q_lo, q_hi, tree_bounds)
     simulate(model, roots, num_simulations, root, kernels.MODE_GUMBEL, kernels.NO_PUCT, gumbel,
              schedules)
     return _output(roots, root, gumbel)
 
 
-def _check_q_bounds(q_bounds) -> tuple[float, float]:
-    """``q_bounds`` as the kernels take them: (0, 0) for per-node rescaling."""
+def _check_q_bounds(q_bounds) -> tuple[float, float, bool]:
+    """``q_bounds`` as the kernels take them: (0, 0) for per-node rescaling, True to widen it
+    to the tree's range."""
     if q_bounds is None:
-        return 0.0, 0.0
+        return 0.0, 0.0, False
+    if isinstance(q_bounds, str):
+        if q_bounds != "tree":
+            raise ValueError(f"q_bounds must be None, \"tree\" or a pair (lo, hi), got "
+                             f"{q_bounds!r}")
+        return 0.0, 0.0, True
     try:
         lo, hi = (float(x) for x in q_bounds)
     except (TypeError, ValueError):
-        raise ValueError(f"q_bounds must be None or a pair (lo, hi), got {q_bounds!r}") from None
+        raise ValueError(f"q_bounds must be None, \"tree\" or a pair (lo, hi), got "
+                         f"{q_bounds!r}") from None
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
         raise ValueError(f"q_bounds must be finite with lo < hi, got {q_bounds!r}")
-    return lo, hi
+    return lo, hi, False
 
 
 def _output(roots: Roots, root: kernels.RootInputs, gumbel: kernels.GumbelKnobs

@@ -86,7 +86,8 @@ class GumbelKnobs(NamedTuple):
     c_visit: float
     c_scale: float
     q_lo: float  # fixed bounds of the completed Q where q_hi > q_lo,
-    q_hi: float  # else (0, 0): each node's own Q values
+    q_hi: float  # else (0, 0): each node's own Q values,
+    tree_bounds: bool  # widened to the tree's min and max Q (MuZero's MinMaxStats) where True
 
 
 class SolverKnobs(NamedTuple):
@@ -125,7 +126,7 @@ def no_virtual_loss() -> tuple:
 NO_PUCT = tuple(PuctKnobs(0.0, 0.0, False, 0.0))
 """``select``'s ``puct`` under Gumbel (never read)."""
 
-NO_GUMBEL = tuple(GumbelKnobs(0.0, 0.0, 0.0, 0.0))
+NO_GUMBEL = tuple(GumbelKnobs(0.0, 0.0, 0.0, 0.0, False))
 """``select``'s ``gumbel`` under PUCT (never read)."""
 
 
@@ -218,11 +219,13 @@ def _puct_action(node_visits, node_value, node_proven, children_index, children_
 
 @numba.njit(cache=True)
 def completed_q(node_visits, node_value, raw_value, children_index, children_prior,
-                children_reward, children_discount, legal, b, node, prior_row, q_lo, q_hi, out):
+                children_reward, children_discount, legal, b, node, prior_row, q_lo, q_hi,
+                wide_lo, wide_hi, out):
     """Gumbel MuZero's completed Q of ``node``'s edges, rescaled to [0, 1].
 
     Unvisited edges take the mixed value v_mix (raw value blended with the prior-weighted Q of
-    the visited edges). The rescaling is over the node's own Q values (mctx), or over the fixed
+    the visited edges). The rescaling is over the node's own Q values (mctx) widened to
+    [wide_lo, wide_hi] (the tree's min and max Q; (inf, -inf) widens nothing), or over the fixed
     bounds [q_lo, q_hi] where q_hi > q_lo (clipped to them). Writes ``out`` [A] and returns the
     largest edge visit count.
     """
@@ -262,22 +265,34 @@ def completed_q(node_visits, node_value, raw_value, children_index, children_pri
             out[a] = (min(max(out[a], q_lo), q_hi) - q_lo) / (q_hi - q_lo) \
                 if legal[b, node, a] else 0.0
         return max_visits
+    # The tree's range keeps a node's small gap small where the tree has seen larger ones.
+    lo = min(lo, wide_lo)
+    hi = max(hi, wide_hi)
     scale = max(hi - lo, 1e-8)
     for a in range(num_actions):
         out[a] = (out[a] - lo) / scale if legal[b, node, a] else 0.0
     return max_visits
 
 
+@numba.njit(cache=True, inline="always")
+def _widening(q_min_max, b, tree_bounds):
+    """The range per-node rescaling widens to: row ``b``'s tree's min and max Q under
+    ``tree_bounds``, else (inf, -inf), which widens nothing."""
+    if tree_bounds:
+        return q_min_max[b, 0], q_min_max[b, 1]
+    return np.inf, -np.inf
+
+
 @numba.njit(cache=True)
 def improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
                     children_reward, children_discount, legal, b, node, prior_row, c_visit,
-                    c_scale, q_lo, q_hi, out):
+                    c_scale, q_lo, q_hi, wide_lo, wide_hi, out):
     """out[a] = logit(a) + sigma(completed Q(a)) on legal edges, -inf elsewhere (Gumbel MuZero's
     improved policy logits, sigma(q) = (c_visit + max visits) * c_scale * q)."""
     num_actions = children_index.shape[2]
     max_visits = completed_q(node_visits, node_value, raw_value, children_index, children_prior,
                              children_reward, children_discount, legal, b, node, prior_row, q_lo,
-                             q_hi, out)
+                             q_hi, wide_lo, wide_hi, out)
     sigma = (c_visit + max_visits) * c_scale
     for a in range(num_actions):
         if legal[b, node, a]:
@@ -304,12 +319,13 @@ def softmax_legal(logits, out):
 @numba.njit(cache=True)
 def _gumbel_interior_action(node_visits, node_value, raw_value, node_proven, children_index,
                             children_prior, children_reward, children_discount, legal, b, node,
-                            prior_row, c_visit, c_scale, q_lo, q_hi, scratch, solver, win_value):
+                            prior_row, c_visit, c_scale, q_lo, q_hi, wide_lo, wide_hi, scratch,
+                            solver, win_value):
     """Deterministic selection inside the tree: argmax of pi'(a) - N(a) / (1 + sum N)."""
     num_actions = children_index.shape[2]
     improved_logits(node_visits, node_value, raw_value, children_index, children_prior,
                     children_reward, children_discount, legal, b, node, prior_row, c_visit,
-                    c_scale, q_lo, q_hi, scratch)
+                    c_scale, q_lo, q_hi, wide_lo, wide_hi, scratch)
     softmax_legal(scratch, scratch)
     sum_visits = node_visits[b, node] - 1
     best = -np.inf
@@ -333,12 +349,13 @@ def _gumbel_interior_action(node_visits, node_value, raw_value, node_proven, chi
 @numba.njit(cache=True)
 def gumbel_root_scores(node_visits, node_value, raw_value, children_index, children_prior,
                        children_reward, children_discount, legal, b, prior_row, gumbel_row,
-                       c_visit, c_scale, q_lo, q_hi, out):
+                       c_visit, c_scale, q_lo, q_hi, wide_lo, wide_hi, out):
     """out[a] = g(a) + logit(a) + sigma(completed Q(a)) for the legal root edges, -inf elsewhere.
     Returns the largest root edge visit count."""
     max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
                                  children_prior, children_reward, children_discount, legal, b, 0,
-                                 prior_row, c_visit, c_scale, q_lo, q_hi, out)
+                                 prior_row, c_visit, c_scale, q_lo, q_hi, wide_lo, wide_hi,
+                                 out)
     for a in range(len(out)):
         out[a] += gumbel_row[a]
     return max_visits
@@ -365,7 +382,7 @@ def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_los
      q_min_max) = tree
     root_prior, gumbel, considered_visit, active = root
     pb_c_init, pb_c_base, use_min_max, forced_k = puct_knobs
-    c_visit, c_scale, q_lo, q_hi = gumbel_knobs
+    c_visit, c_scale, q_lo, q_hi, tree_bounds = gumbel_knobs
     solver, win_value = solver_knobs
     use_virtual, pending, node_virtual, edge_virtual = virtual_loss
     batch, capacity, num_actions = children_index.shape
@@ -387,10 +404,12 @@ def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_los
                 out_action[b] = -1
                 break
             prior_row = root_prior[b] if node == 0 else children_prior[b, node]
+            wide_lo, wide_hi = _widening(q_min_max, b, tree_bounds)
             if mode == MODE_GUMBEL and node == 0:
                 gumbel_root_scores(node_visits, node_value, raw_value, children_index,
                                    children_prior, children_reward, children_discount, legal, b,
-                                   prior_row, gumbel[b], c_visit, c_scale, q_lo, q_hi, scores)
+                                   prior_row, gumbel[b], c_visit, c_scale, q_lo, q_hi, wide_lo,
+                                   wide_hi, scores)
                 a = -1
                 best = -np.inf
                 for i in range(num_actions):
@@ -408,8 +427,8 @@ def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_los
                 a = _gumbel_interior_action(node_visits, node_value, raw_value, node_proven,
                                             children_index, children_prior, children_reward,
                                             children_discount, legal, b, node, prior_row,
-                                            c_visit, c_scale, q_lo, q_hi, scratch, solver,
-                                            win_value)
+                                            c_visit, c_scale, q_lo, q_hi, wide_lo, wide_hi,
+                                            scratch, solver, win_value)
             else:
                 a = _puct_action(node_visits, node_value, node_proven, children_index,
                                  children_prior, children_reward, children_discount, legal,
@@ -565,7 +584,7 @@ def gumbel_root_result(tree, root, gumbel_knobs, out_policy, out_action):
      children_index, children_prior, children_reward, children_discount, legal, num_nodes,
      q_min_max) = tree
     root_prior, gumbel, _, active = root
-    c_visit, c_scale, q_lo, q_hi = gumbel_knobs
+    c_visit, c_scale, q_lo, q_hi, tree_bounds = gumbel_knobs
     batch, capacity, num_actions = children_index.shape
     scores = np.empty(num_actions)
     for b in range(batch):
@@ -573,9 +592,11 @@ def gumbel_root_result(tree, root, gumbel_knobs, out_policy, out_action):
         out_policy[b, :] = 0.0
         if not active[b]:
             continue
+        wide_lo, wide_hi = _widening(q_min_max, b, tree_bounds)
         max_visits = improved_logits(node_visits, node_value, raw_value, children_index,
                                      children_prior, children_reward, children_discount, legal,
-                                     b, 0, root_prior[b], c_visit, c_scale, q_lo, q_hi, scores)
+                                     b, 0, root_prior[b], c_visit, c_scale, q_lo, q_hi, wide_lo,
+                                     wide_hi, scores)
         softmax_legal(scores, out_policy[b])
         best = -np.inf
         for a in range(num_actions):

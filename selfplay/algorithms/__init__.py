@@ -53,11 +53,14 @@ def run_search(model, *, gumbel: bool, num_simulations: int, rng, puct_knobs: di
                               **shared_knobs)
 
 
-def gumbel_q_bounds(game, search_config) -> tuple[float, float] | None:
-    """The fixed bounds for Gumbel's Q rescaling, or None (per node), from
-    ``search.gumbel_q_bounds``; fixed bounds need a two-player game's values in [-1, 1]."""
+def gumbel_q_bounds(game, search_config) -> tuple[float, float] | str | None:
+    """The fixed bounds for Gumbel's Q rescaling, None (per node) or "tree" (per node, widened
+    to the tree's range), from ``search.gumbel_q_bounds``; fixed bounds need a two-player
+    game's values in [-1, 1]."""
     if search_config.gumbel_q_bounds == "per_node":
         return None
+    if search_config.gumbel_q_bounds == "tree":
+        return "tree"
     if game.num_players != 2:
         raise ValueError(f"search.gumbel_q_bounds = fixed needs values bounded in [-1, 1] "
                          f"(two-player games); {game.name} has {game.num_players} player, "

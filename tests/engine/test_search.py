@@ -195,6 +195,49 @@ def test_gumbel_policy_target_is_the_completed_q_improved_policy(q_bounds, c_sca
     assert len(unvisited_seen) >= 2  # the Gumbel draws left different actions unvisited
 
 
+def test_gumbel_tree_bounds_widen_a_nodes_rescaling_to_the_trees_range():
+    """q_bounds="tree": the root's completed Q is rescaled over its own values widened to the
+    min and max Q the search backed up anywhere in the tree (MuZero's MinMaxStats), so a gap
+    between two root moves counts against a larger gap below them; per node it is a full unit."""
+    logits = np.array([0.0, 0.0])
+    # a0 leads to a node whose one move is worth 3; a1 ends the game at once with reward 0.
+    nodes = {"root": {"value": 0.0, "logits": list(logits),
+                      "edges": {0: ("m", 0.0, 1.0), 1: ("t1", 0.0, 1.0)}},
+             "m": {"value": 0.1, "logits": [0.0, -30.0], "edges": {0: ("u", 3.0, 1.0),
+                                                                  1: ("w", 0.0, 1.0)}},
+             "t1": {}, "u": {}, "w": {}}
+    policies = {}
+    for q_bounds in (None, "tree"):
+        model = ExplicitTreeModel(nodes, 2, batch_size=8, values_bounded=False)
+        out = gumbel_search(model, num_simulations=4, rng=np.random.default_rng(0),
+                            max_considered_actions=2, q_bounds=q_bounds, c_scale=0.1)
+        q = out.q_values
+        assert np.isfinite(q).all()  # both root moves visited
+        assert (q[:, 0] > q[:, 1]).all()
+        if q_bounds is None:
+            scaled = (q - q.min(axis=1, keepdims=True)) / np.ptp(q, axis=1, keepdims=True)
+        else:
+            lo = np.minimum(q.min(axis=1), out.tree.q_min_max[:, 0])[:, None]
+            hi = np.maximum(q.max(axis=1), out.tree.q_min_max[:, 1])[:, None]
+            assert (hi[:, 0] >= 3.0).all() and (q.max(axis=1) < 3.0).all()  # the tree is wider
+            scaled = (q - lo) / (hi - lo)
+        sigma = (50.0 + out.visit_counts.max(axis=1, keepdims=True)) * 0.1
+        improved = np.log(0.5) + sigma * scaled
+        expected = np.exp(improved - improved.max(axis=1, keepdims=True))
+        np.testing.assert_allclose(out.policy, expected / expected.sum(axis=1, keepdims=True),
+                                   rtol=1e-6, atol=1e-9)
+        policies[q_bounds] = out.policy
+    # Per node the better move takes all the mass; against the tree's range less of it.
+    assert (policies[None][:, 0] > 0.99).all()
+    assert (policies["tree"][:, 0] < 0.97).all()
+
+
+def test_gumbel_q_bounds_refuses_an_unknown_mode():
+    model = ExplicitTreeModel(three_move_game(), 2)
+    with pytest.raises(ValueError, match="q_bounds must be None, \"tree\" or a pair"):
+        gumbel_search(model, num_simulations=4, rng=np.random.default_rng(0), q_bounds="global")
+
+
 def test_keep_subtree_reroots_the_chosen_child():
     model = ExplicitTreeModel(three_move_game(), 2, batch_size=2)
     out = puct_search(model, num_simulations=20, rng=np.random.default_rng(0), node_capacity=64,

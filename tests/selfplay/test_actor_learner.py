@@ -243,6 +243,9 @@ def test_fixed_gumbel_q_bounds_are_for_two_player_games():
     assert gumbel_q_bounds(games.make("tictactoe"), SearchConfig()) is None
     with pytest.raises(ValueError, match="two-player"):
         gumbel_q_bounds(games.make("gym:CartPole-v1"), fixed)
+    # The tree's range needs no bounds from the game: any game takes it.
+    tree = SearchConfig(gumbel=True, gumbel_q_bounds="tree")
+    assert gumbel_q_bounds(games.make("gym:CartPole-v1"), tree) == "tree"
 
 
 def test_gumbel_c_scale_sets_how_far_q_moves_the_policy_target(monkeypatch):
