@@ -101,7 +101,8 @@ def test_muzero_family_files_are_valid_and_chosen_by_game_family():
     # a game's own MuZero file goes over its family's
     assert default_config("connect4", "muzero").network.blocks == 3
     assert default_config("connect4", "muzero").run.backend == "process"
-    assert default_config("tictactoe", "muzero").network.blocks == 1
+    assert default_config("tictactoe", "muzero").buffer.capacity_positions == 50_000
+    assert default_config("tictactoe", "muzero").selfplay.temperature_moves == 9
 
 
 def test_other_games_get_default_json():
