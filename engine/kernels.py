@@ -393,6 +393,8 @@ def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_los
         out_action[b] = -1
         if not active[b]:
             continue
+        # The row's tree range holds still during a descent (backup comes after select).
+        wide_lo, wide_hi = _widening(q_min_max, b, tree_bounds)
         node = 0
         while True:
             if use_virtual and pending[b, node]:
@@ -404,7 +406,6 @@ def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_los
                 out_action[b] = -1
                 break
             prior_row = root_prior[b] if node == 0 else children_prior[b, node]
-            wide_lo, wide_hi = _widening(q_min_max, b, tree_bounds)
             if mode == MODE_GUMBEL and node == 0:
                 gumbel_root_scores(node_visits, node_value, raw_value, children_index,
                                    children_prior, children_reward, children_discount, legal, b,
