@@ -76,8 +76,16 @@ def main():
         if (perfect_at is None and row["optimal_share"] >= 0.99
                 and row["losses_vs_perfect_200_games"] == 0):
             perfect_at = row["minutes"]
+    # The two algorithms' targets differ: AlphaZero's is the time to perfect play, MuZero's
+    # (issue 38) the final checkpoint of a 10-minute run at 99% and no loss.
+    target = ("target: the final checkpoint at >= 99% and no loss" if args.algo == "muzero"
+              else "target <= 5 min")
     print(f"time to perfect play (>= 99% optimal, no loss in 100 games per colour): "
-          f"{perfect_at if perfect_at is not None else 'not reached'} min; target <= 5 min")
+          f"{perfect_at if perfect_at is not None else 'not reached'} min; {target}")
+    if rows:
+        final = rows[-1]
+        print(f"final checkpoint (step {final['step']}): {100 * final['optimal_share']:.2f}% "
+              f"optimal, {final['losses_vs_perfect_200_games']} losses in 200 games")
     print(json.dumps({"perfect_play_minutes": perfect_at, "checkpoints": rows}))
 
 
