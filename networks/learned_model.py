@@ -15,6 +15,12 @@ board games): the child's value is the opponent's, so it changes sign in the par
 learned model knows no turn order, so games where a player may move twice in a row cannot be
 searched this way. The learner's targets must follow the same convention (value targets for the
 player to move at each unrolled step, reward targets for the player who acted).
+
+A net with EfficientZero's value prefix (``net.value_prefix > 0``, single-agent games) predicts
+the sum of the rewards since its LSTM state was reset, which happens below every node whose depth
+is a multiple of ``net.value_prefix_horizon`` (the root included), as in EfficientZero's search; an
+edge's reward is its child's prefix less its parent's (the child's own prefix below a reset).
+Each node keeps its prefix, its LSTM state and its depth beside its latent.
 """
 
 from __future__ import annotations
@@ -125,6 +131,19 @@ class LearnedModel:
                                              dtype=torch.float32, device=self.device)
         self._legal = np.zeros((self.batch_size, self.num_actions), bool)
         self._has_root = np.zeros(self.batch_size, bool)
+        self.value_prefix = int(getattr(net, "value_prefix", 0) or 0)
+        if self.value_prefix:
+            if self.num_players != 1:
+                raise ValueError("a value prefix sums the rewards of one agent; a two-player "
+                                 "game's rewards change point of view at every move")
+            self.value_prefix_horizon = int(net.value_prefix_horizon)
+            shape = (self.batch_size, self.node_capacity)
+            with torch.no_grad():
+                # The LSTM's (h, c) after the step into each node, on the device as the latents.
+                self._lstm = tuple(torch.zeros((*shape, self.value_prefix), dtype=torch.float32,
+                                               device=self.device) for _ in range(2))
+            self._prefix = np.zeros(shape)  # each node's predicted value prefix
+            self._depth = np.zeros(shape, np.int64)  # each node's depth below its root
 
     # --- the actor's side ----------------------------------------------------------------------
 
@@ -192,6 +211,9 @@ class LearnedModel:
                 self.latents[index, 0] = out.hidden.to(self.latents.dtype)
                 logits[live] = _numpy(out.policy_logits, np.float32)
                 value[live] = self._bound(_numpy(out.value_scalar, np.float64))
+        if self.value_prefix:
+            self._prefix[rows, 0] = 0.0
+            self._depth[rows, 0] = 0
         return RootOutput(prior_logits=logits, value=value, legal_mask=legal)
 
     def step(self, rows: np.ndarray, nodes: np.ndarray, actions: np.ndarray,
@@ -211,11 +233,27 @@ class LearnedModel:
                              f"{self.node_capacity}; search with trees of at most that many "
                              "nodes (leave search's node_capacity unset)")
         row_index = self._index(rows)
+        node_index, child_index = self._index(nodes), self._index(children)
         with self._inference(k):
-            parents = self.latents[row_index, self._index(nodes)]
-            out = self.net.recurrent_inference(parents, self._index(actions))
-            self.latents[row_index, self._index(children)] = out.hidden.to(self.latents.dtype)
-            reward = self._bound(_numpy(out.reward_scalar, np.float64))
+            parents = self.latents[row_index, node_index]
+            if self.value_prefix:
+                rows_, nodes_ = np.asarray(rows, np.int64), np.asarray(nodes, np.int64)
+                depth = self._depth[rows_, nodes_]
+                reset = depth % self.value_prefix_horizon == 0
+                keep = self._index(~reset)[:, None].to(torch.float32)
+                state = tuple(part[row_index, node_index] * keep for part in self._lstm)
+                out = self.net.recurrent_inference(parents, self._index(actions), state)
+                prefix = _numpy(out.reward_scalar, np.float64)
+                reward = prefix - np.where(reset, 0.0, self._prefix[rows_, nodes_])
+                children_ = np.asarray(children, np.int64)
+                self._prefix[rows_, children_] = prefix
+                self._depth[rows_, children_] = depth + 1
+                for part, new in zip(self._lstm, out.lstm_state):
+                    part[row_index, child_index] = new.to(part.dtype)
+            else:
+                out = self.net.recurrent_inference(parents, self._index(actions))
+                reward = self._bound(_numpy(out.reward_scalar, np.float64))
+            self.latents[row_index, child_index] = out.hidden.to(self.latents.dtype)
             logits = _numpy(out.policy_logits, np.float32)
             value = self._bound(_numpy(out.value_scalar, np.float64))
         return StepOutput(reward=reward, discount=np.full(k, self.edge_discount),
@@ -233,6 +271,13 @@ class LearnedModel:
             # of the pairs does not matter.
             self.latents[row_index, self._index(new_nodes[moved])] = \
                 self.latents[row_index, self._index(old_nodes[moved])]
+            if self.value_prefix:
+                for part in self._lstm:
+                    part[row_index, self._index(new_nodes[moved])] = \
+                        part[row_index, self._index(old_nodes[moved])]
+                # Depths stay those below the first root: they say where the states were reset.
+                for array in (self._prefix, self._depth):
+                    array[rows[moved], new_nodes[moved]] = array[rows[moved], old_nodes[moved]]
 
     # --- helpers -------------------------------------------------------------------------------
 

@@ -11,6 +11,12 @@ Board observations ``[C, H, W]`` give hidden states ``[channels, H, W]``; flat `
 ``[channels]``; image frames with ``stem="downsample"`` give ``[channels, ceil(H / 16),
 ceil(W / 16)]`` (84x84 -> 6x6, MuZero's Atari representation).
 
+Optionally (``value_prefix > 0``) EfficientZero's value prefix: the dynamics' reward head is an
+LSTM over the unrolled steps that predicts the sum of the rewards since its state was last reset
+(the value prefix) instead of each step's reward; a step's reward is then the difference of two
+prefixes (``networks.LearnedModel`` and the learner take it apart), so the model need not say
+at which step of a few a reward arrives, only how much has arrived by then.
+
 Optionally (``projection > 0``) a SimSiam-style projector and predictor for EfficientZero's
 temporal consistency loss: ``project(g(s, a))`` is pulled towards ``project(h(o'),
 predictor=False)`` of the real next observation, see :func:`consistency_loss`.
@@ -70,7 +76,12 @@ class InitialInference(NamedTuple):
 
 
 class RecurrentInference(NamedTuple):
-    """``MuZeroNet.recurrent_inference`` of B (hidden, action) pairs (a tuple in this order)."""
+    """``MuZeroNet.recurrent_inference`` of B (hidden, action) pairs (a tuple in this order).
+
+    With a value prefix (``MuZeroNet.value_prefix > 0``) ``reward_*`` are the value prefix's: the
+    sum of the rewards of the steps since the LSTM state passed in was reset, this one's
+    included; ``lstm_state`` is the state after this step. Without, ``lstm_state`` is None.
+    """
 
     hidden: torch.Tensor  # [B, *hidden_shape], the next hidden state, scaled to [0, 1] per row
     reward_scalar: torch.Tensor  # [B], support_to_scalar(reward_logits)
@@ -78,6 +89,7 @@ class RecurrentInference(NamedTuple):
     policy_logits: torch.Tensor  # [B, A], at the next hidden state
     value_scalar: torch.Tensor  # [B], at the next hidden state
     value_logits: torch.Tensor  # [B, 2 * support_size + 1]
+    lstm_state: tuple[torch.Tensor, torch.Tensor] | None = None  # (h, c), each [B, value_prefix]
 
 
 def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
@@ -170,23 +182,67 @@ class Representation(nn.Module):
         return min_max_scale(self.tower(obs))
 
 
-class Dynamics(nn.Module):
-    """g: (hidden [B, *hidden_shape], action [B, *action_shape]) -> (reward logits, next hidden).
+class ValuePrefixHead(nn.Module):
+    """EfficientZero's value prefix: trunk features [B, *trunk_shape] and an LSTM state ->
+    (prefix logits [B, outputs], the next state).
 
-    The reward comes from the trunk's output before scaling; the next hidden state is scaled.
+    Conv: 1x1 conv to ``value_channels``, bn, relu, flatten; flat: the features as they are.
+    Then an LSTM cell of ``lstm_size`` units, bn, relu, linear to ``hidden``, relu, linear
+    (EfficientZero's head behind its LSTM). The cell runs in float32 whatever the autocast (its
+    state is carried from step to step, so rounding would compound along a path).
+    """
+
+    def __init__(self, trunk_shape: tuple[int, ...], lstm_size: int, hidden: int, outputs: int,
+                 value_channels: int = 1):
+        super().__init__()
+        if len(trunk_shape) == 3:
+            c, h, w = trunk_shape
+            self.reduce = nn.Sequential(nn.Conv2d(c, value_channels, 1, bias=False),
+                                        nn.BatchNorm2d(value_channels), nn.ReLU(), nn.Flatten())
+            features = value_channels * h * w
+        else:
+            self.reduce = nn.Identity()
+            features = trunk_shape[0]
+        self.lstm = nn.LSTMCell(features, lstm_size)
+        self.out = nn.Sequential(nn.BatchNorm1d(lstm_size), nn.ReLU(), nn.Linear(lstm_size, hidden),
+                                 nn.ReLU(), nn.Linear(hidden, outputs))
+
+    def forward(self, x: torch.Tensor, state: tuple[torch.Tensor, torch.Tensor] | None
+                ) -> tuple[torch.Tensor, tuple[torch.Tensor, torch.Tensor]]:
+        reduced = self.reduce(x).float()
+        with torch.autocast(device_type=reduced.device.type, enabled=False):
+            if state is not None:
+                state = (state[0].float(), state[1].float())
+            h, c = self.lstm(reduced, state)
+        return self.out(h), (h, c)
+
+
+class Dynamics(nn.Module):
+    """g: (hidden [B, *hidden_shape], action [B, *action_shape]) -> (reward logits, next hidden,
+    the value prefix's next LSTM state or None).
+
+    The reward (or the value prefix, ``value_prefix`` > 0: the LSTM's units) comes from the
+    trunk's output before scaling; the next hidden state is scaled.
     """
 
     def __init__(self, hidden_shape: tuple[int, ...], action_channels: int, blocks: int,
-                 hidden: int, reward_outputs: int, value_channels: int):
+                 hidden: int, reward_outputs: int, value_channels: int, value_prefix: int = 0):
         super().__init__()
         channels = hidden_shape[0]
         self.tower = make_tower((channels + action_channels, *hidden_shape[1:]), channels, blocks)
-        self.reward = ScalarHead(hidden_shape, hidden, reward_outputs, value_channels)
+        self.value_prefix = value_prefix
+        self.reward = (ValuePrefixHead(hidden_shape, value_prefix, hidden, reward_outputs,
+                                       value_channels) if value_prefix
+                       else ScalarHead(hidden_shape, hidden, reward_outputs, value_channels))
 
-    def forward(self, hidden_state: torch.Tensor, encoded_actions: torch.Tensor
-                ) -> tuple[torch.Tensor, torch.Tensor]:
+    def forward(self, hidden_state: torch.Tensor, encoded_actions: torch.Tensor,
+                lstm_state: tuple[torch.Tensor, torch.Tensor] | None = None
+                ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
         features = self.tower(torch.cat([hidden_state, encoded_actions], dim=1))
-        return self.reward(features), min_max_scale(features)
+        if self.value_prefix:
+            logits, lstm_state = self.reward(features, lstm_state)
+            return logits, min_max_scale(features), lstm_state
+        return self.reward(features), min_max_scale(features), None
 
 
 class Prediction(nn.Module):
@@ -264,6 +320,12 @@ class MuZeroNet(SpecMixin, nn.Module):
         value_transform: ``"h"`` (MuZero's supports over h(x)) or ``"none"`` (over x itself,
             for values and rewards on a few integers: board games), for both supports; see
             ``networks.support``.
+        value_prefix: units of EfficientZero's value-prefix LSTM in the dynamics (its reward
+            head then predicts the sum of the rewards since the state's reset, see
+            ``RecurrentInference``); 0 = a reward per step (MuZero). EfficientZero: 512.
+        value_prefix_horizon: the unrolled steps between the LSTM's resets, in training and in
+            search (where it resets below every node at a multiple of it, the root included);
+            EfficientZero: 5, its unroll length.
     """
 
     def __init__(self, observation_shape, num_actions: int, *, blocks: int = 5,
@@ -272,7 +334,8 @@ class MuZeroNet(SpecMixin, nn.Module):
                  action_encoding: str = "auto", policy_channels: int = 2,
                  value_channels: int = 1, stem: str = "plain", stem_blocks: int = 1,
                  projection: int = 0, value_transform: str = "h",
-                 dynamics_blocks: int | None = None):
+                 dynamics_blocks: int | None = None, value_prefix: int = 0,
+                 value_prefix_horizon: int = 5):
         super().__init__()
         if value_transform not in VALUE_TRANSFORMS:
             raise ValueError(f"value_transform must be one of {VALUE_TRANSFORMS}, got "
@@ -282,7 +345,9 @@ class MuZeroNet(SpecMixin, nn.Module):
                        support_size=support_size, reward_support_size=reward_support_size,
                        policy_channels=policy_channels, value_channels=value_channels)
         check_nonnegative(blocks=blocks, prediction_blocks=prediction_blocks,
-                          stem_blocks=stem_blocks, projection=projection)
+                          stem_blocks=stem_blocks, projection=projection,
+                          value_prefix=value_prefix)
+        check_positive(value_prefix_horizon=value_prefix_horizon)
         if dynamics_blocks is not None:
             check_nonnegative(dynamics_blocks=dynamics_blocks)
         if stem not in STEMS:
@@ -306,6 +371,11 @@ class MuZeroNet(SpecMixin, nn.Module):
             self._spec["value_transform"] = value_transform
         if dynamics_blocks is not None:
             self._spec["dynamics_blocks"] = dynamics_blocks
+        if value_prefix:
+            self._spec["value_prefix"] = value_prefix
+            self._spec["value_prefix_horizon"] = value_prefix_horizon
+        self.value_prefix = value_prefix
+        self.value_prefix_horizon = value_prefix_horizon
         self.observation_shape = shape
         self.num_actions = num_actions
         self.support_size = support_size
@@ -327,7 +397,7 @@ class MuZeroNet(SpecMixin, nn.Module):
         self.representation = Representation(shape, channels, blocks, stem, stem_blocks)
         self.dynamics = Dynamics(self.hidden_shape, action_channels,
                                  blocks if dynamics_blocks is None else dynamics_blocks, hidden,
-                                 2 * reward_support_size + 1, value_channels)
+                                 2 * reward_support_size + 1, value_channels, value_prefix)
         self.prediction = Prediction(self.hidden_shape, num_actions, prediction_blocks, hidden,
                                      2 * support_size + 1, policy_channels, value_channels)
         # Only built when asked, so checkpoints of nets without it keep their state_dict keys.
@@ -357,19 +427,22 @@ class MuZeroNet(SpecMixin, nn.Module):
         value = support_to_scalar(value_logits, self.support_size, self.transformed)
         return InitialInference(hidden_state, policy_logits, value, value_logits)
 
-    def recurrent_inference(self, hidden_state: torch.Tensor, actions: torch.Tensor
+    def recurrent_inference(self, hidden_state: torch.Tensor, actions: torch.Tensor,
+                            lstm_state: tuple[torch.Tensor, torch.Tensor] | None = None
                             ) -> RecurrentInference:
         """hidden [B, *hidden_shape], actions [B] int in [0, A) -> g(hidden, action) and f of
-        the next hidden state."""
+        the next hidden state. ``lstm_state``: the value prefix's (h, c) before this step, None
+        = reset (zeros); ignored by a net without a value prefix."""
         encoded = encode_actions(actions, self.action_encoding, self.num_actions, self._board,
                                  hidden_state.dtype)
-        reward_logits, next_hidden = self.dynamics(hidden_state, encoded)
+        reward_logits, next_hidden, lstm_state = self.dynamics(hidden_state, encoded, lstm_state)
         policy_logits, value_logits = self.prediction(next_hidden)
         return RecurrentInference(
             next_hidden,
             support_to_scalar(reward_logits, self.reward_support_size, self.transformed),
             reward_logits, policy_logits,
-            support_to_scalar(value_logits, self.support_size, self.transformed), value_logits)
+            support_to_scalar(value_logits, self.support_size, self.transformed), value_logits,
+            lstm_state)
 
     def project(self, hidden_state: torch.Tensor, *, predictor: bool = True) -> torch.Tensor:
         """hidden [B, *hidden_shape] -> [B, projection]: EfficientZero's projection of a hidden

@@ -24,6 +24,7 @@ from networks import LearnedModel, MuZeroNet, consistency_loss
 from networks.support import scalar_to_support
 from selfplay.algorithms import gumbel_q_bounds, run_search
 from selfplay.algorithms.alphazero import importance_weights
+from selfplay.errors import ConfigError
 
 NETWORK_KIND = "muzero"
 NETWORK_CLASS = MuZeroNet
@@ -55,6 +56,10 @@ def build_network(game, config, *, seed: int) -> MuZeroNet:
     """h, g and f for ``game``, sized by ``config.network`` with ``config.muzero``'s supports;
     the initial weights depend only on ``seed``."""
     network, muzero = config.network, config.muzero
+    if muzero.value_prefix and game.num_players != 1:
+        raise ConfigError(f"muzero.value_prefix = {muzero.value_prefix} sums one agent's rewards; "
+                          f"{game.name} has {game.num_players} players, whose rewards change "
+                          "point of view at every move: leave it 0")
     shape = tuple(game.observation_shape)
     image = len(shape) == 3 and min(shape[1:]) >= DOWNSAMPLE_FROM
     with torch.random.fork_rng(devices=[]):
@@ -67,7 +72,9 @@ def build_network(game, config, *, seed: int) -> MuZeroNet:
                          projection=muzero.projection if muzero.consistency_weight > 0 else 0,
                          value_transform=muzero.value_transform,
                          action_encoding=muzero.action_encoding,
-                         dynamics_blocks=muzero.dynamics_blocks)
+                         dynamics_blocks=muzero.dynamics_blocks,
+                         value_prefix=muzero.value_prefix,
+                         value_prefix_horizon=muzero.value_prefix_horizon)
 
 
 def _learned_model(game, net, batch_size: int, node_capacity: int) -> LearnedModel:
@@ -287,10 +294,25 @@ def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor
     return dict(zip(names, flat))
 
 
+def value_prefix_targets(rewards: torch.Tensor, horizon: int) -> torch.Tensor:
+    """EfficientZero's value-prefix targets: rewards [N, K+1] (the step into k; k = 0 unused) ->
+    [N, K+1] where entry k is the sum of the rewards of steps s..k, s the first step after the
+    last reset (steps 1, 1 + horizon, 1 + 2 horizon, ...); entry 0 stays 0. Past a game's end
+    the rewards are 0, so the prefix holds."""
+    out = torch.zeros_like(rewards)
+    for start in range(1, rewards.shape[1], horizon):
+        out[:, start:start + horizon] = rewards[:, start:start + horizon].cumsum(1)
+    return out
+
+
 def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:
     """MuZero's loss over the unroll: policy and value cross-entropies at every step, reward
     cross-entropies at steps 1..K, the unrolled steps weighted 1/K and the dynamics' gradient
-    halved at each step; plus the consistency loss when ``muzero.consistency_weight`` > 0."""
+    halved at each step; plus the consistency loss when ``muzero.consistency_weight`` > 0.
+    With a value prefix (the net's ``value_prefix`` > 0) the reward cross-entropies are the
+    prefixes' against ``value_prefix_targets``, the LSTM state reset every
+    ``value_prefix_horizon`` steps, and the per-step reward metrics are of the prefixes'
+    differences (the rewards search sees)."""
     config = learner.algorithm_config
     steps = batch.actions.shape[1]
     obs = learner.prepare_input(learner.tensor(batch.observations))
@@ -305,7 +327,10 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     weights = (torch.ones(len(values), device=values.device) if batch.weights is None
                else learner.tensor(batch.weights, np.float32))
     value_targets = scalar_to_support(values, net.support_size, net.transformed)
-    reward_targets = scalar_to_support(rewards, net.reward_support_size, net.transformed)
+    horizon = net.value_prefix_horizon if getattr(net, "value_prefix", 0) else None
+    reward_targets = scalar_to_support(
+        rewards if horizon is None else value_prefix_targets(rewards, horizon),
+        net.reward_support_size, net.transformed)
 
     with learner.autocast():
         first = net.initial_inference(obs)
@@ -326,11 +351,19 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
                          reward=[torch.zeros_like(value_loss)], value_scalar=[first.value_scalar],
                          reward_scalar=[torch.zeros_like(value_loss)])
     hidden = first.hidden
+    lstm_state, prefix = None, None  # the value prefix's state and prediction before step k
     for k in range(1, steps + 1):
         hidden = _scale_gradient(hidden, 0.5)
+        if horizon is not None and (k - 1) % horizon == 0:
+            lstm_state, prefix = None, None  # reset, as search resets below such a depth
         with learner.autocast():
-            step = net.recurrent_inference(hidden, actions[:, k - 1])
+            step = (net.recurrent_inference(hidden, actions[:, k - 1]) if horizon is None
+                    else net.recurrent_inference(hidden, actions[:, k - 1], lstm_state))
         hidden = step.hidden
+        step_reward_scalar = step.reward_scalar
+        if horizon is not None:  # the step's reward: the prefix less the one before it
+            step_reward_scalar = step.reward_scalar - (0.0 if prefix is None else prefix)
+            lstm_state, prefix = step.lstm_state, step.reward_scalar
         scale = 1.0 / steps
         step_policy = targets[:, k] * _cross_entropy(step.policy_logits, policies[:, k])
         step_value = _cross_entropy(step.value_logits, value_targets[:, k])
@@ -339,7 +372,7 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         value_loss = value_loss + scale * step_value
         reward_loss = reward_loss + scale * step_reward
         per_step.append(step_policy, step_value, step_reward, step.value_scalar,
-                        step.reward_scalar)
+                        step_reward_scalar)
         if config.consistency_weight > 0 and batch.next_observations is not None:
             next_obs = learner.tensor(batch.next_observations[:, k])
             with torch.no_grad(), learner.autocast():

@@ -115,6 +115,8 @@ class MuZeroConfig(_Section):
     consistency_weight: float = _f(0.0, ge=0)  # weight of EfficientZero's self-supervised consistency loss (predicted vs encoded next latent); 0 = off; EfficientZero: 2
     projection: int = _f(64, ge=1)  # width of the consistency loss's projector and predictor heads; EfficientZero: 256 (Atari)
     reanalyze_fraction: float = _f(0.0, ge=0, le=1)  # share of each batch's start positions re-searched with the newest network, fresh policy and root value written back; MuZero Reanalyze: 0.8 of the samples (with fresh data 0.2)
+    value_prefix: int = _f(0, ge=0)  # EfficientZero's value prefix: units of an LSTM in the dynamics whose head predicts the sum of the rewards since its last reset instead of each step's reward (a step's reward is the difference of two prefixes); 0 = off (MuZero's per-step reward); single-agent games only; EfficientZero: 512 (Atari)
+    value_prefix_horizon: int = _f(5, ge=1)  # unrolled steps between the value prefix's resets, in training and in search (below every node at a multiple of it); EfficientZero: 5
     reanalyze_target_steps: int = _f(0, ge=0)  # reanalyze with a target network, a copy of the weights taken again every this many training steps (steadier targets than the net being trained); 0 = the newest net; EfficientZero: 200
 
     def __post_init__(self) -> None:

@@ -264,7 +264,7 @@ def test_rows_are_independent_in_eval_mode(kwargs):
     with torch.no_grad():
         a = net.recurrent_inference(net.initial_inference(obs).hidden, actions)
         b = net.recurrent_inference(net.initial_inference(other).hidden, actions)
-    for x, y in zip(a, b):
+    for x, y in zip(a[:6], b[:6]):  # the tensors (no LSTM state without a value prefix)
         assert torch.allclose(x[0], y[0], atol=1e-6)
 
 

@@ -274,3 +274,52 @@ def test_the_dynamics_depth_comes_from_its_key_and_else_from_network_blocks():
     assert dynamics_blocks() == 1  # muzero/connect4.json: 3 blocks in h, 1 in g
     assert dynamics_blocks("network.blocks=2", "muzero.dynamics_blocks=null") == 2
     assert dynamics_blocks("network.blocks=2", "muzero.dynamics_blocks=1") == 1
+
+
+def test_the_value_prefix_trains_its_lstm_on_prefix_targets_and_reports_each_steps_reward():
+    game = games.make("gym:CartPole-v1")
+    config = load_config(game.name, None, [*TINY, "muzero.value_prefix=8",
+                                           "muzero.value_prefix_horizon=2",
+                                           "learner.mixed_precision=off"], algorithm="muzero")
+    net = build_network(game, config, seed=0)
+    assert net.value_prefix == 8 and net.value_prefix_horizon == 2
+    rng = np.random.default_rng(0)
+    buffer = ReplayBuffer(500, game.observation_shape, game.num_actions)
+    from selfplay.sources.actor import Actor
+
+    actor = Actor(game, net, config.search, config.selfplay, rng, algorithm=muzero)
+    while len(buffer) < 100:
+        for t in actor.play_move():
+            buffer.add_trajectory(t, discount=game.discount)
+    batch = muzero.make_batch(buffer, buffer.sample(32, rng), rng, game=game, config=config)
+    learner = Learner(net, config.learner, rng=rng, algorithm=muzero,
+                      algorithm_config=config.muzero)
+    # The per-step reward errors are of the prefixes' differences (reset after step 2), from
+    # the weights the step starts from.
+    with torch.no_grad():
+        net.train()
+        hidden = net.initial_inference(torch.from_numpy(batch.observations)).hidden
+        first = net.recurrent_inference(hidden, torch.from_numpy(batch.actions[:, 0]))
+        second = net.recurrent_inference(first.hidden, torch.from_numpy(batch.actions[:, 1]),
+                                         first.lstm_state)
+        third = net.recurrent_inference(second.hidden, torch.from_numpy(batch.actions[:, 2]))
+    inside = batch.inside
+    expected = [np.abs(r.numpy() - batch.rewards[:, k])[inside[:, k - 1]].mean() for k, r in
+                ((1, first.reward_scalar), (2, second.reward_scalar - first.reward_scalar),
+                 (3, third.reward_scalar))]
+    lstm = {k: v.clone() for k, v in net.dynamics.reward.lstm.state_dict().items()}
+    metrics = learner.train_step(batch)
+    np.testing.assert_allclose([metrics[f"reward_error_k{k}"] for k in (1, 2, 3)], expected,
+                               rtol=1e-4, atol=1e-5)
+    assert all(not torch.equal(v, lstm[k]) for k, v in net.dynamics.reward.lstm.state_dict().items())
+    for _ in range(20):
+        last = learner.train_step(batch)
+    assert last["reward_loss"] < metrics["reward_loss"]
+
+
+def test_a_value_prefix_on_a_two_player_game_is_a_config_error():
+    from selfplay.errors import ConfigError
+
+    config = load_config("tictactoe", None, [*TINY, "muzero.value_prefix=8"], algorithm="muzero")
+    with pytest.raises(ConfigError, match="value_prefix"):
+        build_network(games.make("tictactoe"), config, seed=0)

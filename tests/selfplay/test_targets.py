@@ -459,3 +459,22 @@ def test_a_resigned_game_in_an_old_file_reads_as_written(tmp_path):
     np.testing.assert_allclose(w.rewards[1], [0, 0, 1], atol=1e-6)
     np.testing.assert_allclose(w.values[1], [-1, 1, 0], atol=1e-6)
     np.testing.assert_allclose(w.values[2], [1, 0, 0], atol=1e-6)
+
+
+def test_value_prefix_targets_sum_the_rewards_since_each_reset_and_hold_past_the_end():
+    """EfficientZero's value prefix from a hand-built trajectory's windows: rewards 1, 0, 2, 5
+    (then the game ends), unrolled 6 steps from its first position with the LSTM reset every 3
+    steps: the step into k's prefix sums the rewards of the steps since the last reset; past the
+    end (rewards 0) it holds."""
+    import torch
+
+    from selfplay.algorithms.muzero import value_prefix_targets
+
+    windows = _windows(_trajectory([1.0, 0.0, 2.0, 5.0], [0.0] * 4, [0] * 4), discount=GAMMA,
+                       unroll_steps=6, td_steps=2)
+    rewards = torch.from_numpy(windows.rewards[:1])
+    assert rewards[0].tolist() == [0.0, 1.0, 0.0, 2.0, 5.0, 0.0, 0.0]
+    assert value_prefix_targets(rewards, 3)[0].tolist() == [0.0, 1.0, 1.0, 3.0, 5.0, 5.0, 5.0]
+    assert value_prefix_targets(rewards, 6)[0].tolist() == [0.0, 1.0, 1.0, 3.0, 8.0, 8.0, 8.0]
+    # A horizon of 1 is MuZero's per-step reward.
+    assert torch.equal(value_prefix_targets(rewards, 1), rewards)
