@@ -1,0 +1,59 @@
+"""bench/minatar_table.py: reports of bench/single_player.py into the MinAtar table against the
+paper's baselines, and one-line errors for what is not a report."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("minatar_table",
+                                                  ROOT / "bench" / "minatar_table.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _report(game, algo, returns, frames):
+    mean = sum(returns) / len(returns)
+    std = (sum((r - mean) ** 2 for r in returns) / len(returns)) ** 0.5
+    return {"game": f"minatar:{game}", "algo": algo, "checkpoint": "ckpt.pt", "mean_return": mean,
+            "std_return": std, "returns": returns,
+            "curve": [{"step": 1, "frames": frames // 2, "minutes": 1.0, "return": 1.0},
+                      {"step": 2, "frames": frames, "minutes": 2.0, "return": 2.0}]}
+
+
+def test_reports_make_rows_in_the_papers_order_with_the_verdict_against_dqn(bench, tmp_path):
+    logs = []
+    for name, report in (("a", _report("freeway", "muzero", [40.0, 50.0], 600_000)),
+                         ("b", _report("breakout", "muzero", [12.0, 8.0, 13.0], 610_000)),
+                         ("c", _report("breakout", "alphazero", [30.0, 34.0], 20_000))):
+        path = tmp_path / f"{name}.log"
+        path.write_text(f"trained ...\nstep 1 ...\n{json.dumps(report)}\n", encoding="utf-8")
+        logs.append(path)
+    rows, markdown = bench.table([bench.read_report(p) for p in logs])
+    assert [r["game"] for r in rows] == list(bench.GAMES)
+    breakout, freeway = rows[0], rows[2]
+    assert breakout["muzero"]["mean_return"] == pytest.approx(11.0)
+    assert breakout["muzero"]["frames"] == 610_000 and breakout["alphazero"]["frames"] == 20_000
+    assert breakout["muzero_at_or_above_dqn"] is True  # 11 >= DQN's 10
+    assert freeway["muzero"]["mean_return"] == 45.0 and freeway["muzero_at_or_above_dqn"] is False
+    assert rows[1]["muzero"] is None and rows[1]["muzero_at_or_above_dqn"] is None
+    assert "| breakout | 11.0 +- 2.2 | 610k | 32.0 +- 2.0 | 20k | 10 | 17.5 | yes |" in markdown
+    assert "1 of 2 games measured" in markdown
+
+
+def test_what_is_not_a_report_is_a_one_line_error(bench, tmp_path, capsys):
+    path = tmp_path / "x.log"
+    path.write_text('trained ...\n{"game": "tictactoe"}\n', encoding="utf-8")
+    assert bench.main([str(path)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "expected a bench/single_player.py report" in err[0]
+    twice = [_report("breakout", "muzero", [1.0], 10)] * 2
+    with pytest.raises(ValueError, match="two reports"):
+        bench.table(twice)
