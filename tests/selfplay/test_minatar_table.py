@@ -1,22 +1,16 @@
 """bench/minatar_table.py: reports of bench/single_player.py into the MinAtar table against the
 paper's baselines, and one-line errors for what is not a report."""
 
-import importlib.util
 import json
-from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.conftest import bench_script
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("minatar_table",
-                                                  ROOT / "bench" / "minatar_table.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_script("minatar_table")
 
 
 def _report(game, algo, returns, frames):

@@ -1,7 +1,6 @@
 """MuZero's diagnostics: the per-unroll-step losses and errors the learner reports, and
 bench/model_rollouts.py's measures, on hand-set models whose errors are known."""
 
-import importlib.util
 import math
 from pathlib import Path
 
@@ -11,6 +10,7 @@ import torch
 
 from networks.muzero import InitialInference, RecurrentInference
 from selfplay.algorithms import muzero
+from tests.conftest import bench_script
 
 A = 3
 S = 4  # support size of the stub's values and rewards: 2 S + 1 = 9 logits
@@ -132,10 +132,7 @@ def test_the_roots_policy_learns_that_illegal_moves_get_no_prior():
 
 
 def _script(name="model_rollouts"):
-    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_script(name)
 
 
 def _tictactoe(moves):

@@ -1,21 +1,14 @@
 """bench/single_player.py's stability measure: of the checkpoints after the first that reaches
 the bar, the share that stay there."""
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-ROOT = Path(__file__).resolve().parents[2]
+from tests.conftest import bench_script
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("single_player",
-                                                  ROOT / "bench" / "single_player.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_script("single_player")
 
 
 def test_stability_counts_the_checkpoints_after_the_first_at_the_bar(bench):

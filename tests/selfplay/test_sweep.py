@@ -1,23 +1,20 @@
 """bench/sweep.py's bookkeeping, with a stand-in for `zeroplay`: a run cut short resumes for the
 minutes it still owes, checkpoints are scored once at the marks, and the table pools seeds."""
 
-import importlib.util
 import json
 import subprocess
 from pathlib import Path
 
 import pytest
 import torch
+from tests.conftest import bench_script
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
 def sweep():
-    spec = importlib.util.spec_from_file_location("sweep", ROOT / "bench" / "sweep.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return bench_script("sweep")
 
 
 class FakeZeroplay:
