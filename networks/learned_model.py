@@ -244,7 +244,7 @@ class LearnedModel:
                 state = tuple(part[row_index, node_index] * keep for part in self._lstm)
                 out = self.net.recurrent_inference(parents, self._index(actions), state)
                 prefix = _numpy(out.reward_scalar, np.float64)
-                reward = prefix - np.where(reset, 0.0, self._prefix[rows_, nodes_])
+                reward = self._bound(prefix - np.where(reset, 0.0, self._prefix[rows_, nodes_]))
                 children_ = np.asarray(children, np.int64)
                 self._prefix[rows_, children_] = prefix
                 self._depth[rows_, children_] = depth + 1
