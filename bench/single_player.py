@@ -9,7 +9,7 @@ first that reaches the bar, the share that stay at or above it (a run whose last
 as good as its best scores 1.0).
 
 Usage: python bench/single_player.py gym:CartPole-v1 [--minutes 15] [--algo muzero]
-       [--episodes 20] [--sims 16] [--run-dir DIR] [--skip-train] [--plot curve.png]
+       [--episodes 20] [--sims 16] [--run-dir DIR] [--skip-train | --resume] [--plot curve.png]
        [--every-checkpoint] [--bar 475] [--set section.key=value ...]
 """
 
@@ -30,7 +30,7 @@ from selfplay.arena.players import load_player  # noqa: E402
 from selfplay.checkpoint import latest_checkpoint, list_checkpoints  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
 from selfplay.commands.evaluate import episode_returns  # noqa: E402
-from selfplay.training.trainer import train  # noqa: E402
+from selfplay.training.trainer import resumed_config, train  # noqa: E402
 
 
 def curve(run_dir: Path) -> list[dict]:
@@ -65,6 +65,8 @@ def main():
     parser.add_argument("--sims", type=int, default=16)
     parser.add_argument("--run-dir", default=None)
     parser.add_argument("--skip-train", action="store_true", help="evaluate an existing --run-dir")
+    parser.add_argument("--resume", action="store_true",
+                        help="train --run-dir's run --minutes more (its own config, --set on top)")
     parser.add_argument("--plot", default=None, help="PNG of self-play return against frames")
     parser.add_argument("--every-checkpoint", action="store_true",
                         help="score every checkpoint and report the run's stability")
@@ -76,8 +78,12 @@ def main():
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-1p-"))
     if not args.skip_train:
         keep = ["run.keep_checkpoints=0"] if args.every_checkpoint else []  # all of them
-        config = load_config(args.game, None, [*keep, *args.set], algorithm=args.algo)
-        print(train(args.game, config, run_dir, minutes=args.minutes, progress=False).line())
+        if args.resume:
+            config = resumed_config(run_dir, [*keep, *args.set], args.algo)
+        else:
+            config = load_config(args.game, None, [*keep, *args.set], algorithm=args.algo)
+        print(train(args.game, config, run_dir, minutes=args.minutes, resume=args.resume,
+                    progress=False).line())
     game = games.make(args.game)
     checkpoint = latest_checkpoint(run_dir)
     player = load_player(str(checkpoint), game, args.sims, name="final")

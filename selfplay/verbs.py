@@ -103,21 +103,14 @@ LOCAL_RAY = "local"  # what a bare --ray stands for: start a local cluster
 
 
 def run_train(args) -> int:
-    from selfplay.checkpoint import latest_checkpoint, load_checkpoint
-    from selfplay.config import apply_overrides, config_from_dict, load_config
-    from selfplay.training.trainer import train
+    from selfplay.config import apply_overrides, load_config
+    from selfplay.training.trainer import resumed_config, train
 
     if args.resume:
-        last = latest_checkpoint(args.run_dir)
-        if last is None:
-            raise ValueError(f"--resume: no checkpoint in {args.run_dir!r}")
         if args.config:
             raise ValueError("--resume continues with the run's own config; pass changes with "
                              "--set, not --config")
-        config = apply_overrides(config_from_dict(load_checkpoint(last).config), args.set)
-        if args.algo is not None and args.algo != config.run.algorithm:
-            raise ValueError(f"--resume continues the run's algorithm ({config.run.algorithm}); "
-                             f"got --algo {args.algo}")
+        config = resumed_config(args.run_dir, args.set, args.algo)
     else:
         config = load_config(args.game, args.config, args.set, algorithm=args.algo or "alphazero")
     config = apply_overrides(config, ray_overrides(args))

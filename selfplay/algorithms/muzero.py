@@ -181,7 +181,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
                              td_steps=td_steps_by_age(muzero, buffer.ages(sample.indices)),
                              discount=game.discount, rng=rng,
                              with_observations=muzero.consistency_weight > 0,
-                             num_players=game.num_players)
+                             num_players=game.num_players,
+                             root_value_mix=config.learner.value_target_mix)
     full_search = (None if np.array_equal(windows.full_search, windows.inside)
                    else windows.full_search)
     batch = UnrollBatch(

@@ -284,7 +284,8 @@ class ReplayBuffer:
     def windows(self, indices: np.ndarray, *, unroll_steps: int,
                 td_steps: int | np.ndarray | None,
                 discount: float, rng: np.random.Generator,
-                with_observations: bool = False, num_players: int = 1) -> Windows:
+                with_observations: bool = False, num_players: int = 1,
+                root_value_mix: float = 0.0) -> Windows:
         """The K-step unroll windows starting at buffer slots ``indices`` [N].
 
         Value targets are n-step (``td_steps`` = n, one for all or [N], one per window; None =
@@ -296,12 +297,13 @@ class ReplayBuffer:
         uses the identity ``G_t = G^n_t + discount^n s_n (G_{t+n} - root_value_{t+n})`` on the
         stored values to the end, so ``discount`` must be the one those were computed with.
         ``num_players`` (the game's) gives the point of view of the step after a truncated or
-        resigned end.
+        resigned end. ``root_value_mix`` m makes each target inside the game
+        ``(1 - m) G + m root_value`` (``learner.value_target_mix``).
         """
         return unroll(self._columns(), indices, unroll_steps=unroll_steps, td_steps=td_steps,
                       discount=discount, rng=rng,
                       observations_at=self._observations_at if with_observations else None,
-                      num_players=num_players)
+                      num_players=num_players, root_value_mix=root_value_mix)
 
     def _observations_at(self, slots: np.ndarray) -> np.ndarray:
         """[K, *observation_shape] float32 observations of slots [K]: as stored, or (frame

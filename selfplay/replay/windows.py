@@ -41,7 +41,7 @@ class Windows:
 def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_steps: int,
            td_steps: int | np.ndarray | None, discount: float, rng: np.random.Generator,
            observations_at: Callable[[np.ndarray], np.ndarray] | None = None,
-           num_players: int = 1) -> Windows:
+           num_players: int = 1, root_value_mix: float = 0.0) -> Windows:
     """The K-step windows starting at slots ``indices`` [N] (see ``ReplayBuffer.windows``).
 
     Args:
@@ -53,6 +53,9 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
         float32, to return the windows' observations; None for none.
       num_players: the game's; with 2 the player to move after a game's last step is the
         opponent of its last mover (a learned model alternates turns).
+      root_value_mix: m in ``(1 - m) G + m root_value`` at every step inside the game: the
+        n-step (or to-the-end) return mixed with the search's stored value of the same position,
+        as AlphaZero's ``learner.value_target_mix`` mixes z; 0 = the return alone.
     """
     if unroll_steps < 0 or (td_steps is not None and np.any(np.asarray(td_steps) < 1)):
         raise ValueError(f"unroll_steps must be >= 0 and td_steps >= 1 or None, got "
@@ -81,6 +84,8 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
         sign = np.where(same, 1.0, -1.0)
         correction = discount ** td_steps * sign * (stored_values[boot] - root_values[boot])
         values = values - np.where(boot_inside, correction, 0.0)
+    if root_value_mix:
+        values = (1.0 - root_value_mix) * values + root_value_mix * root_values[slots]
     # The step into k came from k - 1: its reward counts while k - 1 was inside the game,
     # which includes the last step, into the first absorbing position.
     came_from_inside = (offsets > 0) & (moves - 1 < lengths)

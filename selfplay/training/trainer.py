@@ -38,7 +38,7 @@ from selfplay.trajectory import Trajectory
 
 # The run folder's names stay importable from here, as they were before it had a module.
 __all__ = ["BUFFER_FILE", "GAMES_FILE", "METRICS_FILE", "SELFPLAY_GAMES_KEPT",
-           "TRAINED_WEIGHTS_KEY", "TrainSummary", "Trainer", "train"]
+           "TRAINED_WEIGHTS_KEY", "TrainSummary", "Trainer", "resumed_config", "train"]
 
 
 class Trainer:
@@ -325,11 +325,30 @@ def _new_buffer(game, config: TrainConfig) -> ReplayBuffer:
                         repeated_positions=config.buffer.repeated_positions)
 
 
+def resumed_config(run_dir: str | Path, overrides: list[str],
+                   algorithm: str | None = None) -> TrainConfig:
+    """The config a ``resume`` of ``run_dir`` goes on with: its last checkpoint's, with
+    ``overrides`` (``section.key=value``) on top. A ValueError names what is wrong where the
+    folder has no checkpoint or ``algorithm`` (when given) is not the run's."""
+    from selfplay.checkpoint import latest_checkpoint, load_checkpoint
+    from selfplay.config import apply_overrides, config_from_dict
+
+    last = latest_checkpoint(run_dir)
+    if last is None:
+        raise ValueError(f"--resume: no checkpoint in {str(run_dir)!r}")
+    config = apply_overrides(config_from_dict(load_checkpoint(last).config), overrides)
+    if algorithm is not None and algorithm != config.run.algorithm:
+        raise ValueError(f"--resume continues the run's algorithm ({config.run.algorithm}); "
+                         f"got --algo {algorithm}")
+    return config
+
+
 def train(game_name: str, config: TrainConfig, run_dir: str | Path, *,
           minutes: float | None = None, steps: int | None = None, resume: bool = False,
           progress: bool = True, game_options: dict | None = None,
           lock: bool = True) -> TrainSummary:
-    """Learns ``game_name`` by self-play (AlphaZero with the game's known rules).
+    """Learns ``game_name`` by self-play (``config.run.algorithm``: AlphaZero with the game's
+    known rules, or MuZero with a learned model).
 
     Stops after ``minutes`` of wall time (the final checkpoint and arena included) or ``steps``
     training steps (whichever is given; the default is 5 minutes). With ``resume`` it continues

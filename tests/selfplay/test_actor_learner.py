@@ -464,7 +464,7 @@ def test_prioritised_training_run_updates_priorities(tmp_path):
 def test_the_evaluator_backend_is_chosen_by_name_and_auto_falls_back_to_torch(monkeypatch):
     import sys
 
-    from networks import CachedEvaluator, NetworkEvaluator
+    from networks import CachedEvaluator
     from selfplay.algorithms.alphazero import evaluator_for
 
     game = games.make("tictactoe")

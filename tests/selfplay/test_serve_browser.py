@@ -6,7 +6,6 @@ the README's), else to a temporary directory."""
 
 import json
 import os
-import shutil
 import signal
 import subprocess
 import sys

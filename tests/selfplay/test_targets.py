@@ -287,6 +287,36 @@ def test_value_target_mix_averages_the_outcome_and_the_root_value():
     assert sample.move_indices.min() == 0 and sample.move_indices.max() == 3
 
 
+def test_muzero_value_target_mix_mixes_every_inside_step_and_leaves_the_absorbing_ones():
+    """The same game for MuZero: each unrolled step inside the game gets (1 - m) z + m root
+    value of its own position; steps past the end stay 0."""
+    from selfplay.algorithms import muzero
+    from selfplay.config import load_config
+
+    import games
+
+    game = _trajectory(rewards=[0, 0, 0, 1], root_values=[0.1, 0.2, 0.3, 0.4],
+                       players=[0, 1, 0, 1], returns=[-1, 1])
+    z = np.array([-1, 1, -1, 1], np.float32)
+    root = np.array([0.1, 0.2, 0.3, 0.4], np.float32)
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(game, discount=1.0)
+    sample = buffer.sample(64, np.random.default_rng(0))
+    for mix in (0.0, 0.5):
+        config = load_config("tictactoe", None, ["muzero.unroll_steps=2", "muzero.td_steps=0",
+                                                 f"learner.value_target_mix={mix}",
+                                                 "selfplay.augment_symmetries=false"],
+                             algorithm="muzero")
+        batch = muzero.make_batch(buffer, sample, np.random.default_rng(0),
+                                  game=games.make("tictactoe"), config=config)
+        steps = sample.move_indices[:, None] + np.arange(3)
+        inside = steps < 4
+        expected = np.where(inside, (1 - mix) * z[np.minimum(steps, 3)]
+                            + mix * root[np.minimum(steps, 3)], 0.0)
+        np.testing.assert_allclose(batch.values, expected, atol=1e-6)
+    assert (~inside).any() and inside.all(axis=1).any()
+
+
 def test_playout_cap_flags_reach_the_batch_and_only_full_searches_train_the_policy():
     import torch
 

@@ -21,7 +21,7 @@ from selfplay.checkpoint import list_checkpoints, load_checkpoint
 from selfplay.cli import main
 from selfplay.config import config_from_dict, load_config
 from selfplay.replay.buffer import ReplayBuffer
-from selfplay.training.trainer import BUFFER_FILE, train
+from selfplay.training.trainer import BUFFER_FILE, resumed_config, train
 
 TINY = ["selfplay.num_parallel_games=4", "search.num_simulations=4",
         "learner.min_buffer_positions=50", "learner.batch_size=16",
@@ -341,6 +341,17 @@ def test_bad_input_to_a_resume_leaves_the_run_as_it_was(tiny_run, tmp_path, capf
                  "--no-progress", *args]) == 2
     assert message in _one_error_line(capfd)
     assert _snapshot(run_dir) == before
+
+
+def test_a_resume_goes_on_with_the_runs_own_config_and_the_overrides_on_top(tiny_run):
+    """What `train --resume` and `bench/single_player.py --resume` both read."""
+    run_dir, config, _ = tiny_run
+    resumed = resumed_config(run_dir, ["learner.lr=0.0005"])
+    assert resumed.learner.lr == 0.0005 and resumed.network.channels == config.network.channels
+    assert resumed.search.num_simulations == 4 != load_config("tictactoe").search.num_simulations
+    assert resumed_config(run_dir, [], "alphazero").run.algorithm == "alphazero"
+    with pytest.raises(ValueError, match=r"continues the run's algorithm \(alphazero\); got --algo muzero"):
+        resumed_config(run_dir, [], "muzero")
 
 
 def test_resume_as_another_game_leaves_the_run_as_it_was(tiny_run, tmp_path, capfd):
