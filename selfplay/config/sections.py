@@ -218,6 +218,10 @@ class TrainConfig:
         if repeats != "apart" and self.run.algorithm != "alphazero":
             raise ConfigError(f"buffer.repeated_positions = {repeats!r} averages AlphaZero's "
                               f"targets; with run.algorithm = {self.run.algorithm!r} use 'apart'")
+        if self.learner.reply_loss_weight > 0 and self.run.algorithm != "alphazero":
+            raise ConfigError(f"learner.reply_loss_weight = {self.learner.reply_loss_weight} adds "
+                              f"AlphaZero's reply head; run.algorithm = {self.run.algorithm!r} "
+                              f"has none: leave it 0")
         if repeats == "unique" and self.buffer.prioritized:
             raise ConfigError("buffer.repeated_positions = 'unique' sets the sampling weights "
                               "itself: it cannot be combined with buffer.prioritized = true")

@@ -158,6 +158,14 @@ def test_bad_overrides_name_the_problem_on_one_line(override, message):
     assert "\n" not in str(info.value)
 
 
+def test_alphazero_only_learner_keys_are_refused_for_muzero():
+    """A key MuZero's learner would ignore is an error, not a silent no-op."""
+    with pytest.raises(ConfigError, match="reply_loss_weight = 0.15 adds AlphaZero's reply head; "
+                                          "run.algorithm = 'muzero' has none"):
+        load_config("tictactoe", None, ["learner.reply_loss_weight=0.15"], algorithm="muzero")
+    assert load_config("tictactoe", None, ["learner.reply_loss_weight=0.15"]).learner.reply_loss_weight == 0.15
+
+
 def test_overrides_must_be_a_list():
     with pytest.raises(TypeError):
         apply_overrides(TrainConfig(), "search.num_simulations=5")  # type: ignore[arg-type]
