@@ -171,18 +171,38 @@ def reanalyze(buffer, sample, net, game, config, rng: np.random.Generator) -> in
                                  policies=out.policy, root_values=out.root_value)
 
 
+def prediction_values(net: MuZeroNet, observations: np.ndarray) -> np.ndarray:
+    """[M] float64: the values h and f give ``observations`` [M, *observation_shape] (for the
+    player to move), in evaluation mode (batch norm's running statistics, as search uses), no
+    gradient; the net's training mode is left as it was."""
+    device = next(net.parameters()).device
+    was_training = net.training
+    net.eval()
+    try:
+        with torch.no_grad():
+            out = net.initial_inference(torch.as_tensor(observations, dtype=torch.float32,
+                                                        device=device))
+        return out.value_scalar.double().cpu().numpy().reshape(-1)
+    finally:
+        net.train(was_training)
+
+
 def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=None
                ) -> UnrollBatch:
-    """K-step unroll windows from the sampled positions (reanalysed first when configured)."""
+    """K-step unroll windows from the sampled positions (reanalysed first when configured;
+    under ``muzero.fresh_bootstrap`` the n-step targets bootstrap from ``net``'s values)."""
     muzero = config.muzero
     if net is not None and muzero.reanalyze_fraction > 0:
         reanalyze(buffer, sample, net, game, config, rng)
+    fresh = (None if net is None or not muzero.fresh_bootstrap
+             else lambda observations: prediction_values(net, observations))
     windows = buffer.windows(sample.indices, unroll_steps=muzero.unroll_steps,
                              td_steps=td_steps_by_age(muzero, buffer.ages(sample.indices)),
                              discount=game.discount, rng=rng,
                              with_observations=muzero.consistency_weight > 0,
                              num_players=game.num_players,
-                             root_value_mix=config.learner.value_target_mix)
+                             root_value_mix=config.learner.value_target_mix,
+                             bootstrap_values=fresh)
     full_search = (None if np.array_equal(windows.full_search, windows.inside)
                    else windows.full_search)
     batch = UnrollBatch(

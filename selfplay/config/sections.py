@@ -117,6 +117,7 @@ class MuZeroConfig(_Section):
     reanalyze_fraction: float = _f(0.0, ge=0, le=1)  # share of each batch's start positions re-searched with the newest network, fresh policy and root value written back; MuZero Reanalyze: 0.8 of the samples (with fresh data 0.2)
     value_prefix: int = _f(0, ge=0)  # EfficientZero's value prefix: units of an LSTM in the dynamics whose head predicts the sum of the rewards since its last reset instead of each step's reward (a step's reward is the difference of two prefixes); 0 = off (MuZero's per-step reward); single-agent games only; EfficientZero: 512 (Atari)
     value_prefix_horizon: int = _f(5, ge=1)  # unrolled steps between the value prefix's resets, in training and in search (below every node at a multiple of it); EfficientZero: 5
+    fresh_bootstrap: bool = False  # n-step value targets bootstrap from the value the prediction function gives the bootstrap position now (the target network under reanalyze_target_steps, else the net being trained; no search) instead of the root value stored when it was played, which lags the net by the buffer's age; needs td_steps > 0; muzero-general: use_last_model_value, EfficientZero: the target model's values
     reanalyze_target_steps: int = _f(0, ge=0)  # reanalyze with a target network, a copy of the weights taken again every this many training steps (steadier targets than the net being trained); 0 = the newest net; EfficientZero: 200
 
     def __post_init__(self) -> None:
@@ -125,6 +126,10 @@ class MuZeroConfig(_Section):
             raise ConfigError(f"muzero.td_steps_age_positions = {self.td_steps_age_positions} "
                               f"shortens n-step value targets, but muzero.td_steps = 0 takes "
                               f"them to the end of the game: set td_steps > 0 or leave it 0")
+        if self.fresh_bootstrap and self.td_steps == 0:
+            raise ConfigError("muzero.fresh_bootstrap = true refreshes the n-step bootstrap, but "
+                              "muzero.td_steps = 0 takes value targets to the end of the game "
+                              "(no bootstrap): set td_steps > 0 or leave it false")
 
 
 @dataclass(frozen=True)

@@ -34,7 +34,7 @@ reached it.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -285,7 +285,8 @@ class ReplayBuffer:
                 td_steps: int | np.ndarray | None,
                 discount: float, rng: np.random.Generator,
                 with_observations: bool = False, num_players: int = 1,
-                root_value_mix: float = 0.0) -> Windows:
+                root_value_mix: float = 0.0,
+                bootstrap_values: Callable[[np.ndarray], np.ndarray] | None = None) -> Windows:
         """The K-step unroll windows starting at buffer slots ``indices`` [N].
 
         Value targets are n-step (``td_steps`` = n, one for all or [N], one per window; None =
@@ -298,12 +299,18 @@ class ReplayBuffer:
         stored values to the end, so ``discount`` must be the one those were computed with.
         ``num_players`` (the game's) gives the point of view of the step after a truncated or
         resigned end. ``root_value_mix`` m makes each target inside the game
-        ``(1 - m) G + m root_value`` (``learner.value_target_mix``).
+        ``(1 - m) G + m root_value`` (``learner.value_target_mix``). ``bootstrap_values``
+        maps observations [M, *observation_shape] float32 to their values [M] (for the player
+        to move), to bootstrap from in place of the stored root values
+        (``muzero.fresh_bootstrap``); None = stored.
         """
         return unroll(self._columns(), indices, unroll_steps=unroll_steps, td_steps=td_steps,
                       discount=discount, rng=rng,
                       observations_at=self._observations_at if with_observations else None,
-                      num_players=num_players, root_value_mix=root_value_mix)
+                      num_players=num_players, root_value_mix=root_value_mix,
+                      bootstrap_values_at=(None if bootstrap_values is None else
+                                           lambda slots: bootstrap_values(
+                                               self._observations_at(slots))))
 
     def _observations_at(self, slots: np.ndarray) -> np.ndarray:
         """[K, *observation_shape] float32 observations of slots [K]: as stored, or (frame

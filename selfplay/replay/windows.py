@@ -41,7 +41,8 @@ class Windows:
 def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_steps: int,
            td_steps: int | np.ndarray | None, discount: float, rng: np.random.Generator,
            observations_at: Callable[[np.ndarray], np.ndarray] | None = None,
-           num_players: int = 1, root_value_mix: float = 0.0) -> Windows:
+           num_players: int = 1, root_value_mix: float = 0.0,
+           bootstrap_values_at: Callable[[np.ndarray], np.ndarray] | None = None) -> Windows:
     """The K-step windows starting at slots ``indices`` [N] (see ``ReplayBuffer.windows``).
 
     Args:
@@ -56,6 +57,9 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
       root_value_mix: m in ``(1 - m) G + m root_value`` at every step inside the game: the
         n-step (or to-the-end) return mixed with the search's stored value of the same position,
         as AlphaZero's ``learner.value_target_mix`` mixes z; 0 = the return alone.
+      bootstrap_values_at: the values [M] (for the player to move) of slots [M] to bootstrap
+        n-step targets from instead of the stored root values (``muzero.fresh_bootstrap``);
+        asked once for the distinct bootstrap slots inside their games; None = stored.
     """
     if unroll_steps < 0 or (td_steps is not None and np.any(np.asarray(td_steps) < 1)):
         raise ValueError(f"unroll_steps must be >= 0 and td_steps >= 1 or None, got "
@@ -82,7 +86,13 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
         boot = np.where(boot_inside, (slots + td_steps) % capacity, slots)
         same = players[boot] == players[slots]
         sign = np.where(same, 1.0, -1.0)
-        correction = discount ** td_steps * sign * (stored_values[boot] - root_values[boot])
+        bootstrap = root_values[boot]
+        if bootstrap_values_at is not None and boot_inside.any():
+            wanted, where = np.unique(boot[boot_inside], return_inverse=True)
+            bootstrap = bootstrap.astype(np.float64)
+            bootstrap[boot_inside] = np.asarray(bootstrap_values_at(wanted),
+                                                np.float64).reshape(-1)[where.reshape(-1)]
+        correction = discount ** td_steps * sign * (stored_values[boot] - bootstrap)
         values = values - np.where(boot_inside, correction, 0.0)
     if root_value_mix:
         values = (1.0 - root_value_mix) * values + root_value_mix * root_values[slots]

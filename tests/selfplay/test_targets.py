@@ -54,6 +54,72 @@ def test_n_step_targets_bootstrap_from_the_stored_root_value():
     np.testing.assert_allclose(w.values[:, 0], [9.5, 13.5, 5, 4], atol=1e-6)
 
 
+def test_a_fresh_bootstrap_replaces_the_stored_root_value_at_the_bootstrap_position():
+    """muzero.fresh_bootstrap: the same targets with the values asked for in place of the
+    stored root values, asked once for the distinct bootstrap positions inside the game. The
+    observation of position t is 100 + t; the fresh value of an observation o is -o."""
+    asked = []
+
+    def fresh(observations):
+        asked.append(observations[:, 0].copy())
+        return -observations[:, 0]
+
+    trajectory = _trajectory(**SINGLE)
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(trajectory, discount=GAMMA)
+    w = buffer.windows(np.arange(4), unroll_steps=1, td_steps=2, discount=GAMMA,
+                       rng=np.random.default_rng(0), bootstrap_values=fresh)
+    # t0: 1 + 0.5 * 2 + 0.25 * (-102) = -23.5; t1: 2 + 0.5 * 3 + 0.25 * (-103) = -22.25;
+    # t2, t3: no bootstrap inside the game, the returns 5 and 4, as with stored values.
+    np.testing.assert_allclose(w.values[:, 0], [-23.5, -22.25, 5, 4], atol=1e-6)
+    np.testing.assert_allclose(w.values[:, 1], [-22.25, 5, 4, 0], atol=1e-6)
+    assert len(asked) == 1 and sorted(asked[0]) == [102.0, 103.0]
+    stored = buffer.windows(np.arange(4), unroll_steps=1, td_steps=2, discount=GAMMA,
+                            rng=np.random.default_rng(0))
+    np.testing.assert_allclose(stored.values[:, 0], [9.5, 13.5, 5, 4], atol=1e-6)
+
+
+def test_muzero_batches_bootstrap_from_the_nets_values_in_eval_mode_under_fresh_bootstrap():
+    import torch
+
+    from selfplay.algorithms import muzero
+    from selfplay.config import load_config
+
+    import games
+
+    class ValueOfObservation(torch.nn.Module):
+        """Stands in for a MuZero net: its value of an observation o is 2 o in eval mode."""
+
+        def __init__(self):
+            super().__init__()
+            self.scale = torch.nn.Parameter(torch.tensor(2.0))
+            self.modes = []
+
+        def initial_inference(self, observations):
+            self.modes.append(self.training)
+            return type("Out", (), {"value_scalar": self.scale * observations[:, 0]})()
+
+    trajectory = _trajectory(**SINGLE)
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(trajectory, discount=GAMMA)
+    sample = buffer.sample(64, np.random.default_rng(0))
+    game = games.make("gym:CartPole-v1")
+    game.discount = GAMMA  # the discount the stored values were computed with
+    net = ValueOfObservation().train()
+    config = load_config("gym:CartPole-v1", None, ["muzero.unroll_steps=0", "muzero.td_steps=2",
+                                                   "muzero.fresh_bootstrap=true"],
+                         algorithm="muzero")
+    batch = muzero.make_batch(buffer, sample, np.random.default_rng(0), game=game,
+                              config=config, net=net)
+    # t0: 1 + 0.5 * 2 + 0.25 * 2 * 102 = 53; t1: 2 + 1.5 + 0.25 * 206 = 55; t2, t3 as stored
+    expected = np.array([53.0, 55.0, 5.0, 4.0])
+    np.testing.assert_allclose(batch.values[:, 0], expected[sample.move_indices], atol=1e-4)
+    assert net.modes == [False] and net.training  # evaluated in eval mode, then restored
+    from selfplay.errors import ConfigError
+    with pytest.raises(ConfigError, match="fresh_bootstrap = true refreshes the n-step bootstrap"):
+        load_config("tictactoe", None, ["muzero.fresh_bootstrap=true"], algorithm="muzero")
+
+
 def test_each_window_may_take_its_own_n():
     """EfficientZero's off-policy correction gives each sample its own n: window i's targets are
     those of a run with n = td_steps[i] (hand-computed above: n = 2 gives 9.5 and 13.5)."""
