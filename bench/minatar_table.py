@@ -111,6 +111,7 @@ def plot(reports: list[dict], path: str) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import FuncFormatter
 
     figure, axes = plt.subplots(1, len(GAMES), figsize=(3.2 * len(GAMES), 3.0))
     for axis, game in zip(axes, GAMES):
@@ -122,7 +123,8 @@ def plot(reports: list[dict], path: str) -> None:
                       label=report.get("algo", "muzero"))
         axis.axhline(DQN_5M[game], color="gray", linestyle="--", linewidth=0.8, label="DQN 5M")
         axis.set_title(game)
-        axis.set_xlabel("frames")
+        axis.set_xlabel("frames (millions)")
+        axis.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e6:.1f}"))
     axes[0].set_ylabel("self-play return")
     axes[0].legend(fontsize=7)
     figure.tight_layout()

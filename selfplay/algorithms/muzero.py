@@ -74,7 +74,8 @@ def build_network(game, config, *, seed: int) -> MuZeroNet:
                          action_encoding=muzero.action_encoding,
                          dynamics_blocks=muzero.dynamics_blocks,
                          value_prefix=muzero.value_prefix,
-                         value_prefix_horizon=muzero.value_prefix_horizon)
+                         value_prefix_horizon=muzero.value_prefix_horizon,
+                         value_channels=muzero.head_channels)
 
 
 def _learned_model(game, net, batch_size: int, node_capacity: int) -> LearnedModel:

@@ -111,6 +111,7 @@ class MuZeroConfig(_Section):
     action_encoding: Literal["auto", "spatial", "columns", "onehot"] = "auto"  # how the dynamics sees a move on a board: "spatial" a plane with the move's cell, "columns" a plane with its column (A == board width: connect4), "onehot" A constant planes (MuZero's Atari); "auto" the first that fits in that order; docs/muzero.md#how-the-dynamics-sees-a-move
     value_transform: Literal["h", "none"] = "h"  # the supports over h(x) ("h", MuZero's Atari) or over x itself ("none": board games' -1/0/1 as classes, whose mean is the expected outcome); docs/muzero.md#value-support
     dynamics_blocks: int | None = _f(None, ge=0)  # residual blocks of the dynamics g; None = network.blocks (h and g alike, MuZero's board games). g runs at every simulation and every unrolled step, so it sets most of the learned model's cost; EfficientZero (Atari): 1
+    head_channels: int = _f(1, ge=1)  # channels of the 1x1 convolution that opens the value and reward heads of a conv net (the features they see are this many planes of the board); AlphaGo Zero's value head: 1; EfficientZero: 16
     value_loss_weight: float = _f(0.25, ge=0)  # weight of the value cross-entropy; MuZero Reanalyze: 0.25
     consistency_weight: float = _f(0.0, ge=0)  # weight of EfficientZero's self-supervised consistency loss (predicted vs encoded next latent); 0 = off; EfficientZero: 2
     projection: int = _f(64, ge=1)  # width of the consistency loss's projector and predictor heads; EfficientZero: 256 (Atari)

@@ -276,6 +276,25 @@ def test_the_dynamics_depth_comes_from_its_key_and_else_from_network_blocks():
     assert dynamics_blocks("network.blocks=2", "muzero.dynamics_blocks=1") == 1
 
 
+def test_head_channels_widen_the_value_and_reward_heads_and_a_checkpoint_keeps_them():
+    import torch
+
+    game = games.make("connect4")
+
+    def head_widths(net):
+        return [m.out_channels for head in (net.prediction.value, net.dynamics.reward)
+                for m in head.modules() if isinstance(m, torch.nn.Conv2d)]
+
+    assert head_widths(build_network(game, load_config("connect4", algorithm="muzero"),
+                                     seed=0)) == [1, 1]  # AlphaGo Zero's value head
+    wide = build_network(game, load_config("connect4", overrides=["muzero.head_channels=16"],
+                                           algorithm="muzero"), seed=0)
+    assert head_widths(wide) == [16, 16]
+    rebuilt = type(wide).from_spec(wide.spec())
+    assert head_widths(rebuilt) == [16, 16]
+    rebuilt.load_state_dict(wide.state_dict())
+
+
 def test_the_value_prefix_trains_its_lstm_on_prefix_targets_and_reports_each_steps_reward():
     game = games.make("gym:CartPole-v1")
     config = load_config(game.name, None, [*TINY, "muzero.value_prefix=8",
