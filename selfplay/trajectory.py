@@ -22,7 +22,8 @@ BOOTSTRAPPED_ENDS = ("truncated", "resigned")  # the game goes on past the last 
 
 @dataclass(frozen=True)
 class Trajectory:
-    """One finished episode, step by step (T steps: positions where a move was chosen)."""
+    """One finished episode, or a segment of one that goes on (``continues``), step by step (T
+    steps: positions where a move was chosen)."""
 
     observations: np.ndarray  # [T, *observation_shape] float32, for the player to move; for stacked-frame games (game.frame_stack > 1) [T, H, W] uint8, the newest frame only
     legal_masks: np.ndarray  # [T, A] bool, True = legal
@@ -36,10 +37,13 @@ class Trajectory:
     end: str  # how the episode ended: one of ENDS
     final_value: float = 0.0  # value of the state after the last step, for the player who made the last move: the bootstrap of a truncated or resigned episode (a resignation's outcome for the last mover; 0 when terminated)
     full_search: np.ndarray | None = None  # [T] bool, the move had the full search and its policy is a target (playout cap randomization); None = every move
+    continues: bool = False  # a segment of an episode that goes on (selfplay.segment_moves): the next segment is the next trajectory of its game; end "truncated", final_value the root value after it, returns those so far
 
     def __post_init__(self) -> None:
         if self.end not in ENDS:
             raise ValueError(f"end must be one of {', '.join(ENDS)}, got {self.end!r}")
+        if self.continues and self.end != "truncated":
+            raise ValueError(f"a segment that continues ends 'truncated', got {self.end!r}")
 
     @property
     def full_search_mask(self) -> np.ndarray:

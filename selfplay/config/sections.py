@@ -69,6 +69,7 @@ class SelfPlayConfig(_Section):
     augment_symmetries: bool = False  # train on a random symmetry of each sampled position (the game's symmetries); AlphaGo Zero: True, AlphaZero: False
     full_search_fraction: float = _f(1.0, ge=0, le=1)  # playout cap randomization (KataGo, Wu 2019): the share of moves searched with search.num_simulations and recorded as policy targets; the others get selfplay.fast_simulations and train only the value; 1 = every move a full search (off); KataGo: 0.25
     fast_simulations: int = _f(8, ge=1)  # simulations of a fast move under playout cap randomization (full_search_fraction < 1); KataGo: 100 against 600 full
+    segment_moves: int = _f(0, ge=0)  # single-player games: an episode goes to the buffer in segments of this many moves while it goes on, each bootstrapped from the root value of the position after it (a truncated end), so that a long episode feeds the learner before it ends; 0 = whole episodes only (one that never ends, as MinAtar Seaquest's sub at the surface, starves the learner until the step cap); EfficientZero: 400-step game histories
     weights_refresh_steps: int = _f(1, ge=1)  # an actor takes published weights when they are at least this many training steps newer than its own (1 = every version); larger keeps its evaluation cache (and a compiled inference backend) longer; AlphaZero: continuous
 
 

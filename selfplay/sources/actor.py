@@ -34,8 +34,9 @@ class ResignStats:
 
 
 class _GameRecord:
-    __slots__ = ("observations", "legal", "actions", "policies", "values", "players", "rewards",
-                 "discounts", "full_search", "resign_allowed", "would_resign")
+    MOVES = ("observations", "legal", "actions", "policies", "values", "players", "rewards",
+             "discounts", "full_search")  # one entry per move played
+    __slots__ = MOVES + ("resign_allowed", "would_resign")
 
     def __init__(self, resign_allowed: bool):
         self.observations, self.legal, self.actions = [], [], []
@@ -88,6 +89,11 @@ class Actor:
         self.frames = game.frame_stack > 1
         self.states = [self._new_state() for _ in range(self.batch_size)]
         self.records = [self._new_record() for _ in range(self.batch_size)]
+        self.segment_moves = selfplay_config.segment_moves
+        if self.segment_moves and game.num_players != 1:
+            raise ValueError(f"selfplay.segment_moves = {self.segment_moves} cuts single-player "
+                             f"episodes; {game.name} has {game.num_players} players, whose "
+                             f"targets need the game's end: leave it 0")
         self.resign_stats = ResignStats()
         self.games_finished = 0
         self.positions_played = 0
@@ -164,7 +170,24 @@ class Actor:
             self.positions_played += 1
             if terminal:
                 finished.append(self._finish(row, truncated=truncated))
+            elif self.segment_moves and len(record.actions) > self.segment_moves:
+                finished.append(self._segment(row))
         return finished
+
+    def _segment(self, row: int) -> Trajectory:
+        """The first ``segment_moves`` moves of a game that goes on, bootstrapped from the root
+        value of the position after them (the move kept, which starts the next segment)."""
+        record, cut = self.records[row], self.segment_moves
+        rest = _GameRecord(record.resign_allowed)
+        for name in _GameRecord.MOVES:
+            moves = getattr(record, name)
+            setattr(rest, name, moves[cut:])
+            del moves[cut:]
+        final_value = float(rest.values[0])  # single-player: the same player's point of view
+        trajectory = self._trajectory(record, np.asarray(self.states[row].returns(), np.float64),
+                                      end="truncated", final_value=final_value, continues=True)
+        self.records[row] = rest
+        return trajectory
 
     def _resigns(self, record: _GameRecord, player: int, value: float) -> bool:
         threshold = self.config.resign_threshold
@@ -207,8 +230,18 @@ class Actor:
         if truncated:
             # The bootstrap after the last step, from the last root value: v = r + discount v'.
             final_value = (record.values[-1] - float(rewards[-1])) / max(self.game.discount, 1e-6)
+        trajectory = self._trajectory(
+            record, returns, end="resigned" if resigned_player is not None else
+            ("truncated" if truncated else "terminated"), final_value=float(final_value))
+        self.states[row] = self._new_state()
+        self.records[row] = self._new_record()
+        self.games_finished += 1
+        return trajectory
+
+    def _trajectory(self, record: _GameRecord, returns: np.ndarray, *, end: str,
+                    final_value: float, continues: bool = False) -> Trajectory:
         shape = self.game.observation_shape[1:] if self.frames else self.game.observation_shape
-        trajectory = Trajectory(
+        return Trajectory(
             observations=np.asarray(record.observations,
                                     np.uint8 if self.frames else np.float32).reshape(-1, *shape),
             legal_masks=np.asarray(record.legal, bool).reshape(-1, self.game.num_actions),
@@ -217,14 +250,9 @@ class Actor:
             root_values=np.asarray(record.values, np.float32),
             players=np.asarray(record.players, np.int64),
             returns=returns,
-            rewards=rewards,
+            rewards=np.asarray(record.rewards, np.float32),
             discounts=np.asarray(record.discounts, np.float32),
-            end="resigned" if resigned_player is not None else
-                ("truncated" if truncated else "terminated"),
-            final_value=float(final_value),
+            end=end, final_value=final_value,
             full_search=np.asarray(record.full_search, bool),
+            continues=continues,
         )
-        self.states[row] = self._new_state()
-        self.records[row] = self._new_record()
-        self.games_finished += 1
-        return trajectory

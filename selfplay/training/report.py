@@ -61,8 +61,10 @@ class SelfPlayTally:
         self.recent_returns: collections.deque = collections.deque(maxlen=RECENT_EPISODES)
 
     def add(self, trajectory, num_players: int) -> None:
-        self.games += 1
         self.positions += len(trajectory)
+        if trajectory.continues:  # a segment: its episode is counted when it ends
+            return
+        self.games += 1
         if num_players == 1:
             self.recent_returns.append(float(trajectory.returns[0]))
 

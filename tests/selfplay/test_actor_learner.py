@@ -53,6 +53,52 @@ def test_actor_trajectories_are_consistent_games():
         assert (z == trajectory.returns[trajectory.players]).all()
 
 
+def test_segments_of_a_long_episode_join_into_the_episode_whole_play_gives():
+    """selfplay.segment_moves: the same seed plays the same CartPole episode; cut, its segments
+    of 3 moves join into the whole episode, each bootstrapped from the root value of the
+    position after it, and the self-play tally counts the episode once, at its end."""
+    from selfplay.algorithms import muzero
+    from selfplay.training.report import SelfPlayTally
+
+    game = games.make("gym:CartPole-v1")
+    config = load_config("gym:CartPole-v1", None, ["selfplay.num_parallel_games=1",
+                                                   "search.num_simulations=4"],
+                         algorithm="muzero")
+    net = build_network(game, config, seed=0)
+
+    def first_episode(segment_moves):
+        actor = Actor(game, net, config.search,
+                      dataclasses.replace(config.selfplay, segment_moves=segment_moves),
+                      np.random.default_rng(3), algorithm=muzero)
+        pieces = []
+        while not pieces or pieces[-1].continues:
+            pieces += actor.play_move()
+        return pieces, actor
+
+    (whole,), _ = first_episode(0)
+    pieces, actor = first_episode(3)
+    assert len(whole) >= 9 and not whole.continues
+    assert [len(p) for p in pieces[:-1]] == [3] * (len(pieces) - 1) and len(pieces) >= 3
+    for name in ("observations", "actions", "rewards", "root_values", "policies", "discounts"):
+        np.testing.assert_array_equal(np.concatenate([getattr(p, name) for p in pieces]),
+                                      getattr(whole, name))
+    for piece, after in zip(pieces, pieces[1:]):
+        assert piece.continues and piece.end == "truncated"
+        assert piece.final_value == pytest.approx(float(after.root_values[0]))
+    assert pieces[-1].end == whole.end and pieces[-1].returns == pytest.approx(whole.returns)
+    assert actor.games_finished == 1
+    tally = SelfPlayTally()
+    for piece in pieces:
+        tally.add(piece, num_players=1)
+    assert (tally.games, tally.positions, tally.mean_return) == (1, len(whole),
+                                                                 float(whole.returns[0]))
+    with pytest.raises(ValueError, match="segment_moves = 10 cuts single-player episodes; "
+                                         "tictactoe has 2 players"):
+        ttt, ttt_config, ttt_net = _setup()
+        Actor(ttt, ttt_net, ttt_config.search,
+              dataclasses.replace(ttt_config.selfplay, segment_moves=10), np.random.default_rng(0))
+
+
 def test_actor_is_deterministic_by_seed():
     game, config, net = _setup()
 

@@ -18,6 +18,7 @@ from selfplay.training.learner import Learner
 from selfplay.model_io import algorithm_of, build_network
 from selfplay.replay.buffer import ReplayBuffer
 from selfplay.training.trainer import train
+from selfplay.trajectory import ENDS
 from tests.conftest import TINY_NET
 
 TINY = ["selfplay.num_parallel_games=8", "search.num_simulations=4", *TINY_NET,
@@ -31,8 +32,10 @@ def runs(tmp_path_factory):
     """Tiny MuZero runs: {game: final checkpoint path}."""
     root = tmp_path_factory.mktemp("muzero")
     found = {}
-    # connect4's run also trains EfficientZero's consistency loss (no default config does now)
-    extra = {"connect4": ["muzero.consistency_weight=2"]}
+    # connect4's run also trains EfficientZero's consistency loss (no default config does now);
+    # CartPole's feeds the buffer in segments of 4 moves
+    extra = {"connect4": ["muzero.consistency_weight=2"],
+             "gym:CartPole-v1": ["selfplay.segment_moves=4"]}
     for game in ("tictactoe", "connect4", "gym:CartPole-v1"):
         config = load_config(game, None, [*TINY, "muzero.reanalyze_fraction=0.25",
                                           *extra.get(game, [])], algorithm="muzero")
@@ -48,6 +51,11 @@ def test_training_runs_write_muzero_checkpoints(runs):
         assert checkpoint.config["run"]["algorithm"] == "muzero"
         assert checkpoint.step == 6
         assert algorithm_of(checkpoint) is muzero
+    # CartPole's buffer holds segments of 4 moves (5 where the move after them ended the
+    # episode), the cut ones bootstrapped
+    buffer = np.load(runs["gym:CartPole-v1"].parent / "buffer.npz")
+    assert buffer["game_lengths"].max() <= 5
+    assert (buffer["ends"] == ENDS.index("truncated")).any()
 
 
 def test_muzero_checkpoints_go_through_every_verb(runs, capsys, tmp_path):
