@@ -21,7 +21,8 @@ import numpy as np
 
 import games
 from selfplay import algorithms
-from selfplay.config import TrainConfig
+from selfplay.checkpoint import latest_checkpoint, load_checkpoint
+from selfplay.config import TrainConfig, apply_overrides, config_from_dict
 from selfplay.model_io import build_network, network_spec, torch_device
 from selfplay.replay.buffer import ReplayBuffer
 from selfplay.sources import RAY_MISSING, make_source
@@ -330,9 +331,6 @@ def resumed_config(run_dir: str | Path, overrides: list[str],
     """The config a ``resume`` of ``run_dir`` goes on with: its last checkpoint's, with
     ``overrides`` (``section.key=value``) on top. A ValueError names what is wrong where the
     folder has no checkpoint or ``algorithm`` (when given) is not the run's."""
-    from selfplay.checkpoint import latest_checkpoint, load_checkpoint
-    from selfplay.config import apply_overrides, config_from_dict
-
     last = latest_checkpoint(run_dir)
     if last is None:
         raise ValueError(f"--resume: no checkpoint in {str(run_dir)!r}")
