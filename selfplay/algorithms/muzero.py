@@ -42,6 +42,7 @@ class UnrollBatch:
     rewards: np.ndarray  # [N, K+1] float32, reward targets of the step into k (k = 0 unused)
     policies: np.ndarray  # [N, K+1, A] float32, policy targets
     inside: np.ndarray  # [N, K+1] bool, step k lies inside its game
+    known: np.ndarray | None = None  # [N, K+1] bool, step k's value and reward are targets (Windows.known: not beyond the first step past an open end); None = every step
     full_search: np.ndarray | None = None  # [N, K+1] bool, step k's policy is a target (inside, and a full search); None = wherever inside
     weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
     next_observations: np.ndarray | None = None  # [N, K+1, *observation_shape] for the consistency loss
@@ -209,7 +210,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
     batch = UnrollBatch(
         observations=sample.observations, legal_masks=sample.legal_masks,
         actions=windows.actions, values=windows.values, rewards=windows.rewards,
-        policies=windows.policies, inside=windows.inside, full_search=full_search,
+        policies=windows.policies, inside=windows.inside,
+        known=None if windows.known.all() else windows.known, full_search=full_search,
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
         next_observations=windows.observations)
     if config.selfplay.augment_symmetries and game.symmetries:
@@ -280,33 +282,38 @@ def _pooled_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 
 def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor,
-                   inside: torch.Tensor, targets: torch.Tensor) -> dict[str, float]:
+                   inside: torch.Tensor, targets: torch.Tensor,
+                   known: torch.Tensor | None = None) -> dict[str, float]:
     """Per unroll step k = 0..K, from the tensors the loss already has (no extra inference):
 
     - ``policy_k<k>``, ``value_k<k>``, ``reward_k<k>`` (k >= 1): the step's unscaled
       cross-entropy, averaged over the rows the loss trains there (the policy's: where it is a
-      target; value and reward: every row, absorbing steps' zero targets included);
+      target; value and reward: where ``known``, absorbing steps' zero targets included);
     - ``value_error_k<k>``: mean |predicted - target| in scalar space over the rows whose step k
       lies inside the game; ``reward_error_k<k>`` (k >= 1) the same for the reward of the step
       into k over the rows whose step k - 1 was inside (real moves, the last one included);
-    - ``value_error_past_end``: the same for the values of the absorbing steps (target 0), all
-      k >= 1 together; ``reward_error_nonzero`` for the rewards of the real moves whose reward
+    - ``value_error_past_end``: the same for the values of the known steps past the end (the
+      first's target the bootstrap of an open end, the rest 0), all k >= 1 together; ``reward_error_nonzero`` for the rewards of the real moves whose reward
       is not 0 (a board game's winning and losing moves), all k together.
 
-    values, rewards [N, K+1] float targets; inside, targets [N, K+1] bool."""
+    values, rewards [N, K+1] float targets; inside, targets, known [N, K+1] bool (known None:
+    every step)."""
     with torch.no_grad():
+        known = torch.ones_like(inside) if known is None else known
         policy, value, reward = (torch.stack([t.float() for t in ts], 1)
                                  for ts in (terms.policy, terms.value, terms.reward))
         value_errors = (torch.stack([v.float() for v in terms.value_scalar], 1) - values).abs()
         reward_errors = (torch.stack([r.float() for r in terms.reward_scalar], 1)
                          - rewards).abs()[:, 1:]
         # name -> (the first step it has, its [K+1] or [K] per-step means)
-        per_step = {"policy": (0, _masked_mean(policy, targets)), "value": (0, value.mean(0)),
-                    "reward": (1, reward[:, 1:].mean(0)),
+        per_step = {"policy": (0, _masked_mean(policy, targets)),
+                    "value": (0, _masked_mean(value, known)),
+                    "reward": (1, _masked_mean(reward[:, 1:], known[:, 1:])),
                     "value_error": (0, _masked_mean(value_errors, inside)),
                     "reward_error": (1, _masked_mean(reward_errors, inside[:, :-1]))}
         # name -> a mean over every step k >= 1 at once
-        pooled = {"value_error_past_end": _pooled_mean(value_errors[:, 1:], ~inside[:, 1:]),
+        pooled = {"value_error_past_end": _pooled_mean(value_errors[:, 1:],
+                                                       known[:, 1:] & ~inside[:, 1:]),
                   "reward_error_nonzero": _pooled_mean(
                       reward_errors, inside[:, :-1] & (rewards[:, 1:] != 0))}
         names = [f"{name}_k{first + k}" for name, (first, means) in per_step.items()
@@ -344,6 +351,9 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     rewards = learner.tensor(batch.rewards)
     policies = learner.tensor(batch.policies)
     inside = learner.tensor(batch.inside).float()
+    # Value and reward losses only where the targets are facts (not past an open end's first step).
+    known = (torch.ones_like(inside) if batch.known is None
+             else learner.tensor(batch.known).float())
     # The policy loss only where the step's policy is a target (inside, and a full search).
     targets = inside if batch.full_search is None else learner.tensor(batch.full_search).float()
     weights = (torch.ones(len(values), device=values.device) if batch.weights is None
@@ -388,8 +398,8 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
             lstm_state, prefix = step.lstm_state, step.reward_scalar
         scale = 1.0 / steps
         step_policy = targets[:, k] * _cross_entropy(step.policy_logits, policies[:, k])
-        step_value = _cross_entropy(step.value_logits, value_targets[:, k])
-        step_reward = _cross_entropy(step.reward_logits, reward_targets[:, k])
+        step_value = known[:, k] * _cross_entropy(step.value_logits, value_targets[:, k])
+        step_reward = known[:, k] * _cross_entropy(step.reward_logits, reward_targets[:, k])
         policy_loss = policy_loss + scale * step_policy
         value_loss = value_loss + scale * step_value
         reward_loss = reward_loss + scale * step_reward
@@ -418,6 +428,6 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         "consistency_loss": float(consistency.detach().mean()),
         "policy_entropy": float(entropy),
         "value_error": float(value_errors.mean()),
-        **unroll_metrics(per_step, values, rewards, inside.bool(), targets.bool()),
+        **unroll_metrics(per_step, values, rewards, inside.bool(), targets.bool(), known.bool()),
     }
     return total, metrics, value_errors

@@ -27,7 +27,10 @@ class Windows:
 
     Step k of row i is the position k moves after the sampled one; steps past the end of its
     game are absorbing: ``inside`` False, reward 0, value 0, a uniform policy target and a random
-    action."""
+    action. Past an open end (truncated, resigned, or a segment of an episode that goes on) only
+    the first step is known, its value the end's bootstrap: the game went on unrecorded after
+    it, so the steps beyond hold no targets (``known`` False) rather than an absorbing state's
+    zeros, which would teach the model that a running game ends there."""
 
     actions: np.ndarray  # [N, K] int64, the action played at steps 0..K-1
     values: np.ndarray  # [N, K+1] float32, n-step value targets, for the player to move at step k
@@ -35,6 +38,7 @@ class Windows:
     policies: np.ndarray  # [N, K+1, A] float32, policy targets
     inside: np.ndarray  # [N, K+1] bool, step k lies inside the game (not absorbing)
     full_search: np.ndarray  # [N, K+1] bool, step k lies inside and its policy is a target (playout cap randomization)
+    known: np.ndarray  # [N, K+1] bool, step k's value and reward are targets: inside, the first step past the end, or any step past a terminated end
     observations: np.ndarray | None = None  # [N, K+1, *observation_shape] float32 when asked for (consistency loss); zeros past the end
 
 
@@ -113,6 +117,11 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
     bootstrap = (next_sign * (stored_values[previous] - stored_rewards[previous])
                  / max(discount, 1e-12))
     values = np.where(inside, values, np.where(after_open_end, bootstrap, 0.0))
+    # A step is known while the step before it was inside (the first past the end included),
+    # and past a terminated end, which is absorbing for good; the end's kind is the game's,
+    # read at the window's start (every step of a window is one game's).
+    open_end = np.isin(columns["ends"][indices], _BOOTSTRAPPED)[:, None]
+    known = inside | came_from_inside | ~open_end
     values = values.astype(np.float32)
     policies = np.where(inside[..., None], columns["policies"][slots], np.float32(1.0 / a))
     random_actions = rng.integers(0, a, size=(n, unroll_steps))
@@ -126,7 +135,7 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
         observations[~inside] = 0.0
     return Windows(actions=actions.astype(np.int64), values=values, rewards=rewards,
                    policies=policies.astype(np.float32), inside=inside,
-                   full_search=inside & columns["full_search"][slots],
+                   full_search=inside & columns["full_search"][slots], known=known,
                    observations=observations)
 
 

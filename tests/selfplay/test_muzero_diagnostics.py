@@ -97,6 +97,23 @@ def test_the_loss_reports_each_unroll_steps_losses_and_errors():
     assert metrics["value_error"] == pytest.approx(metrics["value_error_k0"])
 
 
+def test_steps_beyond_the_first_past_an_open_end_train_no_value_and_no_reward():
+    """Row 1's game was truncated (or is a segment that goes on) after its first move: its
+    step 1 is the end's bootstrap, a target; step 2 is unknown, not an absorbing zero."""
+    net = StepNet(values=[0.1, 0.2, 0.3], rewards=[0.0, 0.4, 0.6])
+    batch = muzero.UnrollBatch(**{**_batch().__dict__,
+                                  "known": np.array([[True, True, True], [True, True, False]])})
+    _, metrics, _ = muzero.loss(net, batch, Learner())
+    uniform = math.log(2 * S + 1)
+    # per sample: row 0 u + (u + u) / 2, row 1 u + (u + 0) / 2; their mean
+    assert metrics["value_loss"] == pytest.approx(uniform * 1.75)
+    assert metrics["reward_loss"] == pytest.approx(uniform * 0.75)
+    assert metrics["value_k2"] == pytest.approx(uniform)  # the mean over the known rows
+    assert metrics["value_error_past_end"] == pytest.approx(0.2)  # row 1's k1 only
+    _, every_step, _ = muzero.loss(net, _batch(), Learner())
+    assert every_step["value_loss"] == pytest.approx(uniform * 2)
+
+
 def test_policy_losses_per_step_count_only_the_steps_with_a_policy_target():
     batch = _batch()
     batch = muzero.UnrollBatch(**{**batch.__dict__, "policies": np.tile(

@@ -249,6 +249,20 @@ def test_unroll_windows_are_absorbing_past_the_end():
     np.testing.assert_allclose(w.observations[2, 2:], 0, atol=1e-6)
 
 
+def test_past_an_open_end_only_the_first_step_holds_targets():
+    """A truncated episode (or a segment of one that goes on) continues unrecorded: the step past
+    its end is worth the bootstrap, the steps beyond are unknown; a terminated one's are all
+    absorbing, all known."""
+    truncated = _windows(_trajectory(**SINGLE, end="truncated", final_value=8.0),
+                         discount=GAMMA, unroll_steps=3, td_steps=2)
+    np.testing.assert_array_equal(truncated.inside[2], [True, True, False, False])
+    np.testing.assert_array_equal(truncated.known[2], [True, True, True, False])
+    np.testing.assert_array_equal(truncated.known[3], [True, True, False, False])
+    np.testing.assert_array_equal(truncated.known[:2], True)  # inside to the end, then t4
+    terminated = _windows(_trajectory(**SINGLE), discount=GAMMA, unroll_steps=3, td_steps=2)
+    np.testing.assert_array_equal(terminated.known, True)
+
+
 def test_windows_follow_a_game_across_the_ring_boundary():
     buffer = ReplayBuffer(6, (1,), A)
     buffer.add_trajectory(_trajectory(rewards=[0] * 4, root_values=[0] * 4, players=[0] * 4),
