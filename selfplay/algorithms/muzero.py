@@ -211,7 +211,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
         observations=sample.observations, legal_masks=sample.legal_masks,
         actions=windows.actions, values=windows.values, rewards=windows.rewards,
         policies=windows.policies, inside=windows.inside,
-        known=None if windows.known.all() else windows.known, full_search=full_search,
+        known=(windows.known if muzero.mask_past_open_end and not windows.known.all()
+               else None), full_search=full_search,
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
         next_observations=windows.observations)
     if config.selfplay.augment_symmetries and game.symmetries:

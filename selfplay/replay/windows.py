@@ -29,8 +29,8 @@ class Windows:
     game are absorbing: ``inside`` False, reward 0, value 0, a uniform policy target and a random
     action. Past an open end (truncated, resigned, or a segment of an episode that goes on) only
     the first step is known, its value the end's bootstrap: the game went on unrecorded after
-    it, so the steps beyond hold no targets (``known`` False) rather than an absorbing state's
-    zeros, which would teach the model that a running game ends there."""
+    it, so the steps beyond hold no real targets (``known`` False), only the absorbing zeros,
+    which the learner skips under ``muzero.mask_past_open_end``."""
 
     actions: np.ndarray  # [N, K] int64, the action played at steps 0..K-1
     values: np.ndarray  # [N, K+1] float32, n-step value targets, for the player to move at step k

@@ -263,6 +263,30 @@ def test_past_an_open_end_only_the_first_step_holds_targets():
     np.testing.assert_array_equal(terminated.known, True)
 
 
+def test_muzero_batches_carry_the_known_steps_only_under_mask_past_open_end():
+    from selfplay.algorithms import muzero
+    from selfplay.config import load_config
+
+    import games
+
+    buffer = ReplayBuffer(64, (1,), A)
+    buffer.add_trajectory(_trajectory(**SINGLE, end="truncated", final_value=8.0),
+                          discount=GAMMA)
+    sample = buffer.sample(64, np.random.default_rng(0))
+    game = games.make("gym:CartPole-v1")
+    for overrides, masked in (([], False), (["muzero.mask_past_open_end=true"], True)):
+        config = load_config("gym:CartPole-v1", None, ["muzero.unroll_steps=3", *overrides],
+                             algorithm="muzero")
+        batch = muzero.make_batch(buffer, sample, np.random.default_rng(0), game=game,
+                                  config=config)
+        if not masked:
+            assert batch.known is None
+            continue
+        # from t = 2: t2, t3 inside, t4 the bootstrap, t5 unknown; from t = 3 two unknown
+        expected = np.array([[1, 1, 1, 1], [1, 1, 1, 1], [1, 1, 1, 0], [1, 1, 0, 0]], bool)
+        np.testing.assert_array_equal(batch.known, expected[sample.move_indices])
+
+
 def test_windows_follow_a_game_across_the_ring_boundary():
     buffer = ReplayBuffer(6, (1,), A)
     buffer.add_trajectory(_trajectory(rewards=[0] * 4, root_values=[0] * 4, players=[0] * 4),
