@@ -284,7 +284,7 @@ def _pooled_mean(x: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 
 def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor,
                    inside: torch.Tensor, targets: torch.Tensor,
-                   known: torch.Tensor | None = None) -> dict[str, float]:
+                   known: torch.Tensor) -> dict[str, float]:
     """Per unroll step k = 0..K, from the tensors the loss already has (no extra inference):
 
     - ``policy_k<k>``, ``value_k<k>``, ``reward_k<k>`` (k >= 1): the step's unscaled
@@ -294,13 +294,12 @@ def unroll_metrics(terms: StepTerms, values: torch.Tensor, rewards: torch.Tensor
       lies inside the game; ``reward_error_k<k>`` (k >= 1) the same for the reward of the step
       into k over the rows whose step k - 1 was inside (real moves, the last one included);
     - ``value_error_past_end``: the same for the values of the known steps past the end (the
-      first's target the bootstrap of an open end, the rest 0), all k >= 1 together; ``reward_error_nonzero`` for the rewards of the real moves whose reward
-      is not 0 (a board game's winning and losing moves), all k together.
+      first's target the bootstrap of an open end, the rest 0), all k >= 1 together;
+      ``reward_error_nonzero`` for the rewards of the real moves whose reward is not 0 (a
+      board game's winning and losing moves), all k together.
 
-    values, rewards [N, K+1] float targets; inside, targets, known [N, K+1] bool (known None:
-    every step)."""
+    values, rewards [N, K+1] float targets; inside, targets, known [N, K+1] bool."""
     with torch.no_grad():
-        known = torch.ones_like(inside) if known is None else known
         policy, value, reward = (torch.stack([t.float() for t in ts], 1)
                                  for ts in (terms.policy, terms.value, terms.reward))
         value_errors = (torch.stack([v.float() for v in terms.value_scalar], 1) - values).abs()

@@ -111,16 +111,16 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
     # target at T is for the player to move there, the opponent in a two-player game (the
     # resigner: its loss). A resigned game in an old file has its outcome as the last reward,
     # so its bootstrap is 0 and it reads as written: a winning last move, then absorbing.
-    after_open_end = (came_from_inside & ~inside
-                      & np.isin(columns["ends"][previous], _BOOTSTRAPPED) & (discount > 0))
+    # The end's kind is the game's, read at the window's start (every step of a window is one
+    # game's).
+    open_end = np.isin(columns["ends"][indices], _BOOTSTRAPPED)[:, None]
+    after_open_end = came_from_inside & ~inside & open_end & (discount > 0)
     next_sign = -1.0 if num_players == 2 else 1.0
     bootstrap = (next_sign * (stored_values[previous] - stored_rewards[previous])
                  / max(discount, 1e-12))
     values = np.where(inside, values, np.where(after_open_end, bootstrap, 0.0))
     # A step is known while the step before it was inside (the first past the end included),
-    # and past a terminated end, which is absorbing for good; the end's kind is the game's,
-    # read at the window's start (every step of a window is one game's).
-    open_end = np.isin(columns["ends"][indices], _BOOTSTRAPPED)[:, None]
+    # and past a terminated end, which is absorbing for good.
     known = inside | came_from_inside | ~open_end
     values = values.astype(np.float32)
     policies = np.where(inside[..., None], columns["policies"][slots], np.float32(1.0 / a))
