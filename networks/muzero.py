@@ -98,7 +98,10 @@ def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
     A constant row maps to 0 (its range is floored at 1e-5 to avoid dividing by zero).
     """
     flat = hidden.flatten(1)
-    low, high = torch.aminmax(flat, dim=1, keepdim=True)  # one pass over the row, not two
+    # Two reductions, not torch.aminmax: on the CPU aminmax reduces row by row without
+    # vectorising, 17-28x slower at 8-256 rows of 3,200 (torch 2.13, Zen 4), as slow as a 3x3
+    # conv of the dynamics; the values and the gradients (ties included) are the same.
+    low, high = flat.amin(1, keepdim=True), flat.amax(1, keepdim=True)
     scaled = (flat - low) / (high - low).clamp_min(1e-5)
     return scaled.view_as(hidden)
 
