@@ -97,13 +97,14 @@ def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
 
     A constant row maps to 0 (its range is floored at 1e-5 to avoid dividing by zero).
     """
-    flat = hidden.flatten(1)
-    # Two reductions, not torch.aminmax: on the CPU aminmax reduces row by row without
-    # vectorising, 17-28x slower at 8-256 rows of 3,200 (torch 2.13, Zen 4), as slow as a 3x3
-    # conv of the dynamics; the values and the gradients (ties included) are the same.
-    low, high = flat.amin(1, keepdim=True), flat.amax(1, keepdim=True)
-    scaled = (flat - low) / (high - low).clamp_min(1e-5)
-    return scaled.view_as(hidden)
+    # Two reductions over the row's dimensions in place, not torch.aminmax of a flattened
+    # copy: on the CPU aminmax reduces row by row without vectorising (17-28x slower than amin
+    # and amax at 8-256 rows of 3,200, as slow as a 3x3 conv of the dynamics; torch 2.13, Zen 4),
+    # and flattening copies a channels-last state, which the result then leaves (the next conv
+    # copied it back). The values and the gradients (ties included) are the same.
+    rows = tuple(range(1, hidden.dim()))
+    low, high = hidden.amin(rows, keepdim=True), hidden.amax(rows, keepdim=True)
+    return (hidden - low) / (high - low).clamp_min(1e-5)
 
 
 def resolve_action_encoding(encoding: str, observation_shape: tuple[int, ...],

@@ -161,6 +161,20 @@ def test_min_max_scale_maps_each_row_onto_unit_interval():
     assert torch.equal(constant, torch.zeros(2, 7))
 
 
+def test_min_max_scale_keeps_a_channels_last_state_and_its_values():
+    # The conv nets run channels-last under bf16; scaling must neither copy the state back to
+    # NCHW (the next conv copies it again) nor change a value against the row-flattened rule.
+    gen = torch.Generator().manual_seed(1)
+    hidden = torch.relu(torch.randn(4, 8, 3, 5, generator=gen))  # ReLU: ties at each row's min
+    channels_last = hidden.contiguous(memory_format=torch.channels_last)
+    flat = hidden.flatten(1)
+    low, high = flat.min(1, keepdim=True).values, flat.max(1, keepdim=True).values
+    expected = ((flat - low) / (high - low)).view_as(hidden)
+    scaled = min_max_scale(channels_last)
+    assert scaled.is_contiguous(memory_format=torch.channels_last)
+    assert torch.equal(scaled, expected)
+
+
 # --- the model -----------------------------------------------------------------------------
 
 def make(kwargs, seed=0, **overrides):
