@@ -1,7 +1,8 @@
 """The two entry points: each takes only its own knobs (the other's is a TypeError at the call),
-and each gives exactly what the one ``search(gumbel=False/True)`` they replace gave on fixed
-seeds (``search_outputs_1065511.json``, recorded with that function at commit 1065511: the model,
-seed, entry point and knobs of each case, and every array field of its output)."""
+and each gives what the one ``search(gumbel=False/True)`` they replace gave on fixed seeds, to
+the last few bits (``search_outputs_1065511.json``, recorded with that function at commit
+1065511: the model, seed, entry point and knobs of each case, and every array field of its
+output)."""
 
 import inspect
 import json
@@ -90,8 +91,11 @@ def test_entry_point_gives_what_search_gave(case):
                       num_simulations=case["num_simulations"],
                       rng=np.random.default_rng(case["seed"]), **knobs)
     for field, expected in case["expected"].items():
-        np.testing.assert_array_equal(getattr(out, field), np.array(expected, dtype=float),
-                                      err_msg=f"{case['name']}: {field}")
+        # Equal to the last few bits: the linear model's tanh and exp round differently on
+        # different CPUs (numpy's SIMD paths; 1 ulp on the Zen 4 machine of 2026-12-21), while
+        # a search that differs at all (one visit elsewhere) moves these figures far more.
+        np.testing.assert_allclose(getattr(out, field), np.array(expected, dtype=float),
+                                   rtol=1e-12, atol=1e-18, err_msg=f"{case['name']}: {field}")
 
 
 def test_the_kernels_tree_group_is_the_trees_fields_in_order():
