@@ -98,10 +98,11 @@ def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
     A constant row maps to 0 (its range is floored at 1e-5 to avoid dividing by zero).
     """
     # Two reductions over the row's dimensions in place, not torch.aminmax of a flattened
-    # copy: on the CPU aminmax reduces row by row without vectorising (17-28x slower than amin
-    # and amax at 8-256 rows of 3,200, as slow as a 3x3 conv of the dynamics; torch 2.13, Zen 4),
-    # and flattening copies a channels-last state, which the result then leaves (the next conv
-    # copied it back). The values and the gradients (ties included) are the same.
+    # copy: on the CPU aminmax reduces row by row without vectorising (in inference 2.9-12x
+    # slower than this at 32-256 rows, bench/min_max_scale.py; torch 2.13, Zen 4), and
+    # flattening copies a channels-last state, which the result then leaves (the next conv
+    # copied it back). The learner's step runs 1.17-1.22x faster for it (docs/muzero.md#speed).
+    # The values and the gradients (ties included) are the same.
     rows = tuple(range(1, hidden.dim()))
     low, high = hidden.amin(rows, keepdim=True), hidden.amax(rows, keepdim=True)
     return (hidden - low) / (high - low).clamp_min(1e-5)

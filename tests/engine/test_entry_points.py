@@ -91,9 +91,10 @@ def test_entry_point_gives_what_search_gave(case):
                       num_simulations=case["num_simulations"],
                       rng=np.random.default_rng(case["seed"]), **knobs)
     for field, expected in case["expected"].items():
-        # Equal to the last few bits: the linear model's tanh and exp round differently on
-        # different CPUs (numpy's SIMD paths; 1 ulp on the Zen 4 machine of 2026-12-21), while
-        # a search that differs at all (one visit elsewhere) moves these figures far more.
+        # Equal to the last few bits: the linear model's float64 arithmetic (matrix products,
+        # tanh) need not round alike on every CPU and numpy build (1 ulp apart on the Zen 4
+        # machine of 2026-12-21, numpy 2.4.6), while a search that differs at all (one visit
+        # elsewhere) moves these figures far more.
         np.testing.assert_allclose(getattr(out, field), np.array(expected, dtype=float),
                                    rtol=1e-12, atol=1e-18, err_msg=f"{case['name']}: {field}")
 
