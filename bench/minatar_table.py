@@ -118,15 +118,17 @@ def plot(reports: list[dict], path: str) -> None:
         for report in reports:
             if report["game"] != f"minatar:{game}" or not report.get("curve"):
                 continue
-            curve = report["curve"]
-            axis.plot([r["frames"] for r in curve], [r["return"] for r in curve],
-                      label=report.get("algo", "muzero"))
+            curve, algo = report["curve"], report.get("algo", "muzero")
+            # One colour per algorithm in every panel, whichever of them a panel has.
+            axis.plot([r["frames"] for r in curve], [r["return"] for r in curve], label=algo,
+                      color=f"C{ALGOS.index(algo) if algo in ALGOS else len(ALGOS)}")
         axis.axhline(DQN_5M[game], color="gray", linestyle="--", linewidth=0.8, label="DQN 5M")
         axis.set_title(game)
         axis.set_xlabel("frames (millions)")
         axis.xaxis.set_major_formatter(FuncFormatter(lambda x, _: f"{x / 1e6:.1f}"))
     axes[0].set_ylabel("self-play return")
-    axes[0].legend(fontsize=7)
+    for axis in axes:  # each panel names its lines (the real emulator's rows come game by game)
+        axis.legend(fontsize=7)
     figure.tight_layout()
     figure.savefig(path, dpi=100)
 
