@@ -6,7 +6,8 @@ Three layers make a run's configuration, each holding only the keys it changes:
    where a paper gives one (each field's comment names it); at that scale they are a reference,
    not something to run here;
 2. ``selfplay/configs/default.json``, a CPU-sized setup that applies to every game, then
-   ``selfplay/configs/<game>.json`` where the game has one (:func:`default_config`);
+   the game's family file and its own (``selfplay/configs/<family>.json``, ``<game>.json``;
+   MuZero's under ``configs/muzero/``) where there is one (:func:`default_config`);
 3. a user's config file (JSON, or TOML for a ``.toml`` suffix) and ``--set section.key=value``
    overrides (:func:`load_config`).
 

@@ -151,7 +151,7 @@ FAMILY_PREFIXES = {"gym:": "classic", "minatar:": "minatar", "atari:": "atari"}
 
 
 def game_family(game_name: str) -> str:
-    """The family of a game's MuZero defaults: "classic" (``gym:``, vector observations),
+    """The family of a game's defaults file: "classic" (``gym:``, vector observations),
     "minatar", "atari", or "board" (native and PettingZoo board games)."""
     for prefix, family in FAMILY_PREFIXES.items():
         if game_name.startswith(prefix):
@@ -169,19 +169,17 @@ def _game_file(directory: Path, game_name: str) -> Path | None:
 
 def default_config(game_name: str, algorithm: str = "alphazero") -> TrainConfig:
     """The defaults for ``game_name`` and ``algorithm``: dataclass defaults, then
-    ``configs/default.json``, then for AlphaZero ``configs/<game>.json``, for MuZero
-    ``configs/muzero/<family>.json`` (:func:`game_family`) and ``configs/muzero/<game>.json``,
-    each where there is one (``:`` and ``/`` in a game's name become ``_`` in its file's)."""
+    ``configs/default.json``, then the game's family file and its own file, each where there is
+    one: ``configs/<family>.json`` and ``configs/<game>.json`` for AlphaZero,
+    ``configs/muzero/<family>.json`` and ``configs/muzero/<game>.json`` for MuZero (the family
+    from :func:`game_family`; ``:`` and ``/`` in a game's name become ``_`` in its file's)."""
     algorithms = get_args(get_type_hints(RunConfig)["algorithm"])
     if algorithm not in algorithms:
         raise ConfigError(f"unknown algorithm {algorithm!r}; expected one of "
                           f"{', '.join(algorithms)}")
     sections = _apply_file(_sections(TrainConfig()), CONFIG_DIR / "default.json")
-    if algorithm == "alphazero":
-        files = [_game_file(CONFIG_DIR, game_name)]
-    else:
-        files = [CONFIG_DIR / algorithm / f"{game_family(game_name)}.json",
-                 _game_file(CONFIG_DIR / algorithm, game_name)]
+    directory = CONFIG_DIR if algorithm == "alphazero" else CONFIG_DIR / algorithm
+    files = [directory / f"{game_family(game_name)}.json", _game_file(directory, game_name)]
     for path in files:
         if path is not None and path.is_file():
             sections = _apply_file(sections, path)

@@ -105,6 +105,17 @@ def test_muzero_family_files_are_valid_and_chosen_by_game_family():
     assert default_config("tictactoe", "muzero").selfplay.temperature_moves == 9
 
 
+def test_alphazero_family_file_applies_to_its_family_only():
+    # configs/minatar.json: AlphaZero's MinAtar runs cut episodes into segments; MuZero's
+    # MinAtar defaults come from muzero/minatar.json alone, and board games never see the file
+    assert default_config("minatar:asterix").selfplay.segment_moves == 200
+    assert default_config("minatar:asterix").network.blocks == 4  # default.json under it
+    assert default_config("minatar:asterix", "muzero").selfplay.segment_moves == 0
+    assert default_config("minatar:seaquest", "muzero").selfplay.segment_moves == 200  # its own file
+    assert default_config("connect4").selfplay.segment_moves == 0
+    assert default_config("gym:CartPole-v1").selfplay.segment_moves == 0
+
+
 def test_other_games_get_default_json():
     cfg = default_config("some_game_without_a_file")
     base = json.loads((CONFIG_DIR / "default.json").read_text())
