@@ -337,7 +337,9 @@ def value_prefix_targets(rewards: torch.Tensor, horizon: int) -> torch.Tensor:
 def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dict, np.ndarray]:
     """MuZero's loss over the unroll: policy and value cross-entropies at every step, reward
     cross-entropies at steps 1..K, the unrolled steps weighted 1/K and the dynamics' gradient
-    halved at each step; plus the consistency loss when ``muzero.consistency_weight`` > 0.
+    halved at each step, the value terms weighted ``muzero.value_loss_weight`` and the reward
+    terms ``muzero.reward_loss_weight``; plus the consistency loss when
+    ``muzero.consistency_weight`` > 0.
     With a value prefix (the net's ``value_prefix`` > 0) the reward cross-entropies are the
     prefixes' against ``value_prefix_targets``, the LSTM state reset every
     ``value_prefix_horizon`` steps, and the per-step reward metrics are of the prefixes'
@@ -414,7 +416,8 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
                 predicted = net.project(hidden, predictor=True)
             consistency = consistency + scale * inside[:, k] * consistency_loss(
                 predicted.float(), target.float())
-    per_sample = (policy_loss + config.value_loss_weight * value_loss + reward_loss
+    per_sample = (policy_loss + config.value_loss_weight * value_loss
+                  + config.reward_loss_weight * reward_loss
                   + config.consistency_weight * consistency)
     total = (per_sample * weights).mean()
     with torch.no_grad():

@@ -114,6 +114,7 @@ class MuZeroConfig(_Section):
     dynamics_blocks: int | None = _f(None, ge=0)  # residual blocks of the dynamics g; None = network.blocks (h and g alike, MuZero's board games). g runs at every simulation and every unrolled step, so it sets most of the learned model's cost; EfficientZero (Atari): 1
     head_channels: int = _f(1, ge=1)  # channels of the 1x1 convolution that opens the value and reward heads of a conv net (the features they see are this many planes of the board); AlphaGo Zero's value head: 1; EfficientZero: 16
     value_loss_weight: float = _f(0.25, ge=0)  # weight of the value cross-entropy; MuZero Reanalyze: 0.25
+    reward_loss_weight: float = _f(1.0, ge=0)  # weight of the reward (or value prefix) cross-entropies; MuZero, EfficientZero: 1. Where few steps pay (MinAtar Asterix: 0.6% of self-play's), their share of the loss is small beside the value's and the policy's in the trunks they share
     consistency_weight: float = _f(0.0, ge=0)  # weight of EfficientZero's self-supervised consistency loss (predicted vs encoded next latent); 0 = off; EfficientZero: 2
     projection: int = _f(64, ge=1)  # width of the consistency loss's projector and predictor heads; EfficientZero: 256 (Atari)
     reanalyze_fraction: float = _f(0.0, ge=0, le=1)  # share of each batch's start positions re-searched with the newest network, fresh policy and root value written back; MuZero Reanalyze: 0.8 of the samples (with fresh data 0.2)

@@ -51,6 +51,7 @@ class Learner:  # what muzero.loss needs of the learner
     class algorithm_config:
         consistency_weight = 0.0
         value_loss_weight = 1.0
+        reward_loss_weight = 1.0
         mask_root_policy = False
 
     tensor = staticmethod(lambda a, dtype=None: torch.as_tensor(np.asarray(a, dtype)))
@@ -95,6 +96,21 @@ def test_the_loss_reports_each_unroll_steps_losses_and_errors():
     # the totals are the steps' terms, the unrolled ones weighted 1/K
     assert metrics["value_loss"] == pytest.approx(uniform * (1 + 2 / 2))
     assert metrics["value_error"] == pytest.approx(metrics["value_error_k0"])
+
+
+def test_the_total_weighs_the_value_and_reward_terms_by_their_config_weights():
+    net = StepNet(values=[0.1, 0.2, 0.3], rewards=[0.0, 0.4, 0.6])
+
+    class Weighted(Learner):
+        class algorithm_config(Learner.algorithm_config):
+            value_loss_weight = 0.25
+            reward_loss_weight = 8.0
+
+    total, metrics, _ = muzero.loss(net, _batch(), Weighted())
+    assert float(total) == pytest.approx(metrics["policy_loss"] + 0.25 * metrics["value_loss"]
+                                         + 8.0 * metrics["reward_loss"])
+    _, unweighted, _ = muzero.loss(net, _batch(), Learner())  # the terms themselves do not move
+    assert metrics["reward_loss"] == pytest.approx(unweighted["reward_loss"])
 
 
 def test_steps_beyond_the_first_past_an_open_end_train_no_value_and_no_reward():
