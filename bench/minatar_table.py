@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -29,6 +30,7 @@ DQN_5M = {"breakout": 10.0, "asterix": 17.0, "freeway": 50.0, "seaquest": 20.0,
 AC_LAMBDA_5M = {"breakout": 17.5, "asterix": 19.0, "freeway": 47.5, "seaquest": 16.0,
                 "space_invaders": 185.0}
 ALGOS = ("muzero", "alphazero")  # learned model, real emulator
+TRAINED = re.compile(r"trained minatar:\S+: .*?, (\d+) positions in ")  # the run's summary line
 
 
 def read_report(path: Path) -> dict:
@@ -37,7 +39,8 @@ def read_report(path: Path) -> dict:
     Raises:
         ValueError: no line of the file is a report of a ``minatar:`` game.
     """
-    for line in reversed(path.read_text(encoding="utf-8").splitlines()):
+    lines = path.read_text(encoding="utf-8").splitlines()
+    for line in reversed(lines):
         line = line.strip()
         if not line.startswith("{"):
             continue
@@ -46,15 +49,24 @@ def read_report(path: Path) -> dict:
         except json.JSONDecodeError:
             continue
         if isinstance(report, dict) and str(report.get("game", "")).startswith("minatar:"):
+            # The training summary's positions: the frames of a run none of whose episodes
+            # ended (so no curve), as AlphaZero's Freeway hour: 64 games of 2,500 moves.
+            for summary in lines:
+                found = TRAINED.match(summary.strip())
+                if found:
+                    report.setdefault("positions", int(found.group(1)))
             return report
     raise ValueError(f"{path}: expected a bench/single_player.py report of a minatar: game "
                      "(its last JSON line), found none")
 
 
 def final_frames(report: dict) -> int | None:
-    """The environment frames of the run (the last point of its curve), None without a curve."""
+    """The environment frames of the run: the last point of its curve, else the positions its
+    training summary gives (one per frame in a single-player game), else None."""
     curve = report.get("curve") or []
-    return int(curve[-1]["frames"]) if curve else None
+    if curve:
+        return int(curve[-1]["frames"])
+    return report.get("positions")
 
 
 def table(reports: list[dict]) -> tuple[list[dict], str]:

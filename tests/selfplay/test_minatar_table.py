@@ -42,6 +42,24 @@ def test_reports_make_rows_in_the_papers_order_with_the_verdict_against_dqn(benc
     assert "1 of 2 games measured" in markdown
 
 
+def test_a_run_without_a_curve_takes_its_frames_from_the_training_summary(bench, tmp_path):
+    # no episode ended in the hour (AlphaZero's Freeway: 64 games of 2,500 moves): no curve
+    report = {**_report("freeway", "alphazero", [34.0, 35.0], 1), "curve": []}
+    path = tmp_path / "az_freeway.log"
+    path.write_text("trained minatar:freeway: 2200 steps (network v2200), 0 games, 140800 "
+                    "positions in 60.0 min (39 positions/s, learner 534 samples/s)\n"
+                    f"{json.dumps(report)}\n", encoding="utf-8")
+    rows, markdown = bench.table([bench.read_report(path)])
+    assert rows[2]["alphazero"]["frames"] == 140_800
+    assert "| freeway |  |  | 34.5 +- 0.5 | 141k |" in markdown
+    # a curve's last point stays the frames where there is one
+    curved = tmp_path / "b.log"
+    curved.write_text("trained minatar:breakout: 9 steps (network v9), 3 games, 999 positions in "
+                      f"1.0 min\n{json.dumps(_report('breakout', 'muzero', [1.0], 500))}\n",
+                      encoding="utf-8")
+    assert bench.final_frames(bench.read_report(curved)) == 500
+
+
 def test_what_is_not_a_report_is_a_one_line_error(bench, tmp_path, capsys):
     path = tmp_path / "x.log"
     path.write_text('trained ...\n{"game": "tictactoe"}\n', encoding="utf-8")
