@@ -46,20 +46,16 @@ def configure_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
-# Leaves per tree per network call in the inference verbs: bench/leaves.py measures the speed-up
-# over one leaf and that Pons mistake rates hold (README "Benchmarks").
-DEFAULT_LEAVES_PER_STEP = 16
-
-
 def _inference_arguments(p) -> None:
     """--device and --leaves-per-step, for the verbs that search with a checkpoint."""
     p.add_argument("--device", default="cpu", metavar="DEVICE",
                    help="cpu (default), cuda or cuda:N: where checkpoints' networks (and a "
                         "learned model's search latents) run")
-    p.add_argument("--leaves-per-step", type=_positive_int, default=DEFAULT_LEAVES_PER_STEP,
+    p.add_argument("--leaves-per-step", type=_positive_int, default=None,
                    metavar="L", help="leaves collected per tree (with virtual loss) before one "
-                   f"batched evaluation (default {DEFAULT_LEAVES_PER_STEP}; 1 = one per "
-                   "simulation); PUCT searches only")
+                   f"batched evaluation (default: simulations / {verbs.SIMULATIONS_PER_LEAF}, "
+                   f"at least 1 and at most {verbs.DEFAULT_LEAVES_PER_STEP}; serve: "
+                   f"{verbs.DEFAULT_LEAVES_PER_STEP}; 1 = one per simulation); PUCT searches only")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -25,6 +25,24 @@ class GameFamily:
     module: str  # the package whose presence means the family can be played
 
 
+# Leaves per tree per network call in the inference verbs: bench/leaves.py measures the speed-up
+# over one leaf and that Pons mistake rates hold at 600 simulations and 16 leaves (README
+# "Benchmarks"). A small search gets fewer: 16 leaves in a 16-simulation search is a single
+# batched round, which took AlphaZero's MinAtar Asterix checkpoint from 25.8 to 2.9 (20 episodes).
+DEFAULT_LEAVES_PER_STEP = 16
+SIMULATIONS_PER_LEAF = 32  # the default gives a search of 32 simulations or more 32 batched rounds or more
+
+
+def leaves_per_step(requested: int | None, num_simulations: int | None) -> int:
+    """``--leaves-per-step`` as given, else ``num_simulations / SIMULATIONS_PER_LEAF`` clamped
+    to 1..DEFAULT_LEAVES_PER_STEP (the default where the simulations vary, as the server's)."""
+    if requested is not None:
+        return requested
+    if num_simulations is None:
+        return DEFAULT_LEAVES_PER_STEP
+    return max(1, min(DEFAULT_LEAVES_PER_STEP, num_simulations // SIMULATIONS_PER_LEAF))
+
+
 def game_families() -> list[GameFamily]:
     from games.adapters.gymnasium import MINATAR_GAMES
 
@@ -77,7 +95,8 @@ def run_analyze(args) -> int:
     game = games.make(args.game)
     rng = np.random.default_rng(args.seed)
     searcher = make_searcher(game, args.sims, checkpoint=args.checkpoint, mix=args.mix,
-                             device=args.device, leaves_per_step=args.leaves_per_step)
+                             device=args.device,
+                             leaves_per_step=leaves_per_step(args.leaves_per_step, args.sims))
     if args.positions:
         try:
             with open(args.positions, encoding="utf-8") as f:
@@ -151,8 +170,9 @@ def run_arena(args) -> int:
     if len(set(args.players)) != len(args.players):
         raise ValueError("arena players must be distinct specs")
     game = games.make(args.game)
+    leaves = leaves_per_step(args.leaves_per_step, args.sims)
     players = [parse_player(spec, game, default_simulations=args.sims, device=args.device,
-                            leaves_per_step=args.leaves_per_step) for spec in args.players]
+                            leaves_per_step=leaves) for spec in args.players]
     rng = np.random.default_rng(args.seed)
     results, elo = round_robin(game, players, args.games, rng, opening_plies=args.opening_plies)
     if args.json:
@@ -178,7 +198,7 @@ def run_play(args) -> int:
     rng = np.random.default_rng(args.seed)
     return play_interactive(game, args.checkpoint, num_simulations=args.sims,
                             human_first=args.first, rng=rng, device=args.device,
-                            leaves_per_step=args.leaves_per_step)
+                            leaves_per_step=leaves_per_step(args.leaves_per_step, args.sims))
 
 
 def run_eval(args) -> int:
@@ -201,8 +221,9 @@ def run_eval(args) -> int:
                          "zeroplay) or --benchmark FILE ...")
     benchmarks = [(file, read_benchmark(file.path, args.limit))
                   for file in benchmark_files(args.benchmark)]
-    player = load_player(args.checkpoint, game, args.sims or 600, name=args.checkpoint,
-                         device=args.device, leaves_per_step=args.leaves_per_step)
+    sims = args.sims or 600
+    player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
+                         leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
     rng = np.random.default_rng(args.seed)
     rows = []
     for file, positions in benchmarks:
@@ -228,7 +249,7 @@ def _eval_perfect_play(game, args) -> int:
                              f"exact minimax in every reachable position")
     sims = args.sims or 16
     player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
-                         leaves_per_step=args.leaves_per_step)
+                         leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
     result = perfect_play(game, player, np.random.default_rng(args.seed))
     if args.json:
         print(json.dumps(result.as_dict()))
@@ -252,7 +273,7 @@ def _eval_episodes(game, args) -> int:
         raise ValueError(f"eval {game.name} needs --episodes N (the return of N episodes)")
     sims = args.sims or 50
     player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
-                         leaves_per_step=args.leaves_per_step)
+                         leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
     returns = episode_returns(game, player, args.episodes, seed=args.seed)
     mean, std = float(np.mean(returns)), float(np.std(returns))
     if args.json:
@@ -268,5 +289,6 @@ def run_serve(args) -> int:
     from selfplay.serve import serve
 
     return serve(run_dirs=args.run_dir_list, checkpoints=args.checkpoint, host=args.host,
-                 port=args.port, device=args.device, leaves_per_step=args.leaves_per_step,
+                 port=args.port, device=args.device,
+                 leaves_per_step=leaves_per_step(args.leaves_per_step, None),
                  max_simulations=args.max_sims)

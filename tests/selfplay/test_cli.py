@@ -437,3 +437,29 @@ def test_the_human_at_the_terminal_is_a_player_that_asks_until_a_legal_move(caps
 
     with pytest.raises(Quit):
         HumanPlayer(ask=end_of_input).choose([state], np.random.default_rng(0))
+
+
+def test_the_default_leaves_per_step_leaves_small_searches_unbatched(monkeypatch, tmp_path):
+    # 16 leaves in a 16-simulation PUCT search is one batched round (AlphaZero's Asterix
+    # checkpoint: 2.9 against 25.8 with one leaf); the default keeps 32 rounds or more
+    from selfplay import verbs
+
+    assert [verbs.leaves_per_step(None, sims) for sims in (4, 16, 50, 64, 100, 600, 800)] == [
+        1, 1, 1, 2, 3, 16, 16]
+    assert verbs.leaves_per_step(None, None) == verbs.DEFAULT_LEAVES_PER_STEP  # the server's
+    assert verbs.leaves_per_step(8, 16) == 8  # as the user gave it
+    seen = []
+
+    def fake_load_player(path, game, sims, **kwargs):
+        seen.append((sims, kwargs["leaves_per_step"]))
+        raise ValueError("stop here")
+
+    monkeypatch.setattr("selfplay.arena.players.load_player", fake_load_player)
+    checkpoint = str(tmp_path / "x.pt")
+    for argv in (["eval", "gym:CartPole-v1", "--checkpoint", checkpoint, "--episodes", "2"],
+                 ["eval", "gym:CartPole-v1", "--checkpoint", checkpoint, "--episodes", "2",
+                  "--sims", "800"],
+                 ["eval", "gym:CartPole-v1", "--checkpoint", checkpoint, "--episodes", "2",
+                  "--leaves-per-step", "4"]):
+        assert main(argv) == 2
+    assert seen == [(50, 1), (800, 16), (50, 4)]

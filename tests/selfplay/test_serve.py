@@ -139,7 +139,7 @@ def test_a_fixed_search_answers_what_zeroplay_analyze_prints(served, agent, game
         ws.send_json({"type": "analyse", "id": 1, "game": game, "actions": moves,
                       "agent": agent, "sims": SIMS, "seed": seed})
         final = _receive_until(ws, lambda m: m.get("done"))[-1]
-    extra = ["--sims", str(SIMS), "--seed", str(seed)]
+    extra = ["--sims", str(SIMS), "--seed", str(seed), "--leaves-per-step", "16"]  # the server's
     if checkpoint is not None:
         extra += ["--checkpoint", str(root / checkpoint)]
     expected = _analyze_cli(tmp_path, capsys, game, moves, *extra)
