@@ -30,7 +30,7 @@ class GameFamily:
 # "Benchmarks"). A small search gets fewer: 16 leaves in a 16-simulation search is a single
 # batched round, which took AlphaZero's MinAtar Asterix checkpoint from 25.8 to 2.9 (20 episodes).
 DEFAULT_LEAVES_PER_STEP = 16
-SIMULATIONS_PER_LEAF = 32  # the default gives a search of 32 simulations or more 32 batched rounds or more
+SIMULATIONS_PER_LEAF = 32  # so a default search of 32 simulations or more runs 32 batched rounds or more
 
 
 def leaves_per_step(requested: int | None, num_simulations: int | None) -> int:
