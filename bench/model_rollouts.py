@@ -32,9 +32,18 @@ opponent after the first move (real: 1), the reward of the win (real: 1) and its
 perfect model of the rules blocks in every such position at 100 simulations
 (tests/selfplay/test_muzero_diagnostics.py, docs/muzero.md).
 
+With ``--dangers N`` (single-player Gymnasium games with cloneable states: MinAtar) it
+measures the game's end instead, on N positions of the model's own play (its policy head, a
+quarter of the moves random) where some moves end the episode at once and others do not, as
+the real emulator says on a clone: how often the policy head, the search at ``--sims`` and each
+``--compare`` checkpoint's search play a move that survives, and what the model predicts one
+step down each move: its value (real: 0 after a move that ends the episode), reward and
+Q = r + discount v, with the share of (surviving, ending) move pairs of a position whose Q it
+ranks the right way round (0.5: blind to the end; docs/muzero.md#asterix-the-model-blind-to-death).
+
 Usage: python bench/model_rollouts.py CKPT [--benchmark pons_L3_R1_end_easy] [--random N]
-       [--threats N] [--limit 1000] [--unroll 5] [--line solver|model] [--sims 100]
-       [--batch-statistics] [--seed 0]
+       [--threats N] [--dangers N [--compare CKPT ...]] [--limit 1000] [--unroll 5]
+       [--line solver|model] [--sims 100] [--batch-statistics] [--seed 0]
 """
 
 from __future__ import annotations
@@ -299,6 +308,88 @@ def threat_report(net, game, states, blocks: np.ndarray, lines: np.ndarray, sims
     return report
 
 
+def danger_roots(game, count: int, rng: np.random.Generator, choose, *, games_at_once: int = 16,
+                 explore: float = 0.25, max_steps: int = 200_000):
+    """``count`` positions of a single-player game with cloneable states where some moves end
+    the episode at once (terminated, not cut by the step cap) and others do not: the positions
+    that ``choose(states) -> actions`` reaches with a uniformly random move instead at rate
+    ``explore``, ``games_at_once`` episodes played side by side. Returns (states, deadly [P, A]
+    bool: the moves that end it, on a clone that shares the state's random draws, so that
+    "ends" is what the real emulator, and a search on its clones, would see)."""
+    a = game.num_actions
+    lines = [game.new_initial_state(seed=int(rng.integers(2**31))) for _ in range(games_at_once)]
+    states, deadly, steps = [], [], 0
+    while len(states) < count:
+        if steps >= max_steps:
+            raise ValueError(f"found {len(states)} of {count} positions with a move that ends "
+                             f"{game.name}'s episode in {max_steps} steps of play")
+        for line in lines:
+            ends = np.zeros(a, bool)
+            for action in range(a):
+                child = line.clone()
+                child.apply_action(action)
+                ends[action] = child.terminated
+            if ends.any() and not ends.all() and len(states) < count:
+                states.append(line.clone())
+                deadly.append(ends)
+        moves = np.asarray(choose(lines))
+        random_moves = rng.integers(0, a, size=len(lines))
+        moves = np.where(rng.random(len(lines)) < explore, random_moves, moves)
+        for i, move in enumerate(moves):
+            lines[i].apply_action(int(move))
+            if lines[i].is_terminal():
+                lines[i] = game.new_initial_state(seed=int(rng.integers(2**31)))
+        steps += len(lines)
+    return states, np.stack(deadly)
+
+
+@torch.no_grad()
+def danger_report(net, game, states, deadly: np.ndarray, sims: int, rng: np.random.Generator,
+                  others: dict | None = None) -> dict:
+    """The ``--dangers`` figures for the roots of :func:`danger_roots`: whether the policy head,
+    the search at ``sims`` (and each player of ``others``, name -> ``engine.Player``) play a move
+    that survives, and what the model predicts one step down each move: its value v_a (real:
+    0 after a move that ends the episode, the absorbing steps' target), reward r_a and
+    Q_a = r_a + discount v_a, the search's view of the move."""
+    from selfplay.algorithms import muzero
+
+    rows = np.arange(len(states))
+    safe = ~deadly
+    report = {"positions": len(states), "deadly_share": float(deadly.mean()),
+              "argmax_safe": float(np.mean(safe[rows, policy_best_legal(net, states)]))}
+    players = {"search": muzero.player(game, net, sims, name="model")} if sims > 0 else {}
+    for name, player in {**players, **(others or {})}.items():
+        chosen = np.concatenate([player.choose(states[i:i + CHUNK], rng)
+                                 for i in range(0, len(states), CHUNK)])
+        report[f"{name}_safe"] = float(np.mean(safe[rows, chosen]))
+    observations = _observations(states)
+    values, rewards = [], []
+    for start in range(0, len(states), CHUNK):
+        first = net.initial_inference(torch.as_tensor(observations[start:start + CHUNK]))
+        n = len(first.hidden)
+        step_v, step_r = [], []
+        for action in range(game.num_actions):
+            step = net.recurrent_inference(first.hidden, torch.full((n,), action))
+            step_v.append(step.value_scalar.float())
+            step_r.append(step.reward_scalar.float())
+        values.append(torch.stack(step_v, 1))
+        rewards.append(torch.stack(step_r, 1))
+    v, r = torch.cat(values).numpy(), torch.cat(rewards).numpy()  # [P, A]
+    q = r + game.discount * v
+    # pairs (safe move, deadly move) of one position where Q ranks the safe one higher; ties half
+    above = (q[:, :, None] > q[:, None, :]) + 0.5 * (q[:, :, None] == q[:, None, :])
+    pairs = safe[:, :, None] & deadly[:, None, :]
+    report.update({
+        "q_argmax_safe": float(np.mean(safe[rows, q.argmax(1)])),
+        "q_safe_above_deadly": float(above[pairs].mean()),
+        "value_after_deadly": float(v[deadly].mean()),
+        "value_after_safe": float(v[safe].mean()),
+        "reward_after_deadly": float(r[deadly].mean()),
+        "reward_after_safe": float(r[safe].mean()),
+    })
+    return report
+
+
 def run(args) -> dict:
     from selfplay.algorithms import muzero
     from selfplay.checkpoint import load_checkpoint
@@ -309,11 +400,24 @@ def run(args) -> dict:
         raise ValueError(f"{args.checkpoint} holds a {checkpoint.network_spec.get('kind')} "
                          f"network; this script reads MuZero checkpoints")
     game = games.make(checkpoint.game, **checkpoint.game_options)
-    if game.num_players != 2:
-        raise ValueError(f"this script measures two-player board games; {game.name} has "
-                         f"{game.num_players} player(s)")
     net = network_from_checkpoint(checkpoint)
     rng = np.random.default_rng(args.seed)
+    if args.dangers:
+        if game.num_players != 1 or not hasattr(game.new_initial_state(), "terminated"):
+            raise ValueError(f"--dangers measures single-player Gymnasium games; {game.name} "
+                             f"has {game.num_players} player(s)")
+        from selfplay.arena.players import load_player
+
+        states, deadly = danger_roots(game, args.dangers, rng,
+                                      lambda s: policy_best_legal(net, s))
+        others = {f"compare{i}_{Path(p).stem}": load_player(p, game, args.sims)
+                  for i, p in enumerate(args.compare)}
+        return {"checkpoint": str(args.checkpoint), "game": game.name, "step": checkpoint.step,
+                "sims": args.sims, "compare": args.compare,
+                "dangers": danger_report(net, game, states, deadly, args.sims, rng, others)}
+    if game.num_players != 2:
+        raise ValueError(f"this script measures two-player board games; {game.name} has "
+                         f"{game.num_players} player(s); --dangers N for single-player games")
     if args.threats:
         states, blocks, lines = threat_roots(game, args.threats, rng)
         return {"checkpoint": str(args.checkpoint), "game": game.name, "step": checkpoint.step,
@@ -368,6 +472,12 @@ def main(argv=None) -> int:
                         help="N positions of random play instead (any two-player board game)")
     parser.add_argument("--threats", type=int, default=0,
                         help="N positions of random play with one threat to block instead")
+    parser.add_argument("--dangers", type=int, default=0,
+                        help="N positions of a single-player game's play where some moves end "
+                             "the episode at once instead")
+    parser.add_argument("--compare", action="append", default=[], metavar="CKPT",
+                        help="with --dangers: another checkpoint (either algorithm) whose search "
+                             "at --sims plays the same positions")
     parser.add_argument("--limit", type=int, default=1000, help="the set's first N positions")
     parser.add_argument("--unroll", type=int, default=0, help="K (default: the checkpoint's)")
     parser.add_argument("--line", choices=("solver", "model"), default="solver",
@@ -387,6 +497,8 @@ def main(argv=None) -> int:
         return 2
     if "threats" in report:
         print_figures("threats", report["threats"])
+    elif "dangers" in report:
+        print_figures("dangers", report["dangers"])
     else:
         print_table(report)
     print(json.dumps(report))

@@ -122,6 +122,7 @@ class MuZeroConfig(_Section):
     value_prefix_horizon: int = _f(5, ge=1)  # unrolled steps between the value prefix's resets, in training and in search (below every node at a multiple of it); EfficientZero: 5
     fresh_bootstrap: bool = False  # n-step value targets bootstrap from the value the prediction function gives the bootstrap position now (the target network under reanalyze_target_steps, else the net being trained; no search) instead of the root value stored when it was played, which lags the net by the buffer's age; needs td_steps > 0; on in muzero/classic.json (CartPole's checkpoints stopped swinging) and muzero/minatar_freeway.json; muzero-general: use_last_model_value, EfficientZero: the target model's values
     mask_past_open_end: bool = False  # past an open end (a truncated or resigned game, an episode's segment that goes on) only the first unrolled step trains value and reward (towards the end's bootstrap); the steps beyond train nothing instead of an absorbing state's zeros, which tell the model that a game that went on ended there; False: absorbing zeros (the measured figures so far)
+    end_window_fraction: float = _f(0.0, ge=0, le=1)  # share of each batch drawn from the last unroll_steps positions of the episodes that terminated, whose unrolls cross the end (uniform draws for the rest; uniform replay only): where deaths are rare (MinAtar Asterix: 1% of positions) the learned model otherwise never learns that the episode ended there; 0 = uniform; docs/muzero.md#asterix-the-model-blind-to-death
     reanalyze_target_steps: int = _f(0, ge=0)  # reanalyze with a target network, a copy of the weights taken again every this many training steps (steadier targets than the net being trained); 0 = the newest net; EfficientZero: 200
 
     def __post_init__(self) -> None:
@@ -231,6 +232,11 @@ class TrainConfig:
             raise ConfigError(f"learner.reply_loss_weight = {self.learner.reply_loss_weight} adds "
                               f"AlphaZero's reply head; run.algorithm = {self.run.algorithm!r} "
                               f"has none: leave it 0")
+        if self.muzero.end_window_fraction > 0 and (self.buffer.prioritized
+                                                    or self.run.algorithm != "muzero"):
+            raise ConfigError(f"muzero.end_window_fraction = {self.muzero.end_window_fraction} "
+                              f"mixes MuZero's uniform draws with windows near the ends; it needs "
+                              f"run.algorithm = 'muzero' and buffer.prioritized = false")
         if repeats == "unique" and self.buffer.prioritized:
             raise ConfigError("buffer.repeated_positions = 'unique' sets the sampling weights "
                               "itself: it cannot be combined with buffer.prioritized = true")

@@ -47,6 +47,8 @@ from selfplay.replay.sampling import Batch
 from selfplay.replay.windows import Windows, next_actions, unroll
 from selfplay.trajectory import ENDS  # how a game ended, stored as its index
 
+TERMINATED = ENDS.index("terminated")
+
 __all__ = ["ENDS", "REPEATED_POSITIONS", "Batch", "ReplayBuffer", "ReplayError", "Windows"]
 
 REPEATED_POSITIONS = ("apart", "averaged", "unique")  # the targets and weight of repeated positions
@@ -228,13 +230,27 @@ class ReplayBuffer:
 
     # --- sampling ------------------------------------------------------------------------
 
-    def sample(self, batch_size: int, rng: np.random.Generator) -> Batch:
-        """Draws ``batch_size`` positions with replacement, uniformly or by priority."""
+    def sample(self, batch_size: int, rng: np.random.Generator, *, end_fraction: float = 0.0,
+               end_moves: int = 0) -> Batch:
+        """Draws ``batch_size`` positions with replacement, uniformly or by priority. With
+        ``end_fraction`` > 0 (uniform sampling only) that share of them comes from the last
+        ``end_moves`` positions of the games that terminated (a K-step unroll from any of them,
+        K >= end_moves, reaches the end), the rest uniformly from all."""
         if self._size == 0:
             raise ReplayError("cannot sample from an empty replay buffer")
         if batch_size < 1:
             raise ValueError(f"batch_size must be >= 1, got {batch_size}")
-        if self.prioritized:
+        if end_fraction > 0:
+            if self.prioritized or self.repeated_positions == "unique":
+                raise ValueError("end_fraction mixes uniform draws with draws near the ends; "
+                                 "the buffer samples by priority or by distinct position")
+            size = self._size
+            ends = np.flatnonzero(
+                (self._ends[:size] == TERMINATED)
+                & (self._move_indices[:size] >= self._game_lengths[:size] - end_moves))
+            indices, probabilities = sampling.draw_with_ends(size, ends, batch_size,
+                                                             end_fraction, rng)
+        elif self.prioritized:
             if self._cdf is None:
                 self._cdf = sampling.cumulative_weights(self._priorities[: self._size],
                                                         self.priority_exponent)

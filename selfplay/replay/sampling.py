@@ -17,7 +17,7 @@ from selfplay.errors import ReplayError
 from selfplay.replay.repeats import RepeatIndex
 
 __all__ = ["Batch", "checked_priorities", "cumulative_weights", "draw_by_priority",
-           "draw_distinct", "draw_uniform"]
+           "draw_distinct", "draw_uniform", "draw_with_ends"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,6 +41,21 @@ class Batch:
 def draw_uniform(size: int, n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """[n] slots drawn uniformly from ``[0, size)`` and their [n] probabilities."""
     return rng.integers(0, size, size=n), np.full(n, 1.0 / size)
+
+
+def draw_with_ends(size: int, ends: np.ndarray, n: int, fraction: float,
+                   rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """[n] slots: round(``fraction`` n) drawn uniformly from ``ends`` (the slots near a game's
+    end, a subset of ``[0, size)``), the rest uniformly from all; with their [n] chances of being
+    drawn under that mixture. Uniform alone where ``ends`` is empty."""
+    if not len(ends):
+        return draw_uniform(size, n, rng)
+    m = int(round(fraction * n))
+    slots = np.concatenate([rng.choice(ends, m), rng.integers(0, size, size=n - m)])
+    near = np.zeros(size, bool)
+    near[ends] = True
+    chance = (1.0 - fraction) / size + np.where(near[slots], fraction / len(ends), 0.0)
+    return slots, chance
 
 
 def cumulative_weights(priorities: np.ndarray, exponent: float) -> np.ndarray:

@@ -306,7 +306,9 @@ def learning_step(buffer: ReplayBuffer, learner: Learner, *, game, config: Train
     batch (with the learner's net, or its target network under
     ``muzero.reanalyze_target_steps``, for reanalyze), the learner trains on it, and prioritised
     replay takes the new value errors as priorities. Returns the step's metrics."""
-    sample = buffer.sample(config.learner.batch_size, learner.rng)
+    sample = buffer.sample(config.learner.batch_size, learner.rng,
+                           end_fraction=config.muzero.end_window_fraction,
+                           end_moves=config.muzero.unroll_steps)
     batch = learner.algorithm.make_batch(buffer, sample, learner.rng, game=game, config=config,
                                          net=learner.target_net(
                                              config.muzero.reanalyze_target_steps))

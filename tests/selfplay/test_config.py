@@ -177,6 +177,18 @@ def test_alphazero_only_learner_keys_are_refused_for_muzero():
     assert load_config("tictactoe", None, ["learner.reply_loss_weight=0.15"]).learner.reply_loss_weight == 0.15
 
 
+def test_end_windows_need_muzero_and_uniform_replay():
+    """muzero.end_window_fraction mixes uniform draws with windows near the ends: an error under
+    AlphaZero (which would ignore it) and with prioritised replay (which draws by priority)."""
+    assert load_config("minatar:asterix", None, ["muzero.end_window_fraction=0.25"],
+                       algorithm="muzero").muzero.end_window_fraction == 0.25
+    for overrides, algorithm in ((["muzero.end_window_fraction=0.25"], "alphazero"),
+                                 (["muzero.end_window_fraction=0.25", "buffer.prioritized=true"],
+                                  "muzero")):
+        with pytest.raises(ConfigError, match="end_window_fraction = 0.25 mixes MuZero's uniform"):
+            load_config("tictactoe", None, overrides, algorithm=algorithm)
+
+
 def test_overrides_must_be_a_list():
     with pytest.raises(TypeError):
         apply_overrides(TrainConfig(), "search.num_simulations=5")  # type: ignore[arg-type]

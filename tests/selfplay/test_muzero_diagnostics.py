@@ -254,6 +254,9 @@ def test_the_rollout_script_runs_on_a_muzero_checkpoint(tmp_path, capsys):
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert report["root"]["positions"] == 8 and report["batch_statistics"]
     assert "search_legal" not in report["root"]
+    assert script.main([str(path), "--dangers", "3"]) == 2  # a board game has no deaths
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--dangers measures single-player" in err
     alphazero = tmp_path / "az.pt"
     save_checkpoint(alphazero, model_state={}, config={}, game="connect4", game_options={},
                     step=0, network_version=0, network_spec={"kind": "alphazero"})
@@ -289,7 +292,8 @@ def test_offline_training_on_a_runs_buffer(tiny_run, tmp_path):
 
     script = _script("muzero_offline")
     buffer, out = str(tiny_run / "buffer.npz"), tmp_path / "offline.pt"
-    settings = [x for key in [*TINY_NET, "learner.batch_size=8", "muzero.unroll_steps=2"]
+    settings = [x for key in [*TINY_NET, "learner.batch_size=8", "muzero.unroll_steps=2",
+                              "muzero.end_window_fraction=0.5"]  # the draws near the ends too
                 for x in ("--set", key)]
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
@@ -342,3 +346,64 @@ def test_the_threat_measure_on_a_perfect_model_of_connect4():
     assert report["reward_of_the_opponents_win"] == 1.0
     assert report["reward_of_the_opponents_win_above_half"] == 1.0
     assert report["value_for_opponent_after_no_block"] == 0.0  # the rules model's f says 0
+
+
+class ActionNet:
+    """A MuZeroNet stand-in for a single-player game: one step down move a predicts the value
+    ``values[a]`` and the reward ``rewards[a]``; the policy head's best move is ``best``."""
+
+    def __init__(self, values, rewards, best: int):
+        self.values = torch.tensor(values, dtype=torch.float32)
+        self.rewards = torch.tensor(rewards, dtype=torch.float32)
+        self.logits = torch.nn.functional.one_hot(torch.tensor(best), len(values)).float()
+
+    def initial_inference(self, obs):
+        n = len(obs)
+        return InitialInference(torch.zeros(n, 1), self.logits.expand(n, -1), torch.zeros(n),
+                                torch.zeros(n, 2 * S + 1))
+
+    def recurrent_inference(self, hidden, actions):
+        n = len(hidden)
+        return RecurrentInference(actions[:, None].float(), self.rewards[actions],
+                                  torch.zeros(n, 2 * S + 1), self.logits.expand(n, -1),
+                                  self.values[actions], torch.zeros(n, 2 * S + 1))
+
+
+def test_the_danger_measure_on_minatar_asterix():
+    """--dangers: each root has a move that ends the episode at once (so the real emulator says,
+    on a clone) and one that does not; the report's figures follow from the masks for a stand-in
+    model whose value one step down is known per move."""
+    pytest.importorskip("minatar")
+    import games
+
+    script, game = _script(), games.make("minatar:asterix")
+    rng = np.random.default_rng(0)
+    states, deadly = script.danger_roots(game, 8, rng, lambda s: np.zeros(len(s), np.int64))
+    assert deadly.shape == (8, game.num_actions)
+    assert deadly.any(1).all() and (~deadly).any(1).all()
+    for state, ends in zip(states, deadly):
+        for action in range(game.num_actions):
+            child = state.clone()
+            child.apply_action(action)
+            assert child.terminated == ends[action]
+    values, rewards = [0.5, 0.1, 0.2, 0.3, 0.4], [0.0, 0.0, 1.0, 0.0, 0.0]
+    net = ActionNet(values, rewards, best=0)
+
+    class StandStill:  # a player that always plays move 0
+        def choose(self, states, rng):
+            return np.zeros(len(states), np.int64)
+
+    report = script.danger_report(net, game, states, deadly, 0, rng, {"still": StandStill()})
+    safe = ~deadly
+    assert report["positions"] == 8
+    assert report["deadly_share"] == pytest.approx(deadly.mean())
+    assert report["argmax_safe"] == report["still_safe"] == pytest.approx(safe[:, 0].mean())
+    assert "search_safe" not in report  # no search at 0 simulations
+    v = np.broadcast_to(values, deadly.shape)
+    q = np.broadcast_to(rewards, deadly.shape) + game.discount * v
+    assert report["value_after_deadly"] == pytest.approx(v[deadly].mean())
+    assert report["value_after_safe"] == pytest.approx(v[safe].mean())
+    assert report["q_argmax_safe"] == pytest.approx(safe[:, int(np.argmax(q[0]))].mean())
+    pairs = [(q[i, s] > q[i, d]) for i in range(8) for s in np.flatnonzero(safe[i])
+             for d in np.flatnonzero(deadly[i])]
+    assert report["q_safe_above_deadly"] == pytest.approx(np.mean(pairs))

@@ -280,3 +280,33 @@ def test_the_column_table_is_what_a_buffer_allocates_and_saves(tmp_path):
     assert buffer._actions[:3].tolist() == [-1] * 3 and buffer._full_search[:3].all()
     with np.load(buffer.save(tmp_path / "r.npz")) as data:
         assert data.files == ["meta", *(c.name for c in COLUMNS)]
+
+
+def test_end_fraction_draws_that_share_from_the_last_moves_of_terminated_games():
+    """muzero.end_window_fraction's draws: games of 8 (terminated), 6 (truncated) and 5
+    (terminated) moves; with end_moves 2 the "ends" are game 0's moves 6, 7 and game 2's 3, 4
+    (not game 1's: its episode went on)."""
+    buffer = ReplayBuffer(100, OBS, A)
+    games = [_game(g, n) for g, n in enumerate((8, 6, 5))]
+    buffer.add(*(np.concatenate(parts) for parts in zip(*games)), game_lengths=[8, 6, 5],
+               ends=["terminated", "truncated", "terminated"])
+    batch = buffer.sample(20000, np.random.default_rng(0), end_fraction=0.5, end_moves=2)
+    pairs = list(zip(batch.game_ids.tolist(), batch.move_indices.tolist()))
+    ends = {(0, 6), (0, 7), (2, 3), (2, 4)}
+    near = np.array([p in ends for p in pairs])
+    assert near.mean() == pytest.approx(0.5 + 0.5 * 4 / 19, abs=0.01)
+    # the chances given are the mixture's: (1 - f) / size, plus f / |ends| near an end
+    np.testing.assert_allclose(batch.probabilities, np.where(near, 0.5 / 19 + 0.5 / 4, 0.5 / 19))
+    assert {(1, 4), (1, 5)} <= set(pairs)  # game 1's last moves only among the uniform draws
+    share_game1_end = np.mean([p in {(1, 4), (1, 5)} for p in pairs])
+    assert share_game1_end == pytest.approx(0.5 * 2 / 19, abs=0.01)
+    # no terminated game: uniform
+    open_only = ReplayBuffer(100, OBS, A)
+    open_only.add(*_game(0, 4), ends=["truncated"])
+    open_only.add(*_game(1, 3), ends=["resigned"])
+    flat = open_only.sample(10, np.random.default_rng(0), end_fraction=0.5, end_moves=2)
+    np.testing.assert_allclose(flat.probabilities, 1 / 7)
+    prioritized = ReplayBuffer(100, OBS, A, prioritized=True)
+    prioritized.add_game(*_game(0, 4))
+    with pytest.raises(ValueError, match="end_fraction"):
+        prioritized.sample(4, np.random.default_rng(0), end_fraction=0.5, end_moves=2)
