@@ -350,7 +350,8 @@ def danger_report(net, game, states, deadly: np.ndarray, sims: int, rng: np.rand
     the search at ``sims`` (and each player of ``others``, name -> ``engine.Player``) play a move
     that survives, and what the model predicts one step down each move: its value v_a (real:
     0 after a move that ends the episode, the absorbing steps' target), reward r_a and
-    Q_a = r_a + discount v_a, the search's view of the move."""
+    Q_a = r_a + discount c_a v_a, the search's view of the move (c_a = 1, or with an end head
+    the chance the episode goes on, whose complement the report gives too)."""
     from selfplay.algorithms import muzero
 
     rows = np.arange(len(states))
@@ -363,19 +364,23 @@ def danger_report(net, game, states, deadly: np.ndarray, sims: int, rng: np.rand
                                  for i in range(0, len(states), CHUNK)])
         report[f"{name}_safe"] = float(np.mean(safe[rows, chosen]))
     observations = _observations(states)
-    values, rewards = [], []
+    values, rewards, goes_on = [], [], []
     for start in range(0, len(states), CHUNK):
         first = net.initial_inference(torch.as_tensor(observations[start:start + CHUNK]))
         n = len(first.hidden)
-        step_v, step_r = [], []
+        step_v, step_r, step_c = [], [], []
         for action in range(game.num_actions):
             step = net.recurrent_inference(first.hidden, torch.full((n,), action))
             step_v.append(step.value_scalar.float())
             step_r.append(step.reward_scalar.float())
+            end = getattr(step, "end_logit", None)  # an end head: the chance it goes on
+            step_c.append(torch.ones(n) if end is None else 1 - torch.sigmoid(end.float()))
         values.append(torch.stack(step_v, 1))
         rewards.append(torch.stack(step_r, 1))
+        goes_on.append(torch.stack(step_c, 1))
     v, r = torch.cat(values).numpy(), torch.cat(rewards).numpy()  # [P, A]
-    q = r + game.discount * v
+    c = torch.cat(goes_on).numpy()
+    q = r + game.discount * c * v  # the search's Q of each move
     # pairs (safe move, deadly move) of one position where Q ranks the safe one higher; ties half
     above = (q[:, :, None] > q[:, None, :]) + 0.5 * (q[:, :, None] == q[:, None, :])
     pairs = safe[:, :, None] & deadly[:, None, :]
@@ -387,6 +392,9 @@ def danger_report(net, game, states, deadly: np.ndarray, sims: int, rng: np.rand
         "reward_after_deadly": float(r[deadly].mean()),
         "reward_after_safe": float(r[safe].mean()),
     })
+    if getattr(net, "end_head", None) is not None:
+        report.update({"end_chance_after_deadly": float(1 - c[deadly].mean()),
+                       "end_chance_after_safe": float(1 - c[safe].mean())})
     return report
 
 

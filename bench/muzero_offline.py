@@ -27,7 +27,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import games  # noqa: E402
 
 SHOWN = ("value_error", "value_error_k0", "value_error_k5", "reward_error_nonzero",
-         "value_k0", "reward_k1", "policy_k0")
+         "value_k0", "reward_k1", "policy_k0", "end_loss", "end_chance_past_end",
+         "end_chance_inside")
 STONE_BANDS = (0, 10, 20, 30)  # lower edges; the last band runs to a full board
 
 

@@ -50,7 +50,8 @@ class LearnedModel:
     all rows, or a subset with ``rows=``), then ``engine.puct_search(model, ...)`` or
     ``engine.gumbel_search(model, ...)``. The roots' legal masks restrict the root only; inside
     the tree every action is allowed and no node is terminal (the model learns what happens
-    after the end, MuZero's absorbing states).
+    after the end, MuZero's absorbing states; a net with an end head also says how likely the
+    episode has ended, and the edge's discount carries the chance it goes on).
 
     Every call runs under ``torch.inference_mode()`` with the net in eval mode (batch norm uses
     its running statistics, so row i's result never depends on row j); a net left in training
@@ -223,8 +224,10 @@ class LearnedModel:
 
         Returns:
             StepOutput: the predicted ``reward [K]`` (for the player who acted), ``discount [K]``
-            (``edge_discount``), ``prior_logits [K, A]`` float32 and ``value [K]`` at the
-            children; ``legal_mask`` and ``terminal`` None (all actions allowed, no terminals).
+            (``edge_discount``; times the chance the episode goes on, 1 - sigmoid(end_logit),
+            for a net with an end head), ``prior_logits [K, A]`` float32 and ``value [K]`` at
+            the children; ``legal_mask`` and ``terminal`` None (all actions allowed, no
+            terminals).
         """
         k = len(rows)
         if k and int(np.max(children)) >= self.node_capacity:
@@ -256,8 +259,11 @@ class LearnedModel:
             self.latents[row_index, child_index] = out.hidden.to(self.latents.dtype)
             logits = _numpy(out.policy_logits, np.float32)
             value = self._bound(_numpy(out.value_scalar, np.float64))
-        return StepOutput(reward=reward, discount=np.full(k, self.edge_discount),
-                          prior_logits=logits, value=value)
+            discount = np.full(k, self.edge_discount)
+            end_logit = getattr(out, "end_logit", None)
+            if end_logit is not None:  # the edge goes on with the chance the episode has not ended
+                discount = discount * (1.0 - _numpy(torch.sigmoid(end_logit.float()), np.float64))
+        return StepOutput(reward=reward, discount=discount, prior_logits=logits, value=value)
 
     def reindex(self, rows: np.ndarray, old_nodes: np.ndarray, new_nodes: np.ndarray) -> None:
         """Node ``new_nodes[k]`` of row ``rows[k]`` takes the latent of node ``old_nodes[k]``."""

@@ -90,6 +90,7 @@ class RecurrentInference(NamedTuple):
     value_scalar: torch.Tensor  # [B], at the next hidden state
     value_logits: torch.Tensor  # [B, 2 * support_size + 1]
     lstm_state: tuple[torch.Tensor, torch.Tensor] | None = None  # (h, c), each [B, value_prefix]
+    end_logit: torch.Tensor | None = None  # [B], logit of "the episode has ended here" (MuZeroNet(end_head=True)); None without the head
 
 
 def min_max_scale(hidden: torch.Tensor) -> torch.Tensor:
@@ -331,6 +332,11 @@ class MuZeroNet(SpecMixin, nn.Module):
         value_prefix_horizon: the unrolled steps between the LSTM's resets, in training and in
             search (where it resets below every node at a multiple of it, the root included);
             EfficientZero: 5, its unroll length.
+        end_head: a head on the dynamics' next hidden state that predicts whether the episode
+            has ended there (``RecurrentInference.end_logit``, trained on the unrolls that cross
+            a terminated end); search then discounts each edge by the chance it goes on, as a
+            world model's continue predictor (Dreamer's) does. MuZero has none: its value and
+            reward learn the absorbing states past the end instead.
     """
 
     def __init__(self, observation_shape, num_actions: int, *, blocks: int = 5,
@@ -340,7 +346,7 @@ class MuZeroNet(SpecMixin, nn.Module):
                  value_channels: int = 1, stem: str = "plain", stem_blocks: int = 1,
                  projection: int = 0, value_transform: str = "h",
                  dynamics_blocks: int | None = None, value_prefix: int = 0,
-                 value_prefix_horizon: int = 5):
+                 value_prefix_horizon: int = 5, end_head: bool = False):
         super().__init__()
         if value_transform not in VALUE_TRANSFORMS:
             raise ValueError(f"value_transform must be one of {VALUE_TRANSFORMS}, got "
@@ -379,6 +385,8 @@ class MuZeroNet(SpecMixin, nn.Module):
         if value_prefix:
             self._spec["value_prefix"] = value_prefix
             self._spec["value_prefix_horizon"] = value_prefix_horizon
+        if end_head:
+            self._spec["end_head"] = True
         self.value_prefix = value_prefix
         self.value_prefix_horizon = value_prefix_horizon
         self.observation_shape = shape
@@ -407,6 +415,8 @@ class MuZeroNet(SpecMixin, nn.Module):
                                      2 * support_size + 1, policy_channels, value_channels)
         # Only built when asked, so checkpoints of nets without it keep their state_dict keys.
         self.projection_heads = Projection(self.hidden_shape, projection) if projection else None
+        self.end_head = (ScalarHead(self.hidden_shape, hidden, 1, value_channels) if end_head
+                         else None)
 
     @property
     def transformed(self) -> bool:
@@ -447,7 +457,7 @@ class MuZeroNet(SpecMixin, nn.Module):
             support_to_scalar(reward_logits, self.reward_support_size, self.transformed),
             reward_logits, policy_logits,
             support_to_scalar(value_logits, self.support_size, self.transformed), value_logits,
-            lstm_state)
+            lstm_state, None if self.end_head is None else self.end_head(next_hidden)[:, 0])
 
     def project(self, hidden_state: torch.Tensor, *, predictor: bool = True) -> torch.Tensor:
         """hidden [B, *hidden_shape] -> [B, projection]: EfficientZero's projection of a hidden

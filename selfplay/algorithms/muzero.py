@@ -46,6 +46,8 @@ class UnrollBatch:
     full_search: np.ndarray | None = None  # [N, K+1] bool, step k's policy is a target (inside, and a full search); None = wherever inside
     weights: np.ndarray | None = None  # [N] float32 importance weights (prioritised replay)
     next_observations: np.ndarray | None = None  # [N, K+1, *observation_shape] for the consistency loss
+    ended: np.ndarray | None = None  # [N, K+1] bool, step k lies past a terminated end (the end head's target); None = no end head
+    ended_known: np.ndarray | None = None  # [N, K+1] bool, step k's end target is a fact (Windows.known: past an open end only its first step, which went on)
 
 
 def check_game(game) -> None:
@@ -76,7 +78,8 @@ def build_network(game, config, *, seed: int) -> MuZeroNet:
                          dynamics_blocks=muzero.dynamics_blocks,
                          value_prefix=muzero.value_prefix,
                          value_prefix_horizon=muzero.value_prefix_horizon,
-                         value_channels=muzero.head_channels)
+                         value_channels=muzero.head_channels,
+                         end_head=muzero.end_loss_weight > 0)
 
 
 def _learned_model(game, net, batch_size: int, node_capacity: int) -> LearnedModel:
@@ -214,7 +217,10 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
         known=(windows.known if muzero.mask_past_open_end and not windows.known.all()
                else None), full_search=full_search,
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
-        next_observations=windows.observations)
+        next_observations=windows.observations,
+        ended=(~windows.inside & windows.terminated[:, None] if muzero.end_loss_weight > 0
+               else None),
+        ended_known=windows.known if muzero.end_loss_weight > 0 else None)
     if config.selfplay.augment_symmetries and game.symmetries:
         batch = augment(batch, game.symmetries, rng)
     return batch
@@ -339,7 +345,8 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     cross-entropies at steps 1..K, the unrolled steps weighted 1/K and the dynamics' gradient
     halved at each step, the value terms weighted ``muzero.value_loss_weight`` and the reward
     terms ``muzero.reward_loss_weight``; plus the consistency loss when
-    ``muzero.consistency_weight`` > 0.
+    ``muzero.consistency_weight`` > 0, and the end head's binary cross-entropies (has the episode
+    ended at step k) weighted ``muzero.end_loss_weight`` when the batch has end targets.
     With a value prefix (the net's ``value_prefix`` > 0) the reward cross-entropies are the
     prefixes' against ``value_prefix_targets``, the LSTM state reset every
     ``value_prefix_horizon`` steps, and the per-step reward metrics are of the prefixes'
@@ -380,6 +387,12 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
     value_loss = _cross_entropy(first.value_logits, value_targets[:, 0])
     reward_loss = torch.zeros_like(value_loss)
     consistency = torch.zeros_like(value_loss)
+    # The end head's binary cross-entropy (ended past a terminated end, not inside or at the
+    # first step past an open end), and its predicted chances for the metrics.
+    end_loss = torch.zeros_like(value_loss)
+    ended = None if batch.ended is None else learner.tensor(batch.ended).float()
+    ended_known = None if batch.ended is None else learner.tensor(batch.ended_known).float()
+    end_chances = []
     # Each step's unscaled terms and scalar predictions, for the per-step metrics.
     per_step = StepTerms(policy=[policy_loss], value=[value_loss],
                          reward=[torch.zeros_like(value_loss)], value_scalar=[first.value_scalar],
@@ -407,6 +420,11 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         reward_loss = reward_loss + scale * step_reward
         per_step.append(step_policy, step_value, step_reward, step.value_scalar,
                         step_reward_scalar)
+        end_logit = getattr(step, "end_logit", None)
+        if ended is not None and end_logit is not None:
+            end_loss = end_loss + scale * ended_known[:, k] * F.binary_cross_entropy_with_logits(
+                end_logit.float(), ended[:, k], reduction="none")
+            end_chances.append(torch.sigmoid(end_logit.detach().float()))
         if config.consistency_weight > 0 and batch.next_observations is not None:
             next_obs = learner.tensor(batch.next_observations[:, k])
             with torch.no_grad(), learner.autocast():
@@ -418,7 +436,8 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
                 predicted.float(), target.float())
     per_sample = (policy_loss + config.value_loss_weight * value_loss
                   + config.reward_loss_weight * reward_loss
-                  + config.consistency_weight * consistency)
+                  + config.consistency_weight * consistency
+                  + config.end_loss_weight * end_loss)
     total = (per_sample * weights).mean()
     with torch.no_grad():
         value_errors = (first.value_scalar.float() - values[:, 0]).abs().cpu().numpy()
@@ -433,4 +452,11 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
         "value_error": float(value_errors.mean()),
         **unroll_metrics(per_step, values, rewards, inside.bool(), targets.bool(), known.bool()),
     }
+    if end_chances:  # the end head's chance where the episode has ended, and inside it (k >= 1)
+        with torch.no_grad():
+            chances = torch.stack(end_chances, 1)
+            metrics.update({
+                "end_loss": float(end_loss.detach().mean()),
+                "end_chance_past_end": float(_pooled_mean(chances, ended[:, 1:].bool())),
+                "end_chance_inside": float(_pooled_mean(chances, inside[:, 1:].bool()))})
     return total, metrics, value_errors

@@ -40,6 +40,7 @@ class Windows:
     full_search: np.ndarray  # [N, K+1] bool, step k lies inside and its policy is a target (playout cap randomization)
     known: np.ndarray  # [N, K+1] bool, step k's value and reward are targets: inside, the first step past the end, or any step past a terminated end
     observations: np.ndarray | None = None  # [N, K+1, *observation_shape] float32 when asked for (consistency loss); zeros past the end
+    terminated: np.ndarray | None = None  # [N] bool, the window's game ended by termination (its steps past the end are the episode's end, not an open end's)
 
 
 def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_steps: int,
@@ -136,7 +137,7 @@ def unroll(columns: Mapping[str, np.ndarray], indices: np.ndarray, *, unroll_ste
     return Windows(actions=actions.astype(np.int64), values=values, rewards=rewards,
                    policies=policies.astype(np.float32), inside=inside,
                    full_search=inside & columns["full_search"][slots], known=known,
-                   observations=observations)
+                   observations=observations, terminated=~open_end[:, 0])
 
 
 def next_actions(columns: Mapping[str, np.ndarray], size: int, indices: np.ndarray) -> np.ndarray:

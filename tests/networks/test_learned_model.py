@@ -97,6 +97,34 @@ def test_discount_sign_and_bounds_by_number_of_players():
     assert step.discount.tolist() == [-1.0, -1.0] and np.abs(step.value).max() <= 1.0
 
 
+@pytest.mark.parametrize("kwargs", [FLAT, BOARD])
+def test_an_end_head_discounts_each_edge_by_the_chance_the_episode_goes_on(kwargs):
+    """MuZeroNet(end_head=True): recurrent_inference's end_logit [K]; LearnedModel's discount is
+    the edge's times 1 - sigmoid(end_logit); the spec keeps the head, nets without it their
+    spec and outputs (end_logit None, the plain discount)."""
+    net = make_net(MuZeroNet, dict(kwargs, end_head=True))
+    assert net.spec()["end_head"] is True
+    assert "end_head" not in make_net(MuZeroNet, kwargs).spec()
+    rebuilt = MuZeroNet.from_spec(net.spec())
+    rebuilt.load_state_dict(net.state_dict())  # the same parameters, key for key
+    model = LearnedModel(net, 2, 4, discount=0.9)
+    model.set_roots(obs(kwargs, 2))
+    model.root(np.arange(2))
+    actions = np.array([0, 1])
+    with torch.no_grad():
+        net.eval()
+        out = net.recurrent_inference(net.initial_inference(torch.as_tensor(obs(kwargs, 2))).hidden,
+                                      torch.as_tensor(actions))
+    assert out.end_logit.shape == (2,)
+    step = model.step(np.arange(2), np.zeros(2, np.int64), actions, np.ones(2, np.int64))
+    np.testing.assert_allclose(step.discount, 0.9 * (1 - torch.sigmoid(out.end_logit).numpy()),
+                               rtol=1e-2)  # bf16 autocast in search on CPUs that have it
+    plain = model_for(kwargs, batch=2, capacity=4, discount=0.9)
+    plain.root(np.arange(2))
+    assert plain.step(np.arange(2), np.zeros(2, np.int64), actions,
+                      np.ones(2, np.int64)).discount.tolist() == [0.9, 0.9]
+
+
 def test_set_roots_for_some_rows_and_bad_input():
     model = LearnedModel(make_net(MuZeroNet, FLAT), 3, 5)
     with pytest.raises(ValueError, match="set_roots"):

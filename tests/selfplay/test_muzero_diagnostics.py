@@ -1,6 +1,7 @@
 """MuZero's diagnostics: the per-unroll-step losses and errors the learner reports, and
 bench/model_rollouts.py's measures, on hand-set models whose errors are known."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -52,6 +53,7 @@ class Learner:  # what muzero.loss needs of the learner
         consistency_weight = 0.0
         value_loss_weight = 1.0
         reward_loss_weight = 1.0
+        end_loss_weight = 0.0
         mask_root_policy = False
 
     tensor = staticmethod(lambda a, dtype=None: torch.as_tensor(np.asarray(a, dtype)))
@@ -111,6 +113,40 @@ def test_the_total_weighs_the_value_and_reward_terms_by_their_config_weights():
                                          + 8.0 * metrics["reward_loss"])
     _, unweighted, _ = muzero.loss(net, _batch(), Learner())  # the terms themselves do not move
     assert metrics["reward_loss"] == pytest.approx(unweighted["reward_loss"])
+
+
+def test_the_end_head_trains_on_the_ended_steps_where_they_are_facts():
+    """Row 1 ended with its first move: steps 1 and 2 are ended; row 0 stays inside. The stub's
+    end head says logit 2 (chance 0.881) at every step; with row 1's step 2 unknown (as past an
+    open end) it trains nothing there."""
+    class EndNet(StepNet):
+        def recurrent_inference(self, hidden, actions):
+            out = super().recurrent_inference(hidden, actions)
+            return out._replace(end_logit=torch.full((len(hidden),), 2.0))
+
+    class WithEnd(Learner):
+        class algorithm_config(Learner.algorithm_config):
+            end_loss_weight = 0.5
+
+    net = EndNet(values=[0.1, 0.2, 0.3], rewards=[0.0, 0.4, 0.6])
+    batch = _batch()
+    ended = ~batch.inside
+    known = np.ones_like(ended)
+    p = 1 / (1 + math.exp(-2.0))
+    stay, end = -math.log(1 - p), -math.log(p)  # the cross-entropy of going on, of ending
+    total, metrics, _ = muzero.loss(net, dataclasses.replace(batch, ended=ended,
+                                                             ended_known=known), WithEnd())
+    # row 0: two steps that go on, row 1: two that ended, each weighted 1/K
+    assert metrics["end_loss"] == pytest.approx((stay + end) / 2)
+    assert metrics["end_chance_past_end"] == metrics["end_chance_inside"] == pytest.approx(p)
+    assert float(total) == pytest.approx(metrics["policy_loss"] + metrics["value_loss"]
+                                         + metrics["reward_loss"] + 0.5 * metrics["end_loss"])
+    known[1, 2] = False
+    _, masked, _ = muzero.loss(net, dataclasses.replace(batch, ended=ended, ended_known=known),
+                               WithEnd())
+    assert masked["end_loss"] == pytest.approx((stay + end / 2) / 2)
+    _, none, _ = muzero.loss(net, batch, WithEnd())  # no end targets: no end terms
+    assert "end_loss" not in none
 
 
 def test_steps_beyond_the_first_past_an_open_end_train_no_value_and_no_reward():
@@ -293,7 +329,8 @@ def test_offline_training_on_a_runs_buffer(tiny_run, tmp_path):
     script = _script("muzero_offline")
     buffer, out = str(tiny_run / "buffer.npz"), tmp_path / "offline.pt"
     settings = [x for key in [*TINY_NET, "learner.batch_size=8", "muzero.unroll_steps=2",
-                              "muzero.end_window_fraction=0.5"]  # the draws near the ends too
+                              "muzero.end_window_fraction=0.5",  # the draws near the ends,
+                              "muzero.end_loss_weight=1"]  # and the end head, too
                 for x in ("--set", key)]
     printed = io.StringIO()
     with contextlib.redirect_stdout(printed):
@@ -303,7 +340,8 @@ def test_offline_training_on_a_runs_buffer(tiny_run, tmp_path):
     assert report["steps"] == 3 and 0 <= report["value_error_k0"] <= 2
     assert report["buffer"]["mean_stones"] >= 0
     net = network_from_checkpoint(load_checkpoint(out))
-    assert net.spec()["channels"] == 8
+    assert net.spec()["channels"] == 8 and net.spec()["end_head"]
+    assert 0 <= report.get("end_loss", -1)
     errors = io.StringIO()
     with contextlib.redirect_stderr(errors):
         code = script.main([buffer, str(tmp_path / "bad.pt"), "--game", "tictactoe",
@@ -407,3 +445,21 @@ def test_the_danger_measure_on_minatar_asterix():
     pairs = [(q[i, s] > q[i, d]) for i in range(8) for s in np.flatnonzero(safe[i])
              for d in np.flatnonzero(deadly[i])]
     assert report["q_safe_above_deadly"] == pytest.approx(np.mean(pairs))
+    assert "end_chance_after_deadly" not in report
+
+    class EndActionNet(ActionNet):  # and an end head: move a ends the episode with chance ends[a]
+        end_head = True
+        ends = torch.tensor([0.9, 0.5, 0.2, 0.1, 0.0])
+
+        def recurrent_inference(self, hidden, actions):
+            out = super().recurrent_inference(hidden, actions)
+            chance = self.ends[actions].clamp(1e-6, 1 - 1e-6)
+            return out._replace(end_logit=torch.log(chance / (1 - chance)))
+
+    report = script.danger_report(EndActionNet(values, rewards, best=0), game, states, deadly,
+                                  0, rng)
+    ends = np.broadcast_to(EndActionNet.ends.numpy(), deadly.shape)
+    q = np.broadcast_to(rewards, deadly.shape) + game.discount * (1 - ends) * v
+    assert report["end_chance_after_deadly"] == pytest.approx(ends[deadly].mean(), abs=1e-5)
+    assert report["end_chance_after_safe"] == pytest.approx(ends[safe].mean(), abs=1e-5)
+    assert report["q_argmax_safe"] == pytest.approx(safe[:, int(np.argmax(q[0]))].mean())

@@ -612,3 +612,31 @@ def test_value_prefix_targets_sum_the_rewards_since_each_reset_and_hold_past_the
     assert value_prefix_targets(rewards, 6)[0].tolist() == [0.0, 1.0, 1.0, 3.0, 8.0, 8.0, 8.0]
     # A horizon of 1 is MuZero's per-step reward.
     assert torch.equal(value_prefix_targets(rewards, 1), rewards)
+
+
+def test_muzero_batches_carry_end_targets_under_the_end_head():
+    """muzero.end_loss_weight > 0: a terminated episode's steps past its end are ended (every
+    step a fact); a truncated one's are not ended, and only its first step past the end (which
+    went on) is a fact."""
+    from selfplay.algorithms import muzero
+    from selfplay.config import load_config
+
+    import games
+
+    game = games.make("gym:CartPole-v1")
+    on = load_config("gym:CartPole-v1", None, ["muzero.unroll_steps=3",
+                                               "muzero.end_loss_weight=1"], algorithm="muzero")
+    for end, ended_from_2, known_from_2 in (("terminated", [0, 0, 1, 1], [1, 1, 1, 1]),
+                                            ("truncated", [0, 0, 0, 0], [1, 1, 1, 0])):
+        buffer = ReplayBuffer(64, (1,), A)
+        buffer.add_trajectory(_trajectory(**SINGLE, end=end, final_value=8.0), discount=GAMMA)
+        sample = buffer.sample(64, np.random.default_rng(0))
+        batch = muzero.make_batch(buffer, sample, np.random.default_rng(0), game=game, config=on)
+        rows = sample.move_indices == 2  # from t = 2: t2, t3 inside, then past the end at t4
+        assert rows.any()
+        np.testing.assert_array_equal(batch.ended[rows], np.array([ended_from_2] * rows.sum(), bool))
+        np.testing.assert_array_equal(batch.ended_known[rows],
+                                      np.array([known_from_2] * rows.sum(), bool))
+    off = load_config("gym:CartPole-v1", None, ["muzero.unroll_steps=3"], algorithm="muzero")
+    batch = muzero.make_batch(buffer, sample, np.random.default_rng(0), game=game, config=off)
+    assert batch.ended is None and batch.ended_known is None
