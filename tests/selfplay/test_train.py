@@ -171,9 +171,9 @@ def test_resumed_run_does_not_replay_the_first_runs_sampling(tmp_path, monkeypat
     seen = []
     original = ReplayBuffer.sample
 
-    def recording_sample(self, batch_size, rng):
+    def recording_sample(self, batch_size, rng, **draws):
         seen.append(rng.bit_generator.state["state"]["state"])
-        return original(self, batch_size, rng)
+        return original(self, batch_size, rng, **draws)
 
     monkeypatch.setattr(ReplayBuffer, "sample", recording_sample)
     config = _tiny_config("run.arena_games=0")
