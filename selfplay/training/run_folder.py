@@ -148,9 +148,8 @@ class RunFolder:
             raise ValueError(f"--resume: no checkpoint in {str(self.path)!r}")
         checkpoint = load_checkpoint(existing, expected_game=self.game)
         if checkpoint.network_spec != self.network_spec:
-            raise ValueError(f"--resume keeps the run's network "
-                             f"({checkpoint.network_spec['kwargs']}); the config asks for "
-                             f"{self.network_spec['kwargs']}")
+            raise ValueError(f"--resume keeps the run's network; the config asks for another: "
+                             f"{spec_differences(checkpoint.network_spec, self.network_spec)}")
         extra = checkpoint.extra or {}
         buffer_path = self.path / BUFFER_FILE
         buffer = None
@@ -382,3 +381,22 @@ def _quiet_writer_thread(writer) -> None:
         worker = getattr(worker, name, None)
     if isinstance(worker, threading.Thread):
         worker._invoke_excepthook = lambda thread: None
+
+
+
+_ABSENT = object()  # a spec key one side lacks
+
+
+def spec_differences(run: dict, asked: dict) -> str:
+    """The keys where two network specs (``{"kind": ..., "kwargs": {...}}``) differ, each as
+    "key: the run's value, not the config's" ("absent" where one spec lacks the key), so that
+    the one setting that changed stands out of a spec of twenty."""
+    differing = ([] if run.get("kind") == asked.get("kind")
+                 else [f"kind: {run.get('kind')!r}, not {asked.get('kind')!r}"])
+    run_kwargs, asked_kwargs = run.get("kwargs", {}), asked.get("kwargs", {})
+    for key in sorted(set(run_kwargs) | set(asked_kwargs)):
+        mine, theirs = run_kwargs.get(key, _ABSENT), asked_kwargs.get(key, _ABSENT)
+        if mine != theirs:
+            differing.append(f"{key}: {'absent' if mine is _ABSENT else repr(mine)}, not "
+                             f"{'absent' if theirs is _ABSENT else repr(theirs)}")
+    return "; ".join(differing)

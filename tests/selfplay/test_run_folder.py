@@ -46,8 +46,14 @@ def test_a_fresh_run_into_a_run_is_refused_and_a_resume_needs_a_checkpoint(tmp_p
         _folder(tmp_path / "run").open(resume=False)
     with pytest.raises(ValueError, match="is for game 'tictactoe', not 'connect4'"):
         _folder(tmp_path / "run", game="connect4").open(resume=True)
-    with pytest.raises(ValueError, match="--resume keeps the run's network"):
+    with pytest.raises(ValueError, match=r"--resume keeps the run's network; the config asks "
+                                         r"for another: channels: 8, not 16$"):
         _folder(tmp_path / "run", spec={"kind": "alphazero", "kwargs": {"channels": 16}}).open(
+            resume=True)
+    with pytest.raises(ValueError, match=r"another: kind: 'alphazero', not 'muzero'; "
+                                         r"end_head: absent, not True$"):
+        _folder(tmp_path / "run", spec={"kind": "muzero", "kwargs": {"channels": 8,
+                                                                     "end_head": True}}).open(
             resume=True)
     assert _files(tmp_path / "run") == before  # refused, nothing written
 
