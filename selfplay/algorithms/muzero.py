@@ -210,6 +210,7 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
                              bootstrap_values=fresh)
     full_search = (None if np.array_equal(windows.full_search, windows.inside)
                    else windows.full_search)
+    end_head = muzero.end_loss_weight > 0
     batch = UnrollBatch(
         observations=sample.observations, legal_masks=sample.legal_masks,
         actions=windows.actions, values=windows.values, rewards=windows.rewards,
@@ -218,9 +219,8 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
                else None), full_search=full_search,
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
         next_observations=windows.observations,
-        ended=(~windows.inside & windows.terminated[:, None] if muzero.end_loss_weight > 0
-               else None),
-        ended_known=windows.known if muzero.end_loss_weight > 0 else None)
+        ended=~windows.inside & windows.terminated[:, None] if end_head else None,
+        ended_known=windows.known if end_head else None)
     if config.selfplay.augment_symmetries and game.symmetries:
         batch = augment(batch, game.symmetries, rng)
     return batch

@@ -383,7 +383,6 @@ def _quiet_writer_thread(writer) -> None:
         worker._invoke_excepthook = lambda thread: None
 
 
-
 _ABSENT = object()  # a spec key one side lacks
 
 
