@@ -54,7 +54,7 @@ def _inference_arguments(p) -> None:
     p.add_argument("--leaves-per-step", type=_positive_int, default=None,
                    metavar="L", help="leaves collected per tree (with virtual loss) before one "
                    f"batched evaluation (default: simulations / {verbs.SIMULATIONS_PER_LEAF}, "
-                   f"at least 1 and at most {verbs.DEFAULT_LEAVES_PER_STEP}; serve: "
+                   f"at least 1 and at most {verbs.DEFAULT_LEAVES_PER_STEP}, each arena player's own; serve: "
                    f"{verbs.DEFAULT_LEAVES_PER_STEP}; 1 = one per simulation); PUCT searches only")
 
 

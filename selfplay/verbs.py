@@ -163,16 +163,18 @@ def ray_overrides(args) -> list[str]:
 
 def run_arena(args) -> int:
     import games
-    from selfplay.arena.matches import parse_player, round_robin
+    from selfplay.arena.matches import parse_player, player_simulations, round_robin
 
     if len(args.players) < 2:
         raise ValueError(f"arena needs at least two players, got {len(args.players)}")
     if len(set(args.players)) != len(args.players):
         raise ValueError("arena players must be distinct specs")
     game = games.make(args.game)
-    leaves = leaves_per_step(args.leaves_per_step, args.sims)
+    # each player's leaves from its own simulations (``ckpt.pt:800`` beside ``ckpt.pt:16``)
     players = [parse_player(spec, game, default_simulations=args.sims, device=args.device,
-                            leaves_per_step=leaves) for spec in args.players]
+                            leaves_per_step=leaves_per_step(
+                                args.leaves_per_step, player_simulations(spec, args.sims)))
+               for spec in args.players]
     rng = np.random.default_rng(args.seed)
     results, elo = round_robin(game, players, args.games, rng, opening_plies=args.opening_plies)
     if args.json:

@@ -17,7 +17,8 @@ from engine import Player, RandomPlayer, SearchPlayer
 from selfplay.arena.elo import EloResult, fit_elo
 
 __all__ = ["Player", "RandomPlayer", "SearchPlayer", "PairResult", "ArenaTimeout",
-           "random_openings", "play_match", "round_robin", "ratings", "parse_player"]
+           "random_openings", "play_match", "round_robin", "ratings", "parse_player",
+           "player_simulations"]
 
 
 @dataclass(frozen=True)
@@ -118,6 +119,23 @@ def ratings(results: list[PairResult], names: list[str]) -> EloResult:
                    anchor=names[0])
 
 
+def player_simulations(spec: str, default_simulations: int) -> int | None:
+    """The simulations a player spec searches with: ``mcts:SIMS`` or ``PATH:SIMS``'s own count,
+    ``default_simulations`` for a bare ``mcts`` or ``PATH``, None for ``random`` and ``minimax``."""
+    if spec in ("random", "minimax"):
+        return None
+    if spec == "mcts" or spec.startswith("mcts:"):
+        _, _, sims = spec.partition(":")
+        return _simulations(spec, sims or str(default_simulations))
+    head, sep, tail = spec.rpartition(":")
+    return _simulations(spec, tail if sep and tail.isdigit() else str(default_simulations))
+
+
+def _checkpoint_path(spec: str) -> str:
+    head, sep, tail = spec.rpartition(":")
+    return head if sep and tail.isdigit() else spec
+
+
 def parse_player(spec: str, game, *, default_simulations: int, device: str = "cpu",
                  **search_kwargs) -> Player:
     """``random``, ``minimax`` (tic-tac-toe's perfect player), ``mcts:SIMS`` (pure MCTS with
@@ -134,19 +152,14 @@ def parse_player(spec: str, game, *, default_simulations: int, device: str = "cp
         from games.minimax import MinimaxPlayer
 
         return MinimaxPlayer()
+    sims = player_simulations(spec, default_simulations)
     if spec == "mcts" or spec.startswith("mcts:"):
-        _, _, sims = spec.partition(":")
-        return SearchPlayer(game, None, _simulations(spec, sims or str(default_simulations)),
-                            name=spec, **search_kwargs)  # no evaluator: random rollouts
-    path, sims = spec, str(default_simulations)
-    head, sep, tail = spec.rpartition(":")
-    if sep and tail.isdigit():
-        path, sims = head, tail
+        return SearchPlayer(game, None, sims, name=spec, **search_kwargs)  # no evaluator: random rollouts
+    path = _checkpoint_path(spec)
     if not Path(path).exists():
         raise ValueError(f"player {spec!r}: expected 'random', 'minimax', 'mcts:SIMS' or a checkpoint "
                          f"path[:SIMS]; no file {path!r}")
-    return load_player(path, game, _simulations(spec, sims), name=spec, device=device,
-                       **search_kwargs)
+    return load_player(path, game, sims, name=spec, device=device, **search_kwargs)
 
 
 def _simulations(spec: str, text: str) -> int:

@@ -6,6 +6,7 @@ import pytest
 
 import games
 from selfplay.arena.matches import (Player, RandomPlayer, SearchPlayer, parse_player, play_match,
+                                    player_simulations,
                             round_robin)
 from selfplay.arena.elo import expected_score
 
@@ -113,6 +114,40 @@ def test_parse_player_specs(tictactoe):
     mcts = parse_player("mcts:7", tictactoe, default_simulations=5)
     assert isinstance(mcts, SearchPlayer) and mcts.num_simulations == 7 and mcts.name == "mcts:7"
     assert parse_player("mcts", tictactoe, default_simulations=5).num_simulations == 5
+
+
+def test_player_simulations_reads_each_specs_own_count():
+    assert player_simulations("mcts:7", 5) == 7 and player_simulations("mcts", 5) == 5
+    assert player_simulations("run/ckpt_000100.pt:800", 5) == 800
+    assert player_simulations("run/ckpt_000100.pt", 5) == 5
+    assert player_simulations("random", 5) is None and player_simulations("minimax", 5) is None
+
+
+def test_arena_gives_each_player_leaves_from_its_own_simulations(monkeypatch):
+    """``arena a:64 b:800 --sims 16``: each player batches leaves for its own search (2 and
+    16), not all of them for --sims' 16 (one batched round for a 16-simulation search)."""
+    import argparse
+
+    import selfplay.arena.matches as matches
+    from selfplay.verbs import run_arena
+
+    seen = {}
+
+    def fake_round_robin(game, players, *args, **kwargs):
+        seen.update({p.name: p.search_kwargs["leaves_per_step"] for p in players})
+        raise SystemExit(0)
+
+    monkeypatch.setattr(matches, "round_robin", fake_round_robin)
+    args = argparse.Namespace(game="tictactoe", players=["mcts:64", "mcts:800", "mcts"], sims=16,
+                              leaves_per_step=None, device="cpu", seed=0, games=2,
+                              opening_plies=0, json=True)
+    with pytest.raises(SystemExit):
+        run_arena(args)
+    assert seen == {"mcts:64": 2, "mcts:800": 16, "mcts": 1}
+    args.leaves_per_step = 4  # asked for: every player
+    with pytest.raises(SystemExit):
+        run_arena(args)
+    assert seen == {"mcts:64": 4, "mcts:800": 4, "mcts": 4}
 
 
 @pytest.mark.parametrize("spec, match", [
