@@ -127,13 +127,14 @@ def player_simulations(spec: str, default_simulations: int) -> int | None:
     if spec == "mcts" or spec.startswith("mcts:"):
         _, _, sims = spec.partition(":")
         return _simulations(spec, sims or str(default_simulations))
-    head, sep, tail = spec.rpartition(":")
-    return _simulations(spec, tail if sep and tail.isdigit() else str(default_simulations))
+    _, sims = _checkpoint_spec(spec, default_simulations)
+    return _simulations(spec, sims)
 
 
-def _checkpoint_path(spec: str) -> str:
+def _checkpoint_spec(spec: str, default_simulations: int) -> tuple[str, str]:
+    """``PATH[:SIMS]`` -> (PATH, SIMS as written, or the default)."""
     head, sep, tail = spec.rpartition(":")
-    return head if sep and tail.isdigit() else spec
+    return (head, tail) if sep and tail.isdigit() else (spec, str(default_simulations))
 
 
 def parse_player(spec: str, game, *, default_simulations: int, device: str = "cpu",
@@ -152,14 +153,15 @@ def parse_player(spec: str, game, *, default_simulations: int, device: str = "cp
         from games.minimax import MinimaxPlayer
 
         return MinimaxPlayer()
-    sims = player_simulations(spec, default_simulations)
     if spec == "mcts" or spec.startswith("mcts:"):
-        return SearchPlayer(game, None, sims, name=spec, **search_kwargs)  # no evaluator: random rollouts
-    path = _checkpoint_path(spec)
+        return SearchPlayer(game, None, player_simulations(spec, default_simulations), name=spec,
+                            **search_kwargs)  # no evaluator: random rollouts
+    path, sims = _checkpoint_spec(spec, default_simulations)
     if not Path(path).exists():
         raise ValueError(f"player {spec!r}: expected 'random', 'minimax', 'mcts:SIMS' or a checkpoint "
                          f"path[:SIMS]; no file {path!r}")
-    return load_player(path, game, sims, name=spec, device=device, **search_kwargs)
+    return load_player(path, game, _simulations(spec, sims), name=spec, device=device,
+                       **search_kwargs)
 
 
 def _simulations(spec: str, text: str) -> int:

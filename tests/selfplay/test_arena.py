@@ -6,8 +6,7 @@ import pytest
 
 import games
 from selfplay.arena.matches import (Player, RandomPlayer, SearchPlayer, parse_player, play_match,
-                                    player_simulations,
-                            round_robin)
+                                    player_simulations, round_robin)
 from selfplay.arena.elo import expected_score
 
 
