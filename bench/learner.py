@@ -55,7 +55,9 @@ def make_learner(mode: str, args):
 
 def make_muzero_learner(overrides, args):
     """A MuZero learner with ``args.game``'s default config plus ``overrides``, and a fixed batch
-    of random unrolls of the game's shapes (every step inside the game, as most are)."""
+    of random unrolls of the game's shapes (every step inside the game, as most are), with the
+    next observations the consistency loss reads and the end head's targets where the config
+    has them."""
     from selfplay.algorithms import muzero
     from selfplay.config import load_config
 
@@ -66,13 +68,20 @@ def make_muzero_learner(overrides, args):
                       algorithm_config=config.muzero)
     rng = np.random.default_rng(0)
     n, k, a = config.learner.batch_size, config.muzero.unroll_steps, game.num_actions
+    # Named only where the config reads them, so that the script runs on older trees too.
+    extras = {}
+    if getattr(config.muzero, "consistency_weight", 0) > 0:
+        extras["next_observations"] = (rng.random((n, k + 1, *game.observation_shape))
+                                       > 0.7).astype(np.float32)
+    if getattr(config.muzero, "end_loss_weight", 0) > 0:
+        extras.update(ended=np.zeros((n, k + 1), bool), ended_known=np.ones((n, k + 1), bool))
     batch = muzero.UnrollBatch(
         observations=(rng.random((n, *game.observation_shape)) > 0.7).astype(np.float32),
         legal_masks=np.ones((n, a), bool), actions=rng.integers(a, size=(n, k)),
         values=rng.uniform(-1, 1, (n, k + 1)).astype(np.float32),
         rewards=rng.choice([-1.0, 0.0, 1.0], (n, k + 1)).astype(np.float32),
         policies=rng.dirichlet(np.ones(a), size=(n, k + 1)).astype(np.float32),
-        inside=np.ones((n, k + 1), bool))
+        inside=np.ones((n, k + 1), bool), **extras)
     learner.train_step(batch)  # the first step allocates; not timed
     return learner, batch
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from . import kernels
 from .search import Roots, SearchOutput, considered_visit_schedule, kept_on, output, simulate, \
-    solver_allowed, start
+    simulate_in_batches, solver_allowed, start
 from .tree import Tree
 from .types import SearchModel
 
@@ -28,6 +28,7 @@ def gumbel_search(
     c_scale: float = 1.0,
     q_bounds: tuple[float, float] | str | None = None,
     solver: bool | None = None,
+    batch_rounds: bool = False,
 ) -> SearchOutput:
     """Searches the model's B roots with Gumbel MuZero's rules, ``num_simulations`` each.
 
@@ -57,6 +58,13 @@ def gumbel_search(
         action, ``policy`` and ``action_policy`` keep only the edges proven at that value (the
         improved policy renormalised over them); at an unproven root the proven-lost edges get
         no mass. None = on exactly where the model's terminals are exact.
+      batch_rounds: one model call per round of sequential halving (the simulations that
+        share a root visit target, one per considered action, each into its own subtree)
+        instead of one per simulation: B x m leaves in a call where there were B, e.g. 7 calls
+        for 16 simulations over 3 actions. The same leaves but for which actions a new phase
+        keeps: the best at the round's start, as the paper's sequential halving has it, where
+        one by one each pick sees the backups before it (mctx); with ``q_bounds="tree"`` a
+        round's descents also see the tree's range from its start.
 
     Returns:
       A SearchOutput: ``action`` [B], ``visit_counts`` [B, A], ``policy`` [B, A] (the improved
@@ -76,8 +84,12 @@ def gumbel_search(
     schedules = [considered_visit_schedule(int(m), num_simulations) for m in num_considered]
     root = kernels.RootInputs(roots.prior, draws, np.zeros(batch, np.int64), roots.active)
     gumbel = kernels.GumbelKnobs(float(c_visit), float(c_scale), q_lo, q_hi, tree_bounds)
-    simulate(model, roots, num_simulations, root, kernels.MODE_GUMBEL, kernels.NO_PUCT, gumbel,
-             schedules)
+    if batch_rounds:
+        simulate_in_batches(model, roots, num_simulations, root, kernels.MODE_GUMBEL,
+                            kernels.NO_PUCT, gumbel, num_simulations, schedules)
+    else:
+        simulate(model, roots, num_simulations, root, kernels.MODE_GUMBEL, kernels.NO_PUCT,
+                 gumbel, schedules)
     return _output(roots, root, gumbel)
 
 

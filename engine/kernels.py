@@ -98,7 +98,8 @@ class SolverKnobs(NamedTuple):
 
 
 class VirtualLoss(NamedTuple):
-    """Leaf batching's leaves in flight (PUCT); ``enabled`` False = never indexed."""
+    """Leaf batching's leaves in flight (PUCT's virtual loss, Gumbel's rounds); ``enabled``
+    False = never indexed."""
 
     enabled: bool
     pending: np.ndarray  # [B, N] bool, a node reserved but not evaluated yet
@@ -372,10 +373,11 @@ def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_los
     row, the node where the descent stopped and the action to expand from it
     (``out_action = -1`` when it stopped at a terminal node, or with the solver at a proven node
     below the root; either is backed up as is). ``considered_visit[b]`` is the
-    sequential-halving visit target at the root (Gumbel). With virtual loss (leaf batching,
-    PUCT), the leaves in flight count as lost visits and a descent that reaches a child still
-    ``pending`` evaluation stops there with ``out_action = COLLISION``. ``forced_playouts > 0``:
-    KataGo's forced playouts at a PUCT root (``_puct_action``).
+    sequential-halving visit target at the root (Gumbel). With virtual loss (leaf batching),
+    a descent that reaches a child still ``pending`` evaluation stops there with
+    ``out_action = COLLISION``; under PUCT the leaves in flight count as lost visits, at a Gumbel
+    root (a round of sequential halving in one batch) as visits of their root edges.
+    ``forced_playouts > 0``: KataGo's forced playouts at a PUCT root (``_puct_action``).
     """
     (node_visits, node_value, raw_value, node_terminal, node_proven, parents, action_from_parent,
      children_index, children_prior, children_reward, children_discount, legal, num_nodes,
@@ -416,9 +418,17 @@ def select(tree, root, mode, puct_knobs, gumbel_knobs, solver_knobs, virtual_los
                 for i in range(num_actions):
                     c = children_index[b, 0, i]
                     visits = node_visits[b, c] if c >= 0 else 0
+                    if use_virtual and c >= 0:  # a round in flight: its leaves count as visits
+                        visits += node_virtual[b, c]
                     if visits == considered_visit[b] and scores[i] > best:
                         best = scores[i]
                         a = i
+                if a < 0 and use_virtual and node_virtual[b, 0] > 0:
+                    # No action left at the round's target with leaves in flight: the best
+                    # overall would be picked on scores that miss them; wait for the backups.
+                    out_node[b] = 0
+                    out_action[b] = COLLISION
+                    break
                 if a < 0:  # schedule exhausted (fewer legal actions than planned): best overall
                     for i in range(num_actions):
                         if scores[i] > best:

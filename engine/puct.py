@@ -8,8 +8,8 @@ import math
 import numpy as np
 
 from . import kernels
-from .search import Roots, SearchOutput, kept_on, output, simulate, solver_allowed, start, \
-    step_arrays
+from .search import Roots, SearchOutput, kept_on, output, simulate, simulate_in_batches, \
+    solver_allowed, start
 from .tree import Tree
 from .types import SearchModel
 
@@ -101,7 +101,8 @@ def puct_search(
     root = kernels.RootInputs(root_prior, np.zeros((batch, num_actions)),
                               np.zeros(batch, np.int64), roots.active)
     if leaves_per_step > 1:
-        _simulate_in_batches(model, roots, num_simulations, int(leaves_per_step), root, puct)
+        simulate_in_batches(model, roots, num_simulations, root, kernels.MODE_PUCT, puct,
+                            kernels.NO_GUMBEL, int(leaves_per_step))
     else:
         simulate(model, roots, num_simulations, root, kernels.MODE_PUCT, puct,
                  kernels.NO_GUMBEL)
@@ -118,53 +119,6 @@ def _noised(root_prior, roots: Roots, alpha: float, fraction: float, rng) -> np.
     noise = np.where(total > 0, gamma / np.where(total > 0, total, 1.0), 0.0)
     return np.where(roots.active[:, None], (1 - fraction) * root_prior + fraction * noise,
                     root_prior)
-
-
-def _simulate_in_batches(model, roots: Roots, num_simulations: int, leaves_per_step: int,
-                         root: kernels.RootInputs, puct: kernels.PuctKnobs) -> None:
-    """PUCT simulations, up to ``leaves_per_step`` leaves per tree per model call (see
-    ``puct_search``): descend with virtual loss, reserve the leaves, evaluate the new ones in
-    one batch, then remove the virtual loss and back every leaf up in the order it was found."""
-    tree = roots.tree
-    # The kernels' groups as plain tuples (see engine.kernels).
-    t, solver, puct_args = tree.arrays(), tuple(roots.solver), tuple(puct)
-    batch, capacity, num_actions = tree.children_index.shape
-    loss = kernels.VirtualLoss(True, np.zeros((batch, capacity), bool),
-                               np.zeros((batch, capacity), np.int32),
-                               np.zeros((batch, capacity, num_actions), np.int32))
-    virtual, pending = tuple(loss), loss.pending
-    done = np.zeros(batch, np.int64)
-    out_node = np.empty(batch, np.int64)
-    out_action = np.empty(batch, np.int64)
-    while True:
-        open_rows = root.active & (done < num_simulations)
-        if not open_rows.any():
-            return
-        leaves = []
-        for _ in range(leaves_per_step):
-            kernels.select(t, tuple(root._replace(active=open_rows)), kernels.MODE_PUCT,
-                           puct_args, kernels.NO_GUMBEL, solver, virtual, out_node, out_action)
-            leaf = np.empty(batch, np.int64)
-            kernels.reserve_leaves(t, virtual, out_node, out_action, leaf)
-            found = leaf >= 0
-            done += found
-            leaves.append(leaf)
-            # a collision ends the row's step; so does its last simulation
-            open_rows &= found & (done < num_simulations)
-            if not open_rows.any():
-                break
-        rows, children = (x.astype(np.int64) for x in np.nonzero(pending))
-        if len(rows):  # the step's new leaves, in one model call
-            nodes = tree.parents[rows, children].astype(np.int64)
-            actions = tree.action_from_parent[rows, children].astype(np.int64)
-            step = model.step(rows, nodes, actions, children)
-            kernels.fill_children(t, rows, nodes, actions, children,
-                                  step_arrays(step, num_actions))
-            pending[rows, children] = False
-        loss.node_virtual[:] = 0
-        loss.edge_virtual[:] = 0
-        for leaf in leaves:
-            kernels.backup(t, leaf, solver)
 
 
 def _output(roots: Roots, root_prior, puct: kernels.PuctKnobs, temperature: float,

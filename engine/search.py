@@ -136,6 +136,70 @@ def simulate(model: SearchModel, roots: Roots, num_simulations: int, root: kerne
         kernels.backup(t, leaves, solver)
 
 
+def simulate_in_batches(model: SearchModel, roots: Roots, num_simulations: int,
+                        root: kernels.RootInputs, mode: int, puct: tuple, gumbel: tuple,
+                        leaves_per_step: int,
+                        schedules: list[tuple[int, ...]] | None = None) -> None:
+    """``simulate`` with several leaves per tree per model call: descend with virtual loss,
+    reserve the leaves, evaluate the new ones in one batch, then remove the virtual loss and
+    back every leaf up in the order it was found. A row's step ends at a collision, after
+    ``leaves_per_step`` leaves, and (Gumbel, ``schedules`` given) at the end of its round of
+    sequential halving: the simulations that share one root visit target, one per considered
+    action, each into its own subtree, so the round's leaves are those it would find one by
+    one, but for which actions a new phase keeps, picked here on the scores at the round's
+    start (Danihelka et al.'s rule) where ``simulate`` re-scores after each backup (mctx)."""
+    tree = roots.tree
+    # The kernels' groups as plain tuples (see engine.kernels).
+    t, solver, puct_args, gumbel_args = tree.arrays(), tuple(roots.solver), tuple(puct), \
+        tuple(gumbel)
+    batch, capacity, num_actions = tree.children_index.shape
+    loss = kernels.VirtualLoss(True, np.zeros((batch, capacity), bool),
+                               np.zeros((batch, capacity), np.int32),
+                               np.zeros((batch, capacity, num_actions), np.int32))
+    virtual, pending = tuple(loss), loss.pending
+    done = np.zeros(batch, np.int64)
+    every_row = np.arange(batch)
+    # [B, n + 1]: each row's root visit target by simulation; the sentinel ends the last round.
+    plan = None if schedules is None else np.array(
+        [list(s) + [-1] for s in schedules], np.int64).reshape(batch, num_simulations + 1)
+    out_node = np.empty(batch, np.int64)
+    out_action = np.empty(batch, np.int64)
+    while True:
+        open_rows = root.active & (done < num_simulations)
+        if not open_rows.any():
+            return
+        if plan is not None:  # each row's round: the simulations that share its next target
+            round_target = plan[every_row, done]
+            root.considered_visit[:] = round_target
+        leaves = []
+        for _ in range(leaves_per_step):
+            kernels.select(t, tuple(root._replace(active=open_rows)), mode, puct_args,
+                           gumbel_args, solver, virtual, out_node, out_action)
+            leaf = np.empty(batch, np.int64)
+            kernels.reserve_leaves(t, virtual, out_node, out_action, leaf)
+            found = leaf >= 0
+            done += found
+            leaves.append(leaf)
+            # a collision ends the row's step; so do its last simulation and its round's end
+            open_rows &= found & (done < num_simulations)
+            if plan is not None:
+                open_rows &= plan[every_row, done] == round_target
+            if not open_rows.any():
+                break
+        rows, children = (x.astype(np.int64) for x in np.nonzero(pending))
+        if len(rows):  # the step's new leaves, in one model call
+            nodes = tree.parents[rows, children].astype(np.int64)
+            actions = tree.action_from_parent[rows, children].astype(np.int64)
+            step = model.step(rows, nodes, actions, children)
+            kernels.fill_children(t, rows, nodes, actions, children,
+                                  step_arrays(step, num_actions))
+            pending[rows, children] = False
+        loss.node_virtual[:] = 0
+        loss.edge_virtual[:] = 0
+        for leaf in leaves:
+            kernels.backup(t, leaf, solver)
+
+
 def step_arrays(step, num_actions: int) -> tuple:
     """A model step's outputs as the kernels take them, a plain tuple in ``kernels.StepArrays``'
     order (priors softmaxed over the legal actions; no mask: all legal, no terminal flags: none

@@ -244,6 +244,11 @@ class Dynamics(nn.Module):
     def forward(self, hidden_state: torch.Tensor, encoded_actions: torch.Tensor,
                 lstm_state: tuple[torch.Tensor, torch.Tensor] | None = None
                 ) -> tuple[torch.Tensor, torch.Tensor, tuple[torch.Tensor, torch.Tensor] | None]:
+        if encoded_actions.dim() == 4 and hidden_state.is_contiguous(
+                memory_format=torch.channels_last):
+            # The planes in the state's layout first: a cat of a channels-last state with
+            # expanded planes takes a slow strided path (1.3x this one at 68 MinAtar rows).
+            encoded_actions = encoded_actions.contiguous(memory_format=torch.channels_last)
         features = self.tower(torch.cat([hidden_state, encoded_actions], dim=1))
         if self.value_prefix:
             logits, lstm_state = self.reward(features, lstm_state)

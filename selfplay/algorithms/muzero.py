@@ -170,7 +170,8 @@ def reanalyze(buffer, sample, net, game, config, rng: np.random.Generator) -> in
     out = run_search(model, gumbel=config.search.gumbel, num_simulations=sims, rng=rng,
                      gumbel_knobs=dict(max_considered_actions=config.search.max_considered_actions,
                                        q_bounds=gumbel_q_bounds(game, config.search),
-                                       c_scale=config.search.gumbel_c_scale),
+                                       c_scale=config.search.gumbel_c_scale,
+                                       batch_rounds=config.search.gumbel_batch_rounds),
                      puct_knobs=dict(dirichlet_fraction=0.0, temperature=1.0))
     return buffer.update_targets(sample.indices[rows], sample.game_ids[rows],
                                  policies=out.policy, root_values=out.root_value)
@@ -427,9 +428,9 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
             end_chances.append(torch.sigmoid(end_logit.detach().float()))
         if config.consistency_weight > 0 and batch.next_observations is not None:
             next_obs = learner.tensor(batch.next_observations[:, k])
-            with torch.no_grad(), learner.autocast():
-                target = net.project(net.initial_inference(
-                    learner.prepare_input(next_obs)).hidden, predictor=False)
+            with torch.no_grad(), learner.autocast():  # h alone: f's outputs are no target
+                target = net.project(net.representation(learner.prepare_input(next_obs)),
+                                     predictor=False)
             with learner.autocast():
                 predicted = net.project(hidden, predictor=True)
             consistency = consistency + scale * inside[:, k] * consistency_loss(

@@ -124,7 +124,8 @@ class Actor:
             solver=scfg.solver,
             gumbel_knobs=dict(max_considered_actions=scfg.max_considered_actions,
                               gumbel_scale=scfg.gumbel_scale, q_bounds=self.q_bounds,
-                              c_scale=scfg.gumbel_c_scale),
+                              c_scale=scfg.gumbel_c_scale,
+                              batch_rounds=scfg.gumbel_batch_rounds),
             puct_knobs=dict(pb_c_init=scfg.pb_c_init, pb_c_base=scfg.pb_c_base,
                             dirichlet_alpha=scfg.dirichlet_alpha,
                             # A fast search is for playing, as KataGo's: no root noise.

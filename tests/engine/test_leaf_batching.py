@@ -1,12 +1,15 @@
 """Leaf batching inside one tree (``leaves_per_step``): L = 1 is today's search exactly; with
 L > 1 every tree still gets its simulations, no leaf is evaluated twice in a step, the model is
-called with up to L leaves per tree, and the search still finds the right moves."""
+called with up to L leaves per tree, and the search still finds the right moves. Gumbel's
+rounds in one call (``batch_rounds``): the same tree where no phase drops an action, one call
+per round of sequential halving, the right moves."""
 
 import numpy as np
 import pytest
 
 import games
-from engine import KnownRulesModel, RolloutEvaluator, gumbel_search, puct_search, search_states
+from engine import KnownRulesModel, RolloutEvaluator, RootOutput, StepOutput, \
+    considered_visit_schedule, gumbel_search, puct_search, search_states
 from games.minimax import Minimax, reachable_states
 from tests.engine.fixtures import ExplicitTreeModel, three_move_game
 
@@ -71,11 +74,17 @@ def test_many_leaves_per_step_keep_the_count_and_never_evaluate_a_leaf_twice(lea
     assert max(np.bincount(c[0]).max() for c in model.calls) > 1
 
 
-def test_many_leaves_per_step_still_find_the_best_moves():
+def _tictactoe_positions_with_a_wrong_move(count):
+    """Tic-tac-toe and the first ``count`` reachable positions where some legal move is not
+    minimax-optimal, each with its optimal moves."""
     game = games.make("tictactoe")
     oracle = Minimax()
     positions = [(s, oracle.optimal_actions(s)) for s in reachable_states(game)]
-    positions = [(s, o) for s, o in positions if len(o) < len(s.legal_actions())][:300]
+    return game, [(s, o) for s, o in positions if len(o) < len(s.legal_actions())][:count]
+
+
+def test_many_leaves_per_step_still_find_the_best_moves():
+    game, positions = _tictactoe_positions_with_a_wrong_move(300)
     shares = {}
     for leaves in (1, 16):
         out = search_states(game, [s for s, _ in positions], num_simulations=400,
@@ -98,3 +107,85 @@ def test_bad_leaves_per_step():
     with pytest.raises(TypeError, match="leaves_per_step"):  # a PUCT knob: not Gumbel's
         gumbel_search(model, num_simulations=4, rng=np.random.default_rng(0),
                       leaves_per_step=4)
+
+
+# --- Gumbel: a round of sequential halving per model call (batch_rounds) ---------------------
+
+class PathModel:
+    """A learned-model-shaped SearchModel (rewards on edges, a discount, no terminals) whose
+    rewards, values and priors are fixed functions of each node's action path, so the tree it
+    grows does not depend on the order its leaves are evaluated in; it records its calls."""
+
+    def __init__(self, batch_size, num_actions, capacity):
+        self.batch_size, self.num_actions, self.node_capacity = batch_size, num_actions, capacity
+        self.values_bounded = False
+        self.path = np.zeros((batch_size, capacity), np.int64)  # the path's code, per node
+        self.calls = []
+
+    def _draw(self, code, salt):  # a fixed pseudo-random number in (-1, 1) per code and salt
+        return np.modf(np.sin(code * 12.9898 + salt * 78.233) * 43758.5453)[0]
+
+    def _priors(self, code):
+        return np.stack([self._draw(code, 3 + a) for a in range(self.num_actions)], axis=-1)
+
+    def root(self, rows):
+        self.path[rows, 0] = np.asarray(rows) + 1
+        code = self.path[rows, 0].astype(np.float64)
+        return RootOutput(prior_logits=self._priors(code), value=self._draw(code, 1),
+                          legal_mask=np.ones((len(rows), self.num_actions), bool))
+
+    def step(self, rows, nodes, actions, children):
+        self.calls.append((np.array(rows), np.array(children)))
+        code = self.path[rows, nodes] * (self.num_actions + 1) + actions + 1
+        self.path[rows, children] = code
+        code = code.astype(np.float64)
+        return StepOutput(reward=0.5 * self._draw(code, 2), discount=np.full(len(rows), 0.9),
+                          prior_logits=self._priors(code), value=self._draw(code, 1))
+
+
+def _gumbel(model, batch_rounds, **knobs):
+    return gumbel_search(model, rng=np.random.default_rng(3), batch_rounds=batch_rounds, **knobs)
+
+
+@pytest.mark.parametrize("q_bounds", [None, (-1.0, 1.0)])
+def test_rounds_in_one_call_are_the_search_one_by_one_where_no_phase_drops_an_action(q_bounds):
+    # Two considered actions: every round visits both, so no pick depends on another's backup.
+    knobs = dict(num_simulations=24, max_considered_actions=2, q_bounds=q_bounds)
+    one, rounds = (_gumbel(PathModel(6, 4, 25), batch, **knobs) for batch in (False, True))
+    np.testing.assert_array_equal(one.visit_counts, rounds.visit_counts)
+    np.testing.assert_array_equal(one.action, rounds.action)
+    np.testing.assert_allclose(one.q_values, rounds.q_values, rtol=1e-12)
+    np.testing.assert_allclose(one.policy, rounds.policy, rtol=1e-12)
+    np.testing.assert_allclose(one.root_value, rounds.root_value, rtol=1e-12)
+
+
+def test_rounds_make_one_call_per_round_and_evaluate_every_leaf_once():
+    sims, m = 16, 5
+    model = PathModel(4, m, sims + 1)
+    out = _gumbel(model, True, num_simulations=sims, max_considered_actions=m)
+    np.testing.assert_array_equal(out.visit_counts.sum(axis=1), [sims] * 4)
+    schedule = considered_visit_schedule(m, sims)
+    rounds = 1 + sum(a != b for a, b in zip(schedule, schedule[1:]))
+    assert len(model.calls) == rounds == 7  # 5 + 2 x 5 + 1: one call of 5 leaves a row, then 2s, 1
+    first_rows, first_children = model.calls[0]
+    np.testing.assert_array_equal(np.bincount(first_rows), [m] * 4)  # every considered action
+    seen = set()
+    for rows, children in model.calls:
+        new = set(zip(rows.tolist(), children.tolist()))
+        assert len(new) == len(rows) and not new & seen
+        seen |= new
+    assert len(seen) == int((out.tree.num_nodes - 1).sum())
+
+
+def test_rounds_in_one_call_still_find_the_best_moves():
+    game, positions = _tictactoe_positions_with_a_wrong_move(200)
+    shares = {}
+    for batch in (False, True):
+        model = KnownRulesModel(game, len(positions), 65, RolloutEvaluator(game.num_actions),
+                                np.random.default_rng(0))
+        for row, (state, _) in enumerate(positions):
+            model.set_root(row, state)
+        out = gumbel_search(model, num_simulations=64, rng=np.random.default_rng(0),
+                            q_bounds=(-1.0, 1.0), batch_rounds=batch)
+        shares[batch] = np.mean([int(a) in o for a, (_, o) in zip(out.action, positions)])
+    assert shares[True] >= 0.9 and shares[True] >= shares[False] - 0.03, shares

@@ -538,3 +538,41 @@ def test_the_training_steps_memory_format_follows_the_precision_mode(mode, conv,
     if conv and channels_last:
         weight = next(p for p in net.parameters() if p.dim() == 4)
         assert weight.is_contiguous(memory_format=torch.channels_last)
+
+
+def test_gumbel_rounds_in_one_call_reach_self_play_and_reanalysis(monkeypatch):
+    """search.gumbel_batch_rounds: the actor's searches make one model call per round of
+    sequential halving (tic-tac-toe's first move, 9 actions, 8 simulations each to its own
+    action: one call of 8 leaves per game), and MuZero's reanalysis passes it on."""
+    from selfplay.algorithms import muzero
+    from selfplay.replay import ReplayBuffer
+
+    def steps_per_move(rounds):
+        game, config, net = _setup(overrides=["search.gumbel=true",
+                                              f"search.gumbel_batch_rounds={rounds}"])
+        actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0))
+        calls, step = [], actor.model.step
+        actor.model.step = lambda *args: calls.append(len(args[0])) or step(*args)
+        actor.play_move()
+        return calls
+
+    assert steps_per_move("false") == [8] * 8  # one leaf per game per call
+    assert steps_per_move("true") == [64]  # the first round: 8 games x 8 actions, one call
+    seen = []
+    real = muzero.run_search
+    monkeypatch.setattr(muzero, "run_search", lambda model, **kwargs: seen.append(
+        kwargs["gumbel_knobs"]["batch_rounds"]) or real(model, **kwargs))
+    game = games.make("tictactoe")
+    config = load_config("tictactoe", None, ["search.gumbel=true", "search.num_simulations=4",
+                                             "search.gumbel_batch_rounds=true",
+                                             "muzero.reanalyze_fraction=0.5"], algorithm="muzero")
+    net = muzero.build_network(game, config, seed=0)
+    actor = Actor(game, net, config.search, config.selfplay, np.random.default_rng(0),
+                  algorithm=muzero)
+    buffer = ReplayBuffer(500, game.observation_shape, game.num_actions)
+    while len(buffer) < 50:
+        for t in actor.play_move():
+            buffer.add_trajectory(t)
+    rng = np.random.default_rng(0)
+    muzero.make_batch(buffer, buffer.sample(8, rng), rng, game=game, config=config, net=net)
+    assert seen == [True]
