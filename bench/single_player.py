@@ -74,6 +74,8 @@ def main():
                         help="the return a checkpoint must hold (--every-checkpoint)")
     parser.add_argument("--set", action="append", default=[])
     args = parser.parse_args()
+    if args.episodes < 0:
+        parser.error(f"--episodes expects a count >= 0 (0: the curve alone), got {args.episodes}")
     torch.set_num_threads(1)  # what the CLI sets
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-1p-"))
     if not args.skip_train:
@@ -87,13 +89,16 @@ def main():
     game = games.make(args.game)
     checkpoint = latest_checkpoint(run_dir)
     player = load_player(str(checkpoint), game, args.sims, name="final")
-    returns = episode_returns(game, player, args.episodes, seed=0)
+    # --episodes 0: the curve (and --plot) alone, no evaluation and no mean of nothing.
+    returns = episode_returns(game, player, args.episodes, seed=0) if args.episodes > 0 else None
     rows = curve(run_dir)
     for row in rows[:: max(len(rows) // 15, 1)]:
         print(f"step {row['step']:>7}  {row['minutes']:>6} min  {row['frames']:>9} frames  "
               f"self-play return {row['return']:.1f}")
-    print(f"{args.game} ({args.algo}), {checkpoint.name}: mean return {returns.mean():.1f} +- "
-          f"{returns.std():.1f} over {args.episodes} episodes ({args.sims} simulations per move)")
+    if returns is not None:
+        print(f"{args.game} ({args.algo}), {checkpoint.name}: mean return {returns.mean():.1f} "
+              f"+- {returns.std():.1f} over {args.episodes} episodes ({args.sims} simulations "
+              "per move)")
     if args.plot and rows:
         import matplotlib
 
@@ -109,9 +114,10 @@ def main():
         figure.savefig(args.plot, dpi=100)
         print(f"plot: {args.plot}")
     report = {"game": args.game, "algo": args.algo, "checkpoint": checkpoint.name,
-              "mean_return": float(returns.mean()), "std_return": float(returns.std()),
-              "returns": returns.tolist(), "curve": rows}
-    if args.every_checkpoint:
+              "mean_return": None if returns is None else float(returns.mean()),
+              "std_return": None if returns is None else float(returns.std()),
+              "returns": [] if returns is None else returns.tolist(), "curve": rows}
+    if args.every_checkpoint and args.episodes > 0:
         scores = []
         for step, path in list_checkpoints(run_dir)[1:]:  # the first is the untrained net
             each = load_player(str(path), game, args.sims, name=path.name)

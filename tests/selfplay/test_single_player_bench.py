@@ -19,3 +19,31 @@ def test_stability_counts_the_checkpoints_after_the_first_at_the_bar(bench):
     assert bench.stability(scores[:1], 475)["first_step_at_bar"] is None
     last_only = bench.stability([(500, 100.0), (1000, 490.0)], 475)
     assert last_only["checkpoints_after"] == 0 and last_only["share_at_bar_after"] is None
+
+
+def test_zero_episodes_give_the_curve_alone_and_no_mean_of_nothing(bench, tmp_path, monkeypatch,
+                                                                   capsys):
+    """--skip-train --episodes 0 (a plot of a finished run): no evaluation line, and the JSON's
+    mean is null, not NaN; a negative count is refused on one line."""
+    import json
+    import sys
+
+    from selfplay.config import load_config
+    from selfplay.training.trainer import train
+    from tests.conftest import TINY_TRAIN
+
+    config = load_config("gym:CartPole-v1", None, [*TINY_TRAIN, "selfplay.segment_moves=4"],
+                         algorithm="muzero")
+    train("gym:CartPole-v1", config, tmp_path / "run", steps=2, progress=False)
+    argv = ["single_player.py", "gym:CartPole-v1", "--run-dir", str(tmp_path / "run"),
+            "--skip-train", "--episodes"]
+    monkeypatch.setattr(sys, "argv", [*argv, "0"])
+    bench.main()
+    out = capsys.readouterr().out
+    assert "mean return" not in out
+    report = json.loads(out.strip().splitlines()[-1])
+    assert report["mean_return"] is None and report["returns"] == [] and "curve" in report
+    monkeypatch.setattr(sys, "argv", [*argv, "-1"])
+    with pytest.raises(SystemExit) as exit_info:
+        bench.main()
+    assert exit_info.value.code == 2 and "--episodes" in capsys.readouterr().err
