@@ -53,6 +53,20 @@ def run_search(model, *, gumbel: bool, num_simulations: int, rng, puct_knobs: di
                               **shared_knobs)
 
 
+def gumbel_knobs(game, search_config, *, self_play: bool) -> dict:
+    """``engine.gumbel_search``'s knobs from a config's search section. Self-play's root draws
+    take ``search.gumbel_scale`` (how varied the games it plays are); a search for targets alone
+    (``self_play`` False: reanalysis) keeps the engine's own scale, as the move it picks is not
+    played."""
+    knobs = dict(max_considered_actions=search_config.max_considered_actions,
+                 q_bounds=gumbel_q_bounds(game, search_config),
+                 c_scale=search_config.gumbel_c_scale,
+                 batch_rounds=search_config.gumbel_batch_rounds)
+    if self_play:
+        knobs["gumbel_scale"] = search_config.gumbel_scale
+    return knobs
+
+
 def gumbel_q_bounds(game, search_config) -> tuple[float, float] | str | None:
     """The fixed bounds for Gumbel's Q rescaling, None (per node) or "tree" (per node, widened
     to the tree's range), from ``search.gumbel_q_bounds``; fixed bounds need a two-player

@@ -22,7 +22,7 @@ from engine import ILLEGAL_LOGIT
 from engine.players import entry_point, play_knobs
 from networks import LearnedModel, MuZeroNet, consistency_loss
 from networks.support import scalar_to_support
-from selfplay.algorithms import gumbel_q_bounds, run_search
+from selfplay.algorithms import gumbel_knobs, run_search
 from selfplay.algorithms.alphazero import importance_weights
 from selfplay.errors import ConfigError
 
@@ -168,10 +168,7 @@ def reanalyze(buffer, sample, net, game, config, rng: np.random.Generator) -> in
     model = _learned_model(game, net, count, sims + 1)
     model.set_roots(sample.observations[rows], sample.legal_masks[rows])
     out = run_search(model, gumbel=config.search.gumbel, num_simulations=sims, rng=rng,
-                     gumbel_knobs=dict(max_considered_actions=config.search.max_considered_actions,
-                                       q_bounds=gumbel_q_bounds(game, config.search),
-                                       c_scale=config.search.gumbel_c_scale,
-                                       batch_rounds=config.search.gumbel_batch_rounds),
+                     gumbel_knobs=gumbel_knobs(game, config.search, self_play=False),
                      puct_knobs=dict(dirichlet_fraction=0.0, temperature=1.0))
     return buffer.update_targets(sample.indices[rows], sample.game_ids[rows],
                                  policies=out.policy, root_values=out.root_value)

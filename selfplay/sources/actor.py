@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from selfplay.algorithms import gumbel_q_bounds, run_search
+from selfplay.algorithms import gumbel_knobs, run_search
 from selfplay.trajectory import Trajectory
 
 
@@ -85,7 +85,7 @@ class Actor:
         self.roots = algorithm.search_roots(game, net, self.batch_size,
                                             search_config.num_simulations + 1, search_config, rng)
         self.model = self.roots.model
-        self.q_bounds = gumbel_q_bounds(game, search_config)
+        self.gumbel_knobs = gumbel_knobs(game, search_config, self_play=True)
         self.frames = game.frame_stack > 1
         self.states = [self._new_state() for _ in range(self.batch_size)]
         self.records = [self._new_record() for _ in range(self.batch_size)]
@@ -122,10 +122,7 @@ class Actor:
         out = run_search(
             self.model, gumbel=scfg.gumbel, num_simulations=simulations, rng=self.rng,
             solver=scfg.solver,
-            gumbel_knobs=dict(max_considered_actions=scfg.max_considered_actions,
-                              gumbel_scale=scfg.gumbel_scale, q_bounds=self.q_bounds,
-                              c_scale=scfg.gumbel_c_scale,
-                              batch_rounds=scfg.gumbel_batch_rounds),
+            gumbel_knobs=self.gumbel_knobs,
             puct_knobs=dict(pb_c_init=scfg.pb_c_init, pb_c_base=scfg.pb_c_base,
                             dirichlet_alpha=scfg.dirichlet_alpha,
                             # A fast search is for playing, as KataGo's: no root noise.
