@@ -56,6 +56,21 @@ def stability(scores: list[tuple[int, float]], bar: float) -> dict:
             "share_at_bar_after": (sum(m >= bar for m in later) / len(later)) if later else None}
 
 
+def game_option_values(pairs: list[str]) -> dict:
+    """``["discount=0.99", ...]`` -> ``{"discount": 0.99}``: each value read as JSON (a number,
+    true/false), else kept as a string."""
+    options = {}
+    for pair in pairs:
+        key, sep, text = pair.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--game-option expects KEY=VALUE, got {pair!r}")
+        try:
+            options[key] = json.loads(text)
+        except json.JSONDecodeError:
+            options[key] = text
+    return options
+
+
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("game")
@@ -73,7 +88,14 @@ def main():
     parser.add_argument("--bar", type=float, default=475.0,
                         help="the return a checkpoint must hold (--every-checkpoint)")
     parser.add_argument("--set", action="append", default=[])
+    parser.add_argument("--game-option", action="append", default=[], metavar="KEY=VALUE",
+                        help="an option games.make takes (e.g. discount=0.99), for training and "
+                             "the evaluation alike")
     args = parser.parse_args()
+    try:
+        game_options = game_option_values(args.game_option)
+    except ValueError as error:
+        parser.error(str(error))
     if args.episodes < 0:
         parser.error(f"--episodes expects a count >= 0 (0: the curve alone), got {args.episodes}")
     torch.set_num_threads(1)  # what the CLI sets
@@ -85,8 +107,8 @@ def main():
         else:
             config = load_config(args.game, None, [*keep, *args.set], algorithm=args.algo)
         print(train(args.game, config, run_dir, minutes=args.minutes, resume=args.resume,
-                    progress=False).line())
-    game = games.make(args.game)
+                    progress=False, game_options=game_options).line())
+    game = games.make(args.game, **game_options)
     checkpoint = latest_checkpoint(run_dir)
     player = load_player(str(checkpoint), game, args.sims, name="final")
     # --episodes 0: the curve (and --plot) alone, no evaluation and no mean of nothing.

@@ -47,3 +47,34 @@ def test_zero_episodes_give_the_curve_alone_and_no_mean_of_nothing(bench, tmp_pa
     with pytest.raises(SystemExit) as exit_info:
         bench.main()
     assert exit_info.value.code == 2 and "--episodes" in capsys.readouterr().err
+
+
+def test_game_options_reach_the_run_and_its_evaluation(bench, tmp_path, monkeypatch, capsys):
+    """--game-option discount=0.9 trains with that discount (the checkpoint keeps it) and the
+    evaluation builds the game with it; a pair without '=' is refused on one line."""
+    import json
+    import sys
+
+    from selfplay.checkpoint import latest_checkpoint, load_checkpoint
+    from tests.conftest import TINY_TRAIN
+
+    assert bench.game_option_values(["discount=0.9", "frameskip=true", "mode=x"]) == {
+        "discount": 0.9, "frameskip": True, "mode": "x"}
+    made = []
+    original = bench.games.make
+    monkeypatch.setattr(bench.games, "make",
+                        lambda name, **options: made.append(options) or original(name, **options))
+    sets = [item for kv in TINY_TRAIN for item in ("--set", kv)]
+    monkeypatch.setattr(sys, "argv", ["single_player.py", "gym:CartPole-v1", "--run-dir",
+                                      str(tmp_path / "run"), "--episodes", "1", "--minutes", "0.05",
+                                      "--game-option", "discount=0.9", *sets])
+    bench.main()
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert len(report["returns"]) == 1
+    assert load_checkpoint(latest_checkpoint(tmp_path / "run")).game_options["discount"] == 0.9
+    assert made and made[-1] == {"discount": 0.9}  # the evaluation's game
+    monkeypatch.setattr(sys, "argv", ["single_player.py", "gym:CartPole-v1", "--game-option",
+                                      "discount"])
+    with pytest.raises(SystemExit) as exit_info:
+        bench.main()
+    assert exit_info.value.code == 2 and "KEY=VALUE" in capsys.readouterr().err
