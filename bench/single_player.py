@@ -27,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
 from selfplay.arena.players import load_player  # noqa: E402
-from selfplay.checkpoint import latest_checkpoint, list_checkpoints  # noqa: E402
+from selfplay.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint  # noqa: E402
 from selfplay.config import load_config  # noqa: E402
 from selfplay.commands.evaluate import episode_returns  # noqa: E402
 from selfplay.training.trainer import resumed_config, train  # noqa: E402
@@ -90,7 +90,7 @@ def main():
     parser.add_argument("--set", action="append", default=[])
     parser.add_argument("--game-option", action="append", default=[], metavar="KEY=VALUE",
                         help="an option games.make takes (e.g. discount=0.99), for training and "
-                             "the evaluation alike")
+                             "the evaluation alike; --resume and --skip-train take the run's own")
     args = parser.parse_args()
     try:
         game_options = game_option_values(args.game_option)
@@ -100,6 +100,10 @@ def main():
         parser.error(f"--episodes expects a count >= 0 (0: the curve alone), got {args.episodes}")
     torch.set_num_threads(1)  # what the CLI sets
     run_dir = Path(args.run_dir or tempfile.mkdtemp(prefix="zeroplay-1p-"))
+    existing = latest_checkpoint(run_dir) if args.resume or args.skip_train else None
+    if existing is not None and not args.game_option:
+        # An existing run goes on and is scored with the game built as the run built it.
+        game_options = load_checkpoint(existing).game_options
     if not args.skip_train:
         keep = ["run.keep_checkpoints=0"] if args.every_checkpoint else []  # all of them
         if args.resume:

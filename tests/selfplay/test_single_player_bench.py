@@ -51,7 +51,8 @@ def test_zero_episodes_give_the_curve_alone_and_no_mean_of_nothing(bench, tmp_pa
 
 def test_game_options_reach_the_run_and_its_evaluation(bench, tmp_path, monkeypatch, capsys):
     """--game-option discount=0.9 trains with that discount (the checkpoint keeps it) and the
-    evaluation builds the game with it; a pair without '=' is refused on one line."""
+    evaluation builds the game with it, as does scoring the run again without the option; a pair
+    without '=' is refused on one line."""
     import json
     import sys
 
@@ -73,6 +74,12 @@ def test_game_options_reach_the_run_and_its_evaluation(bench, tmp_path, monkeypa
     assert len(report["returns"]) == 1
     assert load_checkpoint(latest_checkpoint(tmp_path / "run")).game_options["discount"] == 0.9
     assert made and made[-1] == {"discount": 0.9}  # the evaluation's game
+    # Scoring the run again without the option builds the game as the run did.
+    monkeypatch.setattr(sys, "argv", ["single_player.py", "gym:CartPole-v1", "--run-dir",
+                                      str(tmp_path / "run"), "--skip-train", "--episodes", "1"])
+    bench.main()
+    capsys.readouterr()
+    assert made[-1] == {"discount": 0.9}
     monkeypatch.setattr(sys, "argv", ["single_player.py", "gym:CartPole-v1", "--game-option",
                                       "discount"])
     with pytest.raises(SystemExit) as exit_info:
