@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import games  # noqa: E402
 from selfplay.arena.players import load_player  # noqa: E402
 from selfplay.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint  # noqa: E402
-from selfplay.config import load_config  # noqa: E402
+from selfplay.config import json_or_text, load_config  # noqa: E402
 from selfplay.commands.evaluate import episode_returns  # noqa: E402
 from selfplay.training.trainer import resumed_config, train  # noqa: E402
 
@@ -57,17 +57,14 @@ def stability(scores: list[tuple[int, float]], bar: float) -> dict:
 
 
 def game_option_values(pairs: list[str]) -> dict:
-    """``["discount=0.99", ...]`` -> ``{"discount": 0.99}``: each value read as JSON (a number,
-    true/false), else kept as a string."""
+    """``["discount=0.99", ...]`` -> ``{"discount": 0.99}``: each value read as a config
+    override's is (JSON where it parses, else the text)."""
     options = {}
     for pair in pairs:
         key, sep, text = pair.partition("=")
         if not sep or not key:
             raise ValueError(f"--game-option expects KEY=VALUE, got {pair!r}")
-        try:
-            options[key] = json.loads(text)
-        except json.JSONDecodeError:
-            options[key] = text
+        options[key] = json_or_text(text)
     return options
 
 

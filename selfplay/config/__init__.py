@@ -30,6 +30,7 @@ from selfplay.config.loading import (
     config_to_dict,
     default_config,
     game_family,
+    json_or_text,
     load_config,
 )
 from selfplay.config.sections import (
@@ -61,5 +62,6 @@ __all__ = [
     "config_to_dict",
     "config_from_dict",
     "config_keys",
+    "json_or_text",
     "CONFIG_DIR",
 ]

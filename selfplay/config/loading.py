@@ -198,13 +198,19 @@ def _accepts_str(tp: Any) -> bool:
     return tp is str
 
 
-def _parse_value(text: str, tp: Any) -> Any:
-    """An override's value: JSON where it parses (numbers, true/false, null), else the text.
-    For string fields the text is kept as is (so ``name=1`` means the string "1")."""
+def json_or_text(text: str) -> Any:
+    """A ``key=value`` pair's value: JSON where it parses (numbers, true/false, null), else the
+    text itself."""
     try:
-        value = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError:
         return text
+
+
+def _parse_value(text: str, tp: Any) -> Any:
+    """An override's value: :func:`json_or_text`, except that string fields keep the text as is
+    (so ``name=1`` means the string "1")."""
+    value = json_or_text(text)
     if value is not None and not isinstance(value, str) and _accepts_str(tp):
         return text
     return value
