@@ -8,9 +8,15 @@ and gives the run's stability against ``--bar`` (CartPole: 475): of the checkpoi
 first that reaches the bar, the share that stay at or above it (a run whose last checkpoint is
 as good as its best scores 1.0).
 
+``--search puct gumbel`` scores the final checkpoint with each player search in turn (the
+first is the JSON's ``mean_return`` and what ``--every-checkpoint`` uses; all under
+``by_search``): PUCT's most visited move, or Gumbel's search with the run's Gumbel settings and
+no draws (``zeroplay eval --search``).
+
 Usage: python bench/single_player.py gym:CartPole-v1 [--minutes 15] [--algo muzero]
-       [--episodes 20] [--sims 16] [--run-dir DIR] [--skip-train | --resume] [--plot curve.png]
-       [--every-checkpoint] [--bar 475] [--set section.key=value ...]
+       [--episodes 20] [--sims 16] [--search puct [gumbel]] [--run-dir DIR]
+       [--skip-train | --resume] [--plot curve.png] [--every-checkpoint] [--bar 475]
+       [--set section.key=value ...] [--game-option KEY=VALUE ...]
 """
 
 from __future__ import annotations
@@ -26,6 +32,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import games  # noqa: E402
+from selfplay.algorithms import PLAYER_SEARCHES  # noqa: E402
 from selfplay.arena.players import load_player  # noqa: E402
 from selfplay.checkpoint import latest_checkpoint, list_checkpoints, load_checkpoint  # noqa: E402
 from selfplay.config import json_or_text, load_config  # noqa: E402
@@ -75,6 +82,8 @@ def main():
     parser.add_argument("--algo", default="muzero", choices=("alphazero", "muzero"))
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--sims", type=int, default=16)
+    parser.add_argument("--search", nargs="+", choices=PLAYER_SEARCHES, default=["puct"],
+                        help="the players' searches, each scoring the final checkpoint")
     parser.add_argument("--run-dir", default=None)
     parser.add_argument("--skip-train", action="store_true", help="evaluate an existing --run-dir")
     parser.add_argument("--resume", action="store_true",
@@ -111,17 +120,20 @@ def main():
                     progress=False, game_options=game_options).line())
     game = games.make(args.game, **game_options)
     checkpoint = latest_checkpoint(run_dir)
-    player = load_player(str(checkpoint), game, args.sims, name="final")
     # --episodes 0: the curve (and --plot) alone, no evaluation and no mean of nothing.
-    returns = episode_returns(game, player, args.episodes, seed=0) if args.episodes > 0 else None
+    by_search = {search: episode_returns(game, load_player(str(checkpoint), game, args.sims,
+                                                           name="final", search=search),
+                                         args.episodes, seed=0)
+                 for search in dict.fromkeys(args.search)} if args.episodes > 0 else {}
+    returns = by_search.get(args.search[0])
     rows = curve(run_dir)
     for row in rows[:: max(len(rows) // 15, 1)]:
         print(f"step {row['step']:>7}  {row['minutes']:>6} min  {row['frames']:>9} frames  "
               f"self-play return {row['return']:.1f}")
-    if returns is not None:
-        print(f"{args.game} ({args.algo}), {checkpoint.name}: mean return {returns.mean():.1f} "
-              f"+- {returns.std():.1f} over {args.episodes} episodes ({args.sims} simulations "
-              "per move)")
+    for search, each in by_search.items():
+        print(f"{args.game} ({args.algo}), {checkpoint.name}: mean return {each.mean():.1f} "
+              f"+- {each.std():.1f} over {args.episodes} episodes ({args.sims} simulations "
+              f"per move, {search} search)")
     if args.plot and rows:
         import matplotlib
 
@@ -139,11 +151,16 @@ def main():
     report = {"game": args.game, "algo": args.algo, "checkpoint": checkpoint.name,
               "mean_return": None if returns is None else float(returns.mean()),
               "std_return": None if returns is None else float(returns.std()),
-              "returns": [] if returns is None else returns.tolist(), "curve": rows}
+              "returns": [] if returns is None else returns.tolist(), "search": args.search[0],
+              "by_search": {search: {"mean_return": float(each.mean()),
+                                     "std_return": float(each.std()), "returns": each.tolist()}
+                            for search, each in by_search.items()},
+              "curve": rows}
     if args.every_checkpoint and args.episodes > 0:
         scores = []
         for step, path in list_checkpoints(run_dir)[1:]:  # the first is the untrained net
-            each = load_player(str(path), game, args.sims, name=path.name)
+            each = load_player(str(path), game, args.sims, name=path.name,
+                               search=args.search[0])
             mean = float(episode_returns(game, each, args.episodes, seed=0).mean())
             scores.append((step, mean))
             print(f"checkpoint step {step:>7}: mean return {mean:.1f}", flush=True)

@@ -13,6 +13,7 @@ import sys
 
 from selfplay import verbs
 from selfplay._io import RunWriteError
+from selfplay.algorithms import PLAYER_SEARCHES
 from selfplay.training.stall import SelfPlayStalled
 from selfplay.verbs import EXIT_RUNTIME, EXIT_USAGE, LOCAL_RAY
 from selfplay.verbs import ray_overrides as _ray_overrides  # noqa: F401 (a tested name)
@@ -176,6 +177,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sims", type=_positive_int, default=None,
                    help="simulations per move (default 600 for connect4, 16 for tictactoe, "
                         "50 for episodes)")
+    p.add_argument("--search", choices=PLAYER_SEARCHES, default="puct",
+                   help="puct: the most visited move (default); gumbel: Gumbel MuZero's search "
+                        "with the checkpoint's own Gumbel settings and no draws, as a run with "
+                        "search.gumbel trained (docs/muzero.md#the-evaluations-search)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     _inference_arguments(p)

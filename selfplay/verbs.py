@@ -225,6 +225,7 @@ def run_eval(args) -> int:
                   for file in benchmark_files(args.benchmark)]
     sims = args.sims or 600
     player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
+                         search=args.search,
                          leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
     rng = np.random.default_rng(args.seed)
     rows = []
@@ -251,6 +252,7 @@ def _eval_perfect_play(game, args) -> int:
                              f"exact minimax in every reachable position")
     sims = args.sims or 16
     player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
+                         search=args.search,
                          leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
     result = perfect_play(game, player, np.random.default_rng(args.seed))
     if args.json:
@@ -275,15 +277,16 @@ def _eval_episodes(game, args) -> int:
         raise ValueError(f"eval {game.name} needs --episodes N (the return of N episodes)")
     sims = args.sims or 50
     player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
+                         search=args.search,
                          leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
     returns = episode_returns(game, player, args.episodes, seed=args.seed)
     mean, std = float(np.mean(returns)), float(np.std(returns))
     if args.json:
         print(json.dumps({"episodes": len(returns), "mean_return": mean, "std_return": std,
-                          "returns": [float(r) for r in returns]}))
+                          "returns": [float(r) for r in returns], "search": args.search}))
     else:
         print(f"{game.name}: mean return {mean:.1f} +- {std:.1f} over {len(returns)} episodes "
-              f"({sims} simulations per move)")
+              f"({sims} simulations per move, {args.search} search)")
     return 0
 
 

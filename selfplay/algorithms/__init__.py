@@ -11,7 +11,7 @@ algorithm:
 - ``loss(net, batch, learner)``: its loss, with metrics and the per-sample value errors that
   become replay priorities;
 - ``player(game, net, num_simulations, name, **search_kwargs)``: an ``engine.Player`` that
-  searches with the network (arena, play, eval).
+  searches with the network (arena, play, eval); ``player_search_knobs`` picks its search.
 """
 
 from __future__ import annotations
@@ -65,6 +65,26 @@ def gumbel_knobs(game, search_config, *, self_play: bool) -> dict:
     if self_play:
         knobs["gumbel_scale"] = search_config.gumbel_scale
     return knobs
+
+
+PLAYER_SEARCHES = ("puct", "gumbel")
+
+
+def player_search_knobs(game, search_config, search: str) -> dict:
+    """How a checkpoint's player searches, as ``player``'s keyword knobs: ``"puct"`` the players'
+    defaults (the most visited move, no root noise); ``"gumbel"`` Gumbel MuZero's search with
+    the checkpoint config's considered actions, Q bounds and rounds, no root draws (the move is
+    the considered action with the best logits + sigma(completed Q)) and the paper's c_scale
+    (a run's ``search.gumbel_c_scale`` shapes its training targets, not how it plays).
+    search_config: the checkpoint's config's search section."""
+    if search not in PLAYER_SEARCHES:
+        raise ValueError(f"unknown search {search!r} for a player; expected one of "
+                         f"{', '.join(PLAYER_SEARCHES)}")
+    if search == "puct":
+        return {}
+    knobs = gumbel_knobs(game, search_config, self_play=False)
+    del knobs["c_scale"]
+    return dict(gumbel=True, gumbel_scale=0.0, **knobs)
 
 
 def gumbel_q_bounds(game, search_config) -> tuple[float, float] | str | None:

@@ -47,14 +47,24 @@ def load_network_evaluator(path: str, game, *, device: str = "cpu"):
 
 
 def load_player(path: str, game, num_simulations: int, *, name: str | None = None,
-                device: str = "cpu", backend: str = "auto", **search_kwargs):
+                device: str = "cpu", backend: str = "auto", search: str = "puct",
+                **search_kwargs):
     """An ``engine.Player`` searching with a checkpoint's network on ``device``, whichever
     algorithm made it (known rules for AlphaZero, the learned model for MuZero); refuses
-    another game's."""
+    another game's. ``search``: "puct" (the most visited move) or "gumbel" (Gumbel MuZero's
+    search with the checkpoint's own Gumbel knobs, no draws; see
+    ``selfplay.algorithms.player_search_knobs``); a Gumbel player batches its leaves by rounds,
+    so PUCT's ``leaves_per_step`` is dropped."""
+    from selfplay.algorithms import player_search_knobs
     from selfplay.checkpoint import load_checkpoint
+    from selfplay.config import config_from_dict
     from selfplay.model_io import algorithm_of, network_from_checkpoint
 
     checkpoint = load_checkpoint(path, expected_game=game.name)
+    if search != "puct":
+        knobs = player_search_knobs(game, config_from_dict(checkpoint.config).search, search)
+        search_kwargs = {**knobs, **{k: v for k, v in search_kwargs.items()
+                                     if k != "leaves_per_step"}}
     return algorithm_of(checkpoint).player(game, network_from_checkpoint(checkpoint, device),
                                            num_simulations, name=name or path, backend=backend,
                                            **search_kwargs)

@@ -21,6 +21,7 @@ from selfplay.commands.evaluate import PONS_DIR, PONS_SETS
 from selfplay.config import load_config
 from selfplay.commands.play import play_interactive
 from selfplay.training.trainer import train
+from tests.conftest import TINY_TRAIN
 
 _SCRIPT = Path(sys.executable).with_name("zeroplay")
 ZEROPLAY = [str(_SCRIPT)] if _SCRIPT.exists() else [sys.executable, "-m", "selfplay.cli"]
@@ -463,3 +464,36 @@ def test_the_default_leaves_per_step_leaves_small_searches_unbatched(monkeypatch
                   "--leaves-per-step", "4"]):
         assert main(argv) == 2
     assert seen == [(50, 1), (800, 16), (50, 4)]
+
+
+def test_eval_search_gumbel_plays_the_checkpoints_own_gumbel_settings_without_draws(tmp_path,
+                                                                                    capsys):
+    """``--search gumbel``: Gumbel's search with the run's considered actions, Q bounds and
+    rounds, no root draws (the same move whatever the generator) and the paper's c_scale (the
+    run's 0.1 shaped its targets, not play); PUCT's leaves_per_step is dropped. The default
+    stays PUCT; an unknown search is a one-line error naming the choices."""
+    from selfplay.arena.players import load_player
+
+    game = games.make("gym:CartPole-v1")
+    config = load_config("gym:CartPole-v1", None, [
+        *TINY_TRAIN, "selfplay.segment_moves=4", "search.gumbel=true",
+        "search.max_considered_actions=2", "search.gumbel_c_scale=0.1",
+        "search.gumbel_batch_rounds=true"], algorithm="muzero")
+    checkpoint = train("gym:CartPole-v1", config, tmp_path / "run", steps=2,
+                       progress=False).checkpoint
+    player = load_player(checkpoint, game, 8, search="gumbel", leaves_per_step=4)
+    assert player.search_kwargs == {"dirichlet_fraction": 0.0, "temperature": 0.0,
+                                    "gumbel": True, "gumbel_scale": 0.0,
+                                    "max_considered_actions": 2, "q_bounds": None,
+                                    "batch_rounds": True}
+    states = [game.new_initial_state(seed) for seed in range(6)]
+    moves = {tuple(player.choose(states, np.random.default_rng(s)).tolist()) for s in range(4)}
+    assert len(moves) == 1
+    assert "gumbel" not in load_player(checkpoint, game, 8).search_kwargs
+    with pytest.raises(ValueError, match="unknown search 'mcts' for a player; expected one of "
+                                         "puct, gumbel"):
+        load_player(checkpoint, game, 8, search="mcts")
+    assert main(["eval", "gym:CartPole-v1", "--checkpoint", str(checkpoint), "--episodes", "1",
+                 "--sims", "4", "--search", "gumbel", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert report["search"] == "gumbel" and len(report["returns"]) == 1

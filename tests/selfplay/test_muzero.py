@@ -91,7 +91,7 @@ def test_eval_of_a_single_player_game_reports_episode_returns(runs, capsys):
     assert main(["eval", "gym:CartPole-v1", "--checkpoint", path, "--episodes", "3", "--sims",
                  "4", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
-    assert set(report) == {"episodes", "mean_return", "std_return", "returns"}
+    assert set(report) == {"episodes", "mean_return", "std_return", "returns", "search"}
     assert report["episodes"] == 3 and len(report["returns"]) == 3
     assert report["mean_return"] == pytest.approx(np.mean(report["returns"]))
     assert all(r >= 1 for r in report["returns"])  # CartPole pays 1 per step survived

@@ -85,3 +85,32 @@ def test_game_options_reach_the_run_and_its_evaluation(bench, tmp_path, monkeypa
     with pytest.raises(SystemExit) as exit_info:
         bench.main()
     assert exit_info.value.code == 2 and "KEY=VALUE" in capsys.readouterr().err
+
+
+def test_each_search_scores_the_final_checkpoint(bench, tmp_path, monkeypatch, capsys):
+    """--search puct gumbel: one line and one by_search entry per search, the first the JSON's
+    mean_return; the players load with those searches."""
+    import json
+    import sys
+
+    from selfplay.config import load_config
+    from selfplay.training.trainer import train
+    from tests.conftest import TINY_TRAIN
+
+    config = load_config("gym:CartPole-v1", None, [*TINY_TRAIN, "selfplay.segment_moves=4"],
+                         algorithm="muzero")
+    train("gym:CartPole-v1", config, tmp_path / "run", steps=2, progress=False)
+    searches = []
+    original = bench.load_player
+    monkeypatch.setattr(bench, "load_player", lambda *a, **k: searches.append(k["search"])
+                        or original(*a, **k))
+    monkeypatch.setattr(sys, "argv", ["single_player.py", "gym:CartPole-v1", "--run-dir",
+                                      str(tmp_path / "run"), "--skip-train", "--episodes", "2",
+                                      "--sims", "4", "--search", "puct", "gumbel"])
+    bench.main()
+    out = capsys.readouterr().out
+    assert "puct search" in out and "gumbel search" in out and searches == ["puct", "gumbel"]
+    report = json.loads(out.strip().splitlines()[-1])
+    assert list(report["by_search"]) == ["puct", "gumbel"] and report["search"] == "puct"
+    assert report["mean_return"] == report["by_search"]["puct"]["mean_return"]
+    assert all(len(each["returns"]) == 2 for each in report["by_search"].values())
