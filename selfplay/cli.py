@@ -47,6 +47,14 @@ def configure_threads(threads: int) -> None:
         sys.modules["torch"].set_num_threads(threads)
 
 
+def _search_argument(p, what: str = "the checkpoint's search") -> None:
+    p.add_argument("--search", choices=PLAYER_SEARCHES, default="puct",
+                   help=f"{what}: puct, the most visited move (default); gumbel, Gumbel "
+                        "MuZero's search with the checkpoint's own Gumbel settings and no "
+                        "draws, as a run with search.gumbel trained "
+                        "(docs/muzero.md#the-evaluations-search)")
+
+
 def _inference_arguments(p) -> None:
     """--device and --leaves-per-step, for the verbs that search with a checkpoint."""
     p.add_argument("--device", default="cpu", metavar="DEVICE",
@@ -143,6 +151,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="simulations for checkpoints without :SIMS")
     p.add_argument("--opening-plies", type=int, default=2,
                    help="random opening moves shared by each colour-swapped pair of games")
+    _search_argument(p, "the checkpoints' search")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true", help="one JSON object for programs")
     _inference_arguments(p)
@@ -154,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint", required=True, metavar="PATH")
     p.add_argument("--sims", type=_positive_int, default=200)
     p.add_argument("--first", action="store_true", help="you move first")
+    _search_argument(p)
     p.add_argument("--seed", type=int, default=0)
     _inference_arguments(p)
     p.set_defaults(run=_cmd_play)
@@ -177,10 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sims", type=_positive_int, default=None,
                    help="simulations per move (default 600 for connect4, 16 for tictactoe, "
                         "50 for episodes)")
-    p.add_argument("--search", choices=PLAYER_SEARCHES, default="puct",
-                   help="puct: the most visited move (default); gumbel: Gumbel MuZero's search "
-                        "with the checkpoint's own Gumbel settings and no draws, as a run with "
-                        "search.gumbel trained (docs/muzero.md#the-evaluations-search)")
+    _search_argument(p)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--json", action="store_true")
     _inference_arguments(p)

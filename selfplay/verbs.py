@@ -172,7 +172,7 @@ def run_arena(args) -> int:
     game = games.make(args.game)
     # each player's leaves from its own simulations (``ckpt.pt:800`` beside ``ckpt.pt:16``)
     players = [parse_player(spec, game, default_simulations=args.sims, device=args.device,
-                            leaves_per_step=leaves_per_step(
+                            search=args.search, leaves_per_step=leaves_per_step(
                                 args.leaves_per_step, player_simulations(spec, args.sims)))
                for spec in args.players]
     rng = np.random.default_rng(args.seed)
@@ -200,6 +200,7 @@ def run_play(args) -> int:
     rng = np.random.default_rng(args.seed)
     return play_interactive(game, args.checkpoint, num_simulations=args.sims,
                             human_first=args.first, rng=rng, device=args.device,
+                            search=args.search,
                             leaves_per_step=leaves_per_step(args.leaves_per_step, args.sims))
 
 

@@ -138,10 +138,11 @@ def _checkpoint_spec(spec: str, default_simulations: int) -> tuple[str, str]:
 
 
 def parse_player(spec: str, game, *, default_simulations: int, device: str = "cpu",
-                 **search_kwargs) -> Player:
+                 search: str = "puct", **search_kwargs) -> Player:
     """``random``, ``minimax`` (tic-tac-toe's perfect player), ``mcts:SIMS`` (pure MCTS with
-    rollouts), or ``PATH[:SIMS]`` (a checkpoint, its network on ``device``); the searching ones
-    take ``search_kwargs`` (e.g. ``leaves_per_step``)."""
+    rollouts), or ``PATH[:SIMS]`` (a checkpoint, its network on ``device``, searching with
+    ``search``: see ``load_player``); the searching ones take ``search_kwargs`` (e.g.
+    ``leaves_per_step``)."""
     from selfplay.arena.players import load_player
 
     if spec == "random":
@@ -161,7 +162,7 @@ def parse_player(spec: str, game, *, default_simulations: int, device: str = "cp
         raise ValueError(f"player {spec!r}: expected 'random', 'minimax', 'mcts:SIMS' or a checkpoint "
                          f"path[:SIMS]; no file {path!r}")
     return load_player(path, game, _simulations(spec, sims), name=spec, device=device,
-                       **search_kwargs)
+                       search=search, **search_kwargs)
 
 
 def _simulations(spec: str, text: str) -> int:

@@ -64,9 +64,9 @@ class HumanPlayer:
 
 def play_interactive(game, checkpoint: str, *, num_simulations: int, human_first: bool,
                      rng: np.random.Generator, ask=input, device: str = "cpu",
-                     leaves_per_step: int = 1) -> int:
+                     leaves_per_step: int = 1, search: str = "puct") -> int:
     engine = load_player(checkpoint, game, num_simulations, name="engine", device=device,
-                         leaves_per_step=leaves_per_step)
+                         search=search, leaves_per_step=leaves_per_step)
     human = 0 if human_first else 1
     players = {human: HumanPlayer(ask), 1 - human: engine}
     state = game.new_initial_state()

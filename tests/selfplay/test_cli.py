@@ -497,3 +497,38 @@ def test_eval_search_gumbel_plays_the_checkpoints_own_gumbel_settings_without_dr
                  "--sims", "4", "--search", "gumbel", "--json"]) == 0
     report = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert report["search"] == "gumbel" and len(report["returns"]) == 1
+
+
+def test_arena_and_play_search_checkpoints_with_gumbel_when_asked(checkpoints, capsys,
+                                                                  monkeypatch):
+    """``arena --search gumbel`` gives the checkpoint players Gumbel's search and leaves the
+    others as they are (pure MCTS takes no Gumbel knobs); play's engine searches with it."""
+    from selfplay.arena.matches import parse_player
+
+    game = games.make("tictactoe")
+    checkpoint = str(checkpoints["tictactoe"])
+    assert parse_player(f"{checkpoint}:4", game, default_simulations=8,
+                        search="gumbel").search_kwargs["gumbel"] is True
+    assert "gumbel" not in parse_player(f"{checkpoint}:4", game,
+                                        default_simulations=8).search_kwargs
+    assert main(["arena", "mcts:4", f"{checkpoint}:4", "--game", "tictactoe", "--games", "2",
+                 "--search", "gumbel", "--json"]) == 0
+    pairs = json.loads(capsys.readouterr().out)["pairs"]
+    assert sum(pairs[0][k] for k in ("wins", "draws", "losses")) == 2
+    answers = ["0", "1", "2", "3", "5", "6", "7", "8"]  # the first legal one in turn
+
+    def ask(prompt):
+        if not answers:
+            raise EOFError
+        return answers.pop(0)
+
+    from selfplay.arena.players import load_player
+    from selfplay.commands import play
+
+    engines = []
+    monkeypatch.setattr(play, "load_player",
+                        lambda *a, **k: engines.append(load_player(*a, **k)) or engines[-1])
+    assert play_interactive(game, checkpoint, num_simulations=4, human_first=True,
+                            rng=np.random.default_rng(0), ask=ask, search="gumbel") == 0
+    assert "engine plays" in capsys.readouterr().out
+    assert engines[0].search_kwargs["gumbel"] is True
