@@ -73,18 +73,17 @@ PLAYER_SEARCHES = ("puct", "gumbel")
 def player_search_knobs(game, search_config, search: str) -> dict:
     """How a checkpoint's player searches, as ``player``'s keyword knobs: ``"puct"`` the players'
     defaults (the most visited move, no root noise); ``"gumbel"`` Gumbel MuZero's search with
-    the checkpoint config's considered actions, Q bounds and rounds, no root draws (the move is
-    the considered action with the best logits + sigma(completed Q)) and the paper's c_scale
-    (a run's ``search.gumbel_c_scale`` shapes its training targets, not how it plays).
-    search_config: the checkpoint's config's search section."""
+    the checkpoint config's considered actions, Q bounds, c_scale and rounds, and no root draws
+    (the move is the considered action with the best logits + sigma(completed Q)): the search
+    the net's policy targets came from. search_config: the checkpoint's config's search
+    section."""
     if search not in PLAYER_SEARCHES:
         raise ValueError(f"unknown search {search!r} for a player; expected one of "
                          f"{', '.join(PLAYER_SEARCHES)}")
     if search == "puct":
         return {}
-    knobs = gumbel_knobs(game, search_config, self_play=False)
-    del knobs["c_scale"]
-    return dict(gumbel=True, gumbel_scale=0.0, **knobs)
+    return dict(gumbel=True, gumbel_scale=0.0,
+                **gumbel_knobs(game, search_config, self_play=False))
 
 
 def gumbel_q_bounds(game, search_config) -> tuple[float, float] | str | None:

@@ -36,7 +36,7 @@ class SearchConfig(_Section):
     gumbel: bool = False  # Gumbel root sampling + sequential halving (Danihelka et al. 2022) instead of PUCT with Dirichlet noise; AlphaZero: False
     max_considered_actions: int = _f(16, ge=1)  # Gumbel only: actions sampled at the root for sequential halving (all legal ones if fewer); Gumbel MuZero: 16
     gumbel_scale: float = _f(1.0, ge=0)  # Gumbel only: scale s of self-play's root Gumbel draws; the move played is about a draw from the improved policy at temperature s (1: Gumbel MuZero; s > 1 plays more varied games, the policy target stays the improved policy; 0: no draws, the top moves by prior)
-    gumbel_c_scale: float = _f(1.0, gt=0)  # Gumbel only: c_scale of sigma(q) = (50 + max visits) * c_scale * q, how far the completed Q moves the improved policy (self-play's policy target and move, reanalysis) from the prior; arena and eval searches keep 1; the Gumbel paper: 1, mctx's default: 0.1
+    gumbel_c_scale: float = _f(1.0, gt=0)  # Gumbel only: c_scale of sigma(q) = (50 + max visits) * c_scale * q, how far the completed Q moves the improved policy (self-play's policy target and move, reanalysis) from the prior; players searching with Gumbel (eval, arena, play --search gumbel) take the checkpoint's; the Gumbel paper: 1, mctx's default: 0.1
     pb_c_init: float = _f(1.25, gt=0)  # PUCT exploration constant c_init; AlphaZero pseudocode: 1.25
     pb_c_base: float = _f(19652.0, gt=0)  # PUCT visit scale c_base (exploration grows as log((1+N+c_base)/c_base)); AlphaZero pseudocode: 19652
     dirichlet_alpha: float = _f(0.3, gt=0)  # root Dirichlet noise concentration; AlphaZero: 0.3 chess, 0.15 shogi, 0.03 Go (about 10 / typical number of legal moves)

@@ -138,7 +138,7 @@ def test_arena_gives_each_player_leaves_from_its_own_simulations(monkeypatch):
 
     monkeypatch.setattr(matches, "round_robin", fake_round_robin)
     args = argparse.Namespace(game="tictactoe", players=["mcts:64", "mcts:800", "mcts"], sims=16,
-                              leaves_per_step=None, device="cpu", seed=0, games=2,
+                              leaves_per_step=None, device="cpu", search="puct", seed=0, games=2,
                               opening_plies=0, json=True)
     with pytest.raises(SystemExit):
         run_arena(args)

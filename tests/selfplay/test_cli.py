@@ -468,10 +468,10 @@ def test_the_default_leaves_per_step_leaves_small_searches_unbatched(monkeypatch
 
 def test_eval_search_gumbel_plays_the_checkpoints_own_gumbel_settings_without_draws(tmp_path,
                                                                                     capsys):
-    """``--search gumbel``: Gumbel's search with the run's considered actions, Q bounds and
-    rounds, no root draws (the same move whatever the generator) and the paper's c_scale (the
-    run's 0.1 shaped its targets, not play); PUCT's leaves_per_step is dropped. The default
-    stays PUCT; an unknown search is a one-line error naming the choices."""
+    """``--search gumbel``: Gumbel's search with the run's considered actions, Q bounds, c_scale
+    and rounds, and no root draws (the same move whatever the generator); PUCT's
+    leaves_per_step is dropped. The default stays PUCT; an unknown search is a one-line error
+    naming the choices."""
     from selfplay.arena.players import load_player
 
     game = games.make("gym:CartPole-v1")
@@ -485,7 +485,7 @@ def test_eval_search_gumbel_plays_the_checkpoints_own_gumbel_settings_without_dr
     assert player.search_kwargs == {"dirichlet_fraction": 0.0, "temperature": 0.0,
                                     "gumbel": True, "gumbel_scale": 0.0,
                                     "max_considered_actions": 2, "q_bounds": None,
-                                    "batch_rounds": True}
+                                    "c_scale": 0.1, "batch_rounds": True}
     states = [game.new_initial_state(seed) for seed in range(6)]
     moves = {tuple(player.choose(states, np.random.default_rng(s)).tolist()) for s in range(4)}
     assert len(moves) == 1
