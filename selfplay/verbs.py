@@ -206,7 +206,6 @@ def run_play(args) -> int:
 
 def run_eval(args) -> int:
     import games
-    from selfplay.arena.players import load_player
 
     game = games.make(args.game)
     if game.num_players == 1:
@@ -225,9 +224,7 @@ def run_eval(args) -> int:
     benchmarks = [(file, read_benchmark(file.path, args.limit))
                   for file in benchmark_files(args.benchmark)]
     sims = args.sims or 600
-    player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
-                         search=args.search,
-                         leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
+    player = _eval_player(game, args, sims)
     rng = np.random.default_rng(args.seed)
     rows = []
     for file, positions in benchmarks:
@@ -242,8 +239,16 @@ def run_eval(args) -> int:
     return 0
 
 
-def _eval_perfect_play(game, args) -> int:
+def _eval_player(game, args, sims: int):
+    """The checkpoint's player for eval, as its flags say (device, search, leaves per step)."""
     from selfplay.arena.players import load_player
+
+    return load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
+                       search=args.search,
+                       leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
+
+
+def _eval_perfect_play(game, args) -> int:
     from selfplay.commands.evaluate import perfect_play
 
     for flag, given in (("--benchmark", args.benchmark), ("--limit", args.limit),
@@ -252,9 +257,7 @@ def _eval_perfect_play(game, args) -> int:
             raise ValueError(f"{flag} does not apply to tictactoe, which is measured against "
                              f"exact minimax in every reachable position")
     sims = args.sims or 16
-    player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
-                         search=args.search,
-                         leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
+    player = _eval_player(game, args, sims)
     result = perfect_play(game, player, np.random.default_rng(args.seed))
     if args.json:
         print(json.dumps(result.as_dict()))
@@ -266,7 +269,6 @@ def _eval_perfect_play(game, args) -> int:
 
 
 def _eval_episodes(game, args) -> int:
-    from selfplay.arena.players import load_player
     from selfplay.commands.evaluate import episode_returns
 
     if args.benchmark:
@@ -277,9 +279,7 @@ def _eval_episodes(game, args) -> int:
     if not args.episodes:
         raise ValueError(f"eval {game.name} needs --episodes N (the return of N episodes)")
     sims = args.sims or 50
-    player = load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
-                         search=args.search,
-                         leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
+    player = _eval_player(game, args, sims)
     returns = episode_returns(game, player, args.episodes, seed=args.seed)
     mean, std = float(np.mean(returns)), float(np.std(returns))
     if args.json:
