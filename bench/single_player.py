@@ -63,6 +63,15 @@ def stability(scores: list[tuple[int, float]], bar: float) -> dict:
             "share_at_bar_after": (sum(m >= bar for m in later) / len(later)) if later else None}
 
 
+def return_figures(returns) -> dict:
+    """The JSON's figures of one evaluation: mean, standard deviation and every return (None,
+    None and [] where nothing was played)."""
+    if returns is None:
+        return {"mean_return": None, "std_return": None, "returns": []}
+    return {"mean_return": float(returns.mean()), "std_return": float(returns.std()),
+            "returns": returns.tolist()}
+
+
 def game_option_values(pairs: list[str]) -> dict:
     """``["discount=0.99", ...]`` -> ``{"discount": 0.99}``: each value read as a config
     override's is (JSON where it parses, else the text)."""
@@ -149,12 +158,8 @@ def main():
         figure.savefig(args.plot, dpi=100)
         print(f"plot: {args.plot}")
     report = {"game": args.game, "algo": args.algo, "checkpoint": checkpoint.name,
-              "mean_return": None if returns is None else float(returns.mean()),
-              "std_return": None if returns is None else float(returns.std()),
-              "returns": [] if returns is None else returns.tolist(), "search": args.search[0],
-              "by_search": {search: {"mean_return": float(each.mean()),
-                                     "std_return": float(each.std()), "returns": each.tolist()}
-                            for search, each in by_search.items()},
+              **return_figures(returns), "search": args.search[0],
+              "by_search": {search: return_figures(each) for search, each in by_search.items()},
               "curve": rows}
     if args.every_checkpoint and args.episodes > 0:
         scores = []
