@@ -88,11 +88,10 @@ def _print_named_games() -> None:
 
 
 def run_analyze(args) -> int:
-    import games
     from selfplay.commands.analyze import analyze_lines, read_line_batches, split_lines
     from selfplay.arena.players import make_searcher
 
-    game = games.make(args.game)
+    game = trained_game(args.game, [args.checkpoint] if args.checkpoint else [])
     rng = np.random.default_rng(args.seed)
     searcher = make_searcher(game, args.sims, checkpoint=args.checkpoint, mix=args.mix,
                              device=args.device,
@@ -162,14 +161,13 @@ def ray_overrides(args) -> list[str]:
 
 
 def run_arena(args) -> int:
-    import games
-    from selfplay.arena.matches import parse_player, player_simulations, round_robin
+    from selfplay.arena.matches import checkpoint_of, parse_player, player_simulations, round_robin
 
     if len(args.players) < 2:
         raise ValueError(f"arena needs at least two players, got {len(args.players)}")
     if len(set(args.players)) != len(args.players):
         raise ValueError("arena players must be distinct specs")
-    game = games.make(args.game)
+    game = trained_game(args.game, [path for path in map(checkpoint_of, args.players) if path])
     # each player's leaves from its own simulations (``ckpt.pt:800`` beside ``ckpt.pt:16``)
     players = [parse_player(spec, game, default_simulations=args.sims, device=args.device,
                             search=args.search, leaves_per_step=leaves_per_step(
@@ -193,10 +191,10 @@ def run_arena(args) -> int:
 
 
 def run_play(args) -> int:
-    import games
     from selfplay.commands.play import play_interactive
 
-    game = games.make(args.game)
+    _leaves_for_puct_only(args)
+    game = trained_game(args.game, [args.checkpoint])
     rng = np.random.default_rng(args.seed)
     return play_interactive(game, args.checkpoint, num_simulations=args.sims,
                             human_first=args.first, rng=rng, device=args.device,
@@ -207,7 +205,8 @@ def run_play(args) -> int:
 def run_eval(args) -> int:
     import games
 
-    game = games.make(args.game)
+    _leaves_for_puct_only(args)
+    game = games.make(args.game)  # which measure, checked before the checkpoint is read
     if game.num_players == 1:
         return _eval_episodes(game, args)
     if game.name == "tictactoe":
@@ -224,7 +223,7 @@ def run_eval(args) -> int:
     benchmarks = [(file, read_benchmark(file.path, args.limit))
                   for file in benchmark_files(args.benchmark)]
     sims = args.sims or 600
-    player = _eval_player(game, args, sims)
+    game, player = _eval_player(args, sims)
     rng = np.random.default_rng(args.seed)
     rows = []
     for file, positions in benchmarks:
@@ -239,13 +238,45 @@ def run_eval(args) -> int:
     return 0
 
 
-def _eval_player(game, args, sims: int):
-    """The checkpoint's player for eval, as its flags say (device, search, leaves per step)."""
+def trained_game(name: str, checkpoints: list[str]):
+    """The game ``name`` as ``checkpoints`` were trained on: built with their ``game_options``
+    (a 7x7 gomoku, a discount), ``games.make``'s defaults where none is given. A checkpoint of
+    another game is a ``CheckpointError``; checkpoints of one game trained with different
+    options cannot share a board, a ``ValueError``."""
+    import games
+    from selfplay.checkpoint import load_checkpoint
+
+    game = games.make(name)
+    trained = {path: load_checkpoint(path, expected_game=game.name).game_options
+               for path in checkpoints}
+    if len({json.dumps(options, sort_keys=True) for options in trained.values()}) > 1:
+        raise ValueError(f"the checkpoints of {name} were trained with different game options, "
+                         "expected one game for all: " + "; ".join(
+                             f"{path} {options or '(the defaults)'}"
+                             for path, options in trained.items()))
+    options = next(iter(trained.values()), {})
+    return games.make(name, **options) if options else game
+
+
+def _leaves_for_puct_only(args) -> None:
+    """``--leaves-per-step`` with ``--search gumbel`` is a mistake, not a no-op to drop: Gumbel
+    batches each round of sequential halving's leaves instead (the checkpoint's
+    ``search.gumbel_batch_rounds``)."""
+    if args.search == "gumbel" and args.leaves_per_step is not None:
+        raise ValueError(f"--leaves-per-step {args.leaves_per_step} batches a PUCT search's "
+                         "leaves; --search gumbel batches its rounds of sequential halving "
+                         "instead: expected one of the two, got both")
+
+
+def _eval_player(args, sims: int):
+    """The game the checkpoint trained on and the checkpoint's player for eval, as its flags
+    say (device, search, leaves per step)."""
     from selfplay.arena.players import load_player
 
-    return load_player(args.checkpoint, game, sims, name=args.checkpoint, device=args.device,
-                       search=args.search,
-                       leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
+    game = trained_game(args.game, [args.checkpoint])
+    return game, load_player(args.checkpoint, game, sims, name=args.checkpoint,
+                             device=args.device, search=args.search,
+                             leaves_per_step=leaves_per_step(args.leaves_per_step, sims))
 
 
 def _eval_perfect_play(game, args) -> int:
@@ -257,7 +288,7 @@ def _eval_perfect_play(game, args) -> int:
             raise ValueError(f"{flag} does not apply to tictactoe, which is measured against "
                              f"exact minimax in every reachable position")
     sims = args.sims or 16
-    player = _eval_player(game, args, sims)
+    game, player = _eval_player(args, sims)
     result = perfect_play(game, player, np.random.default_rng(args.seed))
     if args.json:
         print(json.dumps(result.as_dict()))
@@ -279,7 +310,7 @@ def _eval_episodes(game, args) -> int:
     if not args.episodes:
         raise ValueError(f"eval {game.name} needs --episodes N (the return of N episodes)")
     sims = args.sims or 50
-    player = _eval_player(game, args, sims)
+    game, player = _eval_player(args, sims)
     returns = episode_returns(game, player, args.episodes, seed=args.seed)
     mean, std = float(np.mean(returns)), float(np.std(returns))
     if args.json:

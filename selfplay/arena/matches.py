@@ -131,6 +131,15 @@ def player_simulations(spec: str, default_simulations: int) -> int | None:
     return _simulations(spec, sims)
 
 
+def checkpoint_of(spec: str) -> str | None:
+    """The checkpoint file a player spec plays, None for ``random``, ``minimax``, ``mcts[:SIMS]``
+    and a path that names no file (``parse_player`` says what it expected)."""
+    if spec in ("random", "minimax") or spec == "mcts" or spec.startswith("mcts:"):
+        return None
+    path, _ = _checkpoint_spec(spec, 1)
+    return path if Path(path).is_file() else None
+
+
 def _checkpoint_spec(spec: str, default_simulations: int) -> tuple[str, str]:
     """``PATH[:SIMS]`` -> (PATH, SIMS as written, or the default)."""
     head, sep, tail = spec.rpartition(":")

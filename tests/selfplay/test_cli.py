@@ -1,6 +1,7 @@
 """The `zeroplay` command line: a tiny subprocess smoke run of every verb, and user mistakes as
 one line on stderr with exit code 2 (docs/architecture.md#contracts)."""
 
+import io
 import json
 import os
 import select
@@ -456,6 +457,7 @@ def test_the_default_leaves_per_step_leaves_small_searches_unbatched(monkeypatch
         raise ValueError("stop here")
 
     monkeypatch.setattr("selfplay.arena.players.load_player", fake_load_player)
+    monkeypatch.setattr(verbs, "trained_game", lambda name, checkpoints: games.make(name))
     checkpoint = str(tmp_path / "x.pt")
     for argv in (["eval", "gym:CartPole-v1", "--checkpoint", checkpoint, "--episodes", "2"],
                  ["eval", "gym:CartPole-v1", "--checkpoint", checkpoint, "--episodes", "2",
@@ -532,3 +534,64 @@ def test_arena_and_play_search_checkpoints_with_gumbel_when_asked(checkpoints, c
                             rng=np.random.default_rng(0), ask=ask, search="gumbel") == 0
     assert "engine plays" in capsys.readouterr().out
     assert engines[0].search_kwargs["gumbel"] is True
+
+
+def test_arena_analyze_and_play_build_the_game_the_checkpoint_trained_on(tmp_path, capsys,
+                                                                          monkeypatch):
+    """A checkpoint trained on a 5x5 gomoku (four in a row) plays a 5x5 board in arena, play and
+    analyze (eval builds its game the same way), not ``games.make``'s 9x9; arena refuses
+    checkpoints of one game trained with different options, naming each, and a checkpoint of
+    another game stays an error."""
+    from selfplay.checkpoint import load_checkpoint, save_checkpoint
+    from selfplay.verbs import trained_game
+
+    config = load_config("gomoku", None, TINY)
+    small = train("gomoku", config, tmp_path / "small", steps=1, progress=False,
+                  game_options={"size": 5, "k": 4}).checkpoint
+    assert trained_game("gomoku", [str(small)]).num_actions == 25
+    assert trained_game("gomoku", []).num_actions == 81
+    assert main(["arena", f"{small}:2", "random", "--game", "gomoku", "--games", "2",
+                 "--json"]) == 0
+    pairs = json.loads(capsys.readouterr().out)["pairs"]
+    assert sum(pairs[0][k] for k in ("wins", "draws", "losses")) == 2
+    assert main(["analyze", "gomoku", "--checkpoint", str(small), "--sims", "2",
+                 "--positions", str(_write(tmp_path / "lines.txt", "0 1 2\n"))]) == 0
+    result = json.loads(capsys.readouterr().out.strip())
+    assert len(result["visits"]) == 25
+    monkeypatch.setattr("sys.stdin", io.StringIO(""))  # the first prompt ends the game
+    assert main(["play", "gomoku", "--checkpoint", str(small), "--sims", "2"]) == 0
+    assert "action = row * 5 + column" in capsys.readouterr().out
+
+    loaded = load_checkpoint(small)
+    other = save_checkpoint(tmp_path / "other.pt", model_state=loaded.model_state,
+                            config=loaded.config, game="gomoku",
+                            game_options={"size": 5, "k": 3}, step=1, network_version=1,
+                            network_spec=loaded.network_spec)
+    assert main(["arena", str(small), str(other), "--game", "gomoku", "--games", "2"]) == 2
+    error = capsys.readouterr().err.strip()
+    assert "trained with different game options, expected one game for all" in error
+    assert "{'size': 5, 'k': 4}" in error and "{'size': 5, 'k': 3}" in error
+    assert len(error.splitlines()) == 1
+    assert main(["arena", str(small), "random", "--game", "connect4", "--games", "2"]) == 2
+    assert "is for game 'gomoku', not 'connect4'" in capsys.readouterr().err
+
+
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text)
+    return path
+
+
+def test_leaves_per_step_with_a_gumbel_search_is_a_one_line_error(checkpoints, capsys):
+    """eval and play: ``--leaves-per-step`` batches PUCT's leaves only, so asking for it with
+    ``--search gumbel`` is refused before anything is loaded, not dropped in silence."""
+    checkpoint = str(checkpoints["tictactoe"])
+    for argv in (["eval", "tictactoe", "--checkpoint", checkpoint, "--search", "gumbel",
+                  "--leaves-per-step", "4"],
+                 ["play", "tictactoe", "--checkpoint", checkpoint, "--search", "gumbel",
+                  "--leaves-per-step", "4"]):
+        assert main(argv) == 2
+        error = capsys.readouterr().err.strip()
+        assert error.endswith("--leaves-per-step 4 batches a PUCT search's leaves; --search "
+                              "gumbel batches its rounds of sequential halving instead: "
+                              "expected one of the two, got both")
+        assert len(error.splitlines()) == 1
