@@ -9,7 +9,8 @@ line is one, or the JSON itself), one per game and algorithm, e.g. for the issue
     python bench/minatar_table.py mz_*.log az_*.log --plot minatar.png --json table.json
 
 A markdown table goes to stdout: per game the mean return over the evaluation episodes (+- their
-standard deviation) and the frames each run used, the paper's DQN and AC(lambda) scores, and
+standard deviation) with the search that played them (the report's first ``--search``; the
+others beside it), and the frames each run used, the paper's DQN and AC(lambda) scores, and
 whether the learned model reaches DQN's. Runs the reports lack leave their cells empty.
 
 Usage: python bench/minatar_table.py REPORT [REPORT ...] [--plot PNG] [--json OUT]
@@ -90,7 +91,13 @@ def table(reports: list[dict]) -> tuple[list[dict], str]:
             report = cells.get((game, algo))
             row[algo] = None if report is None else {
                 "mean_return": report["mean_return"], "std_return": report["std_return"],
-                "episodes": len(report.get("returns", [])), "frames": final_frames(report)}
+                "episodes": len(report.get("returns", [])), "frames": final_frames(report),
+                # the player's search (reports before --search were PUCT's), then the others
+                "search": report.get("search", "puct"),
+                "other_searches": {search: {"mean_return": each["mean_return"],
+                                            "std_return": each["std_return"]}
+                                   for search, each in report.get("by_search", {}).items()
+                                   if search != report.get("search", "puct")}}
         mean = row["muzero"]["mean_return"] if row["muzero"] else None
         row["muzero_at_or_above_dqn"] = None if mean is None else mean >= DQN_5M[game]
         rows.append(row)
@@ -98,15 +105,25 @@ def table(reports: list[dict]) -> tuple[list[dict], str]:
     def score(cell):
         return "" if cell is None else f"{cell['mean_return']:.1f} +- {cell['std_return']:.1f}"
 
+    def searches(cell):
+        if cell is None:
+            return "", ""
+        others = "; ".join(f"{search} {score(each)}"
+                           for search, each in cell["other_searches"].items())
+        return cell["search"], others
+
     def frames(cell):
         return "" if cell is None or cell["frames"] is None else f"{cell['frames'] / 1e3:,.0f}k"
 
-    lines = ["| game | MuZero (learned model) | frames | AlphaZero (real emulator) | frames | "
-             "DQN 5M | AC(lambda) 5M | MuZero >= DQN |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = ["| game | MuZero (learned model) | its search | the same checkpoint, other searches "
+             "| frames | AlphaZero (real emulator) | frames | DQN 5M | AC(lambda) 5M | "
+             "MuZero >= DQN |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for row in rows:
         verdict = {None: "", True: "yes", False: "no"}[row["muzero_at_or_above_dqn"]]
-        lines.append(f"| {row['game']} | {score(row['muzero'])} | {frames(row['muzero'])} | "
+        search, others = searches(row["muzero"])
+        lines.append(f"| {row['game']} | {score(row['muzero'])} | {search} | {others} | "
+                     f"{frames(row['muzero'])} | "
                      f"{score(row['alphazero'])} | {frames(row['alphazero'])} | "
                      f"{row['dqn_5m']:g} | {row['ac_lambda_5m']:g} | {verdict} |")
     measured = [r for r in rows if r["muzero_at_or_above_dqn"] is not None]

@@ -38,8 +38,24 @@ def test_reports_make_rows_in_the_papers_order_with_the_verdict_against_dqn(benc
     assert breakout["muzero_at_or_above_dqn"] is True  # 11 >= DQN's 10
     assert freeway["muzero"]["mean_return"] == 45.0 and freeway["muzero_at_or_above_dqn"] is False
     assert rows[1]["muzero"] is None and rows[1]["muzero_at_or_above_dqn"] is None
-    assert "| breakout | 11.0 +- 2.2 | 610k | 32.0 +- 2.0 | 20k | 10 | 17.5 | yes |" in markdown
+    assert ("| breakout | 11.0 +- 2.2 | puct |  | 610k | 32.0 +- 2.0 | 20k | 10 | 17.5 | yes |"
+            in markdown)
     assert "1 of 2 games measured" in markdown
+
+
+def test_the_row_is_the_first_search_with_the_others_beside_it(bench, tmp_path):
+    """A report of ``--search gumbel puct``: the row and its verdict are Gumbel's, PUCT's figure
+    for the same checkpoint stands beside it."""
+    report = {**_report("asterix", "muzero", [18.0, 20.0], 1_000_000), "search": "gumbel",
+              "by_search": {"gumbel": {"mean_return": 19.0, "std_return": 1.0},
+                            "puct": {"mean_return": 6.0, "std_return": 2.5}}}
+    path = tmp_path / "mz_asterix.log"
+    path.write_text(json.dumps(report) + "\n", encoding="utf-8")
+    rows, markdown = bench.table([bench.read_report(path)])
+    assert rows[1]["muzero"]["search"] == "gumbel"
+    assert rows[1]["muzero"]["other_searches"] == {"puct": {"mean_return": 6.0, "std_return": 2.5}}
+    assert rows[1]["muzero_at_or_above_dqn"] is True  # Gumbel's 19 against DQN's 17
+    assert "| asterix | 19.0 +- 1.0 | gumbel | puct 6.0 +- 2.5 | 1,000k |" in markdown
 
 
 def test_a_run_without_a_curve_takes_its_frames_from_the_training_summary(bench, tmp_path):
@@ -51,7 +67,7 @@ def test_a_run_without_a_curve_takes_its_frames_from_the_training_summary(bench,
                     f"{json.dumps(report)}\n", encoding="utf-8")
     rows, markdown = bench.table([bench.read_report(path)])
     assert rows[2]["alphazero"]["frames"] == 140_800
-    assert "| freeway |  |  | 34.5 +- 0.5 | 141k |" in markdown
+    assert "| freeway |  |  |  |  | 34.5 +- 0.5 | 141k |" in markdown
     # a curve's last point stays the frames where there is one
     curved = tmp_path / "b.log"
     curved.write_text("trained minatar:breakout: 9 steps (network v9), 3 games, 999 positions in "
