@@ -172,10 +172,13 @@ def test_a_learned_model_search_stops_too(served):
     with client.websocket_connect("/ws") as ws:
         ws.send_json({"type": "analyse", "id": 1, "game": "tictactoe", "actions": [],
                       "agent": "ckpt2", "sims": None})
-        first = ws.receive_json()
+        # an update can come before the first simulation (the checkpoint's first forward pass
+        # on busy cores): stop once the search is under way, so that what it did is > 0
+        running = _receive_until(ws, lambda m: m["type"] != "analysis" or m["done"]
+                                 or m["simulations"] > 0)[-1]
         ws.send_json({"type": "stop"})
         stopped = _receive_until(ws, lambda m: m["type"] == "stopped")[-1]
-    assert first["type"] == "analysis" and not first["done"]
+    assert running["type"] == "analysis" and not running["done"]
     assert 0 < stopped["simulations"] < 20_000
 
 
