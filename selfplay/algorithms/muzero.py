@@ -48,6 +48,7 @@ class UnrollBatch:
     next_observations: np.ndarray | None = None  # [N, K+1, *observation_shape] for the consistency loss
     ended: np.ndarray | None = None  # [N, K+1] bool, step k lies past a terminated end (the end head's target); None = no end head
     ended_known: np.ndarray | None = None  # [N, K+1] bool, step k's end target is a fact (Windows.known: past an open end only its first step, which went on)
+    window_weights: np.ndarray | None = None  # [N] float32, 1 / (N P(i)) under the end windows' mixture (muzero.end_window_correction); None = no correction
 
 
 def check_game(game) -> None:
@@ -218,10 +219,22 @@ def make_batch(buffer, sample, rng: np.random.Generator, *, game, config, net=No
         weights=importance_weights(sample, len(buffer), config.buffer.prioritized),
         next_observations=windows.observations,
         ended=~windows.inside & windows.terminated[:, None] if end_head else None,
-        ended_known=windows.known if end_head else None)
+        ended_known=windows.known if end_head else None,
+        window_weights=window_weights(sample, len(buffer), muzero))
     if config.selfplay.augment_symmetries and game.symmetries:
         batch = augment(batch, game.symmetries, rng)
     return batch
+
+
+def window_weights(sample, buffer_size: int, muzero) -> np.ndarray | None:
+    """[N] the importance weights 1 / (N P(i)) of positions drawn from the end windows' mixture
+    with uniform draws (mean 1 over the mixture: a uniform draw's expectation), where
+    ``muzero.end_window_correction`` asks for them; None otherwise. Unnormalised, unlike
+    prioritised replay's: a window's sample weighs its share of the buffer, the others
+    1 / (1 - fraction)."""
+    if muzero.end_window_correction == "off" or muzero.end_window_fraction == 0:
+        return None
+    return (1.0 / (buffer_size * sample.probabilities)).astype(np.float32)
 
 
 def augment(batch: UnrollBatch, symmetries, rng: np.random.Generator) -> UnrollBatch:
@@ -432,10 +445,19 @@ def loss(net: MuZeroNet, batch: UnrollBatch, learner) -> tuple[torch.Tensor, dic
                 predicted = net.project(hidden, predictor=True)
             consistency = consistency + scale * inside[:, k] * consistency_loss(
                 predicted.float(), target.float())
-    per_sample = (policy_loss + config.value_loss_weight * value_loss
+    # Under muzero.end_window_correction the value and end heads (or every loss) learn what a
+    # uniform draw would teach them; the metrics stay each term's unweighted mean.
+    heads = 1.0
+    if batch.window_weights is not None:
+        window = learner.tensor(batch.window_weights, np.float32)
+        if config.end_window_correction == "all":
+            weights = weights * window
+        else:
+            heads = window
+    per_sample = (policy_loss + config.value_loss_weight * heads * value_loss
                   + config.reward_loss_weight * reward_loss
                   + config.consistency_weight * consistency
-                  + config.end_loss_weight * end_loss)
+                  + config.end_loss_weight * heads * end_loss)
     total = (per_sample * weights).mean()
     with torch.no_grad():
         value_errors = (first.value_scalar.float() - values[:, 0]).abs().cpu().numpy()

@@ -125,6 +125,7 @@ class MuZeroConfig(_Section):
     mask_past_open_end: bool = False  # past an open end (a truncated or resigned game, an episode's segment that goes on) only the first unrolled step trains value and reward (towards the end's bootstrap); the steps beyond train nothing instead of an absorbing state's zeros, which tell the model that a game that went on ended there; False: absorbing zeros (the measured figures so far)
     end_loss_weight: float = _f(0.0, ge=0)  # weight of the end head's binary cross-entropy: a head on the dynamics' next state predicts whether the episode has ended there (trained on the unrolls that cross a terminated end), and search discounts each edge by the chance it goes on (a world model's continue predictor, Dreamer's); 0 = no head (MuZero: the value and reward learn the absorbing states instead); docs/muzero.md#asterix-the-model-blind-to-death
     end_window_fraction: float = _f(0.0, ge=0, le=1)  # share of each batch drawn from the last unroll_steps positions of the episodes that terminated, whose unrolls cross the end (uniform draws for the rest; uniform replay only): where deaths are rare (MinAtar Asterix: 1% of positions) the learned model otherwise never learns that the episode ended there; 0 = uniform; docs/muzero.md#asterix-the-model-blind-to-death
+    end_window_correction: Literal["off", "value", "all"] = "off"  # importance weights for the end windows' samples, 1 / (N P(i)) under their mixture with uniform draws: "value" weights the value and end heads' losses (what the heads predict at a state is then its uniform mean, while the dynamics, rewards and policy still see every end the windows bring), "all" every loss (the windows then only lower the variance); "off" none: a quarter of each batch from the last moves of dead episodes pulls the value of every state that looks like them toward 0, n-step bootstraps compound the shortfall, and the end head's chance follows the windows' share of ends, not the game's (MinAtar Asterix: values 8x below the returns, the end chance 10x the real one; docs/muzero.md#asterix-the-windows-bias); needs end_window_fraction > 0
     reanalyze_target_steps: int = _f(0, ge=0)  # reanalyze with a target network, a copy of the weights taken again every this many training steps (steadier targets than the net being trained); 0 = the newest net; EfficientZero: 200
 
     def __post_init__(self) -> None:
@@ -239,6 +240,11 @@ class TrainConfig:
             raise ConfigError(f"muzero.end_window_fraction = {self.muzero.end_window_fraction} "
                               f"mixes MuZero's uniform draws with windows near the ends; it needs "
                               f"run.algorithm = 'muzero' and buffer.prioritized = false")
+        if self.muzero.end_window_correction != "off" and self.muzero.end_window_fraction == 0:
+            raise ConfigError(f"muzero.end_window_correction = "
+                              f"{self.muzero.end_window_correction!r} weights the end windows' "
+                              f"samples; muzero.end_window_fraction = 0 draws none: set it > 0 "
+                              f"or leave the correction 'off'")
         if repeats == "unique" and self.buffer.prioritized:
             raise ConfigError("buffer.repeated_positions = 'unique' sets the sampling weights "
                               "itself: it cannot be combined with buffer.prioritized = true")

@@ -281,3 +281,16 @@ def test_train_on_a_missing_cuda_device_is_a_one_line_error(tmp_path, capfd):
         err = capfd.readouterr().err.strip().splitlines()
         assert err == [f"zeroplay {argv[0]}: error: device {argv[argv.index('--device') + 1]!r}: "
                        "torch sees no CUDA device here (use cpu)"]
+
+
+def test_the_end_window_correction_needs_end_windows():
+    # the MinAtar family draws windows
+    assert load_config("minatar:asterix", None, ["muzero.end_window_correction=value"],
+                       algorithm="muzero").muzero.end_window_correction == "value"
+    with pytest.raises(ConfigError, match="muzero.end_window_correction = 'all' weights the end "
+                                          "windows' samples; muzero.end_window_fraction = 0"):
+        load_config("minatar:asterix", None, ["muzero.end_window_correction=all",
+                                              "muzero.end_window_fraction=0"], algorithm="muzero")
+    with pytest.raises(ConfigError, match="end_window_correction"):
+        load_config("minatar:asterix", None, ["muzero.end_window_correction=some"],
+                    algorithm="muzero")

@@ -463,3 +463,72 @@ def test_the_danger_measure_on_minatar_asterix():
     assert report["end_chance_after_deadly"] == pytest.approx(ends[deadly].mean(), abs=1e-5)
     assert report["end_chance_after_safe"] == pytest.approx(ends[safe].mean(), abs=1e-5)
     assert report["q_argmax_safe"] == pytest.approx(safe[:, int(np.argmax(q[0]))].mean())
+
+
+def test_end_window_weights_give_each_head_what_a_uniform_draw_would():
+    """muzero.end_window_correction: the windows' mixture (half of each batch from the last 2
+    moves of terminated games) over-represents the ends; its weights 1 / (N P(i)) bring any
+    per-sample mean back to the uniform one: here the share of positions near an end (4 of 19)
+    and the mean of a value column, which the uncorrected draws pull toward the ends'."""
+    from selfplay.replay.buffer import ReplayBuffer
+    from tests.selfplay.test_replay import _game
+
+    buffer = ReplayBuffer(100, (2, 3), 4)
+    games = [_game(g, n) for g, n in enumerate((8, 6, 5))]
+    buffer.add(*(np.concatenate(parts) for parts in zip(*games)), game_lengths=[8, 6, 5],
+               ends=["terminated", "truncated", "terminated"])
+    sample = buffer.sample(40000, np.random.default_rng(0), end_fraction=0.5, end_moves=2)
+
+    class Muzero:
+        end_window_fraction = 0.5
+        end_window_correction = "value"
+
+    weights = muzero.window_weights(sample, len(buffer), Muzero)
+    near = np.isin(sample.game_ids * 100 + sample.move_indices, [6, 7, 203, 204])
+    np.testing.assert_allclose(weights, np.where(near, 1 / (0.5 + 0.5 * 19 / 4), 2.0), rtol=1e-6)
+    assert near.mean() == pytest.approx(0.5 + 0.5 * 4 / 19, abs=0.01)  # drawn: 0.61
+    assert np.mean(weights * near) == pytest.approx(4 / 19, abs=0.01)  # weighted: uniform's
+    column = sample.move_indices.astype(float)  # a per-position target, larger near the ends
+    uniform = np.mean(np.concatenate([np.arange(n) for n in (8, 6, 5)]))
+    assert np.mean(column) > uniform + 0.5
+    assert np.mean(weights * column) == pytest.approx(uniform, abs=0.05)
+    Muzero.end_window_correction = "off"
+    assert muzero.window_weights(sample, len(buffer), Muzero) is None
+
+
+@pytest.mark.parametrize("correction", ["value", "all"])
+def test_the_window_weights_weigh_the_value_and_end_heads_or_every_loss(correction):
+    """Row 0 stays inside, row 1 ended with its first move (as in the end head's test); window
+    weights 1.5 and 0.5. "value" weighs each row's value and end terms, "all" its whole loss;
+    the reported terms stay unweighted means."""
+    class EndNet(StepNet):
+        def recurrent_inference(self, hidden, actions):
+            out = super().recurrent_inference(hidden, actions)
+            return out._replace(end_logit=torch.full((len(hidden),), 2.0))
+
+    class Corrected(Learner):
+        class algorithm_config(Learner.algorithm_config):
+            end_loss_weight = 0.5
+            end_window_correction = correction
+
+    net = EndNet(values=[0.1, 0.2, 0.3], rewards=[0.0, 0.4, 0.6])
+    batch = _batch()
+    batch = dataclasses.replace(batch, ended=~batch.inside, ended_known=np.ones((2, 3), bool))
+    w = np.array([1.5, 0.5], np.float32)
+    total, metrics, _ = muzero.loss(net, dataclasses.replace(batch, window_weights=w),
+                                    Corrected())
+    _, plain, _ = muzero.loss(net, batch, Corrected())
+    assert metrics["value_loss"] == pytest.approx(plain["value_loss"])
+    u, a = math.log(2 * S + 1), math.log(A)
+    p = 1 / (1 + math.exp(-2.0))
+    stay, end = -math.log(1 - p), -math.log(p)
+    # per row: policy 2a / a (row 1 has no policy target past its end), value 2u each,
+    # reward u each, end head (stay + stay) / 2 and (end + end) / 2
+    policy, value, reward, ends = [2 * a, a], [2 * u, 2 * u], [u, u], [stay, end]
+    if correction == "value":
+        expected = np.mean([policy[i] + w[i] * value[i] + reward[i] + 0.5 * w[i] * ends[i]
+                            for i in range(2)])
+    else:
+        expected = np.mean([w[i] * (policy[i] + value[i] + reward[i] + 0.5 * ends[i])
+                            for i in range(2)])
+    assert float(total) == pytest.approx(expected, rel=1e-5)
