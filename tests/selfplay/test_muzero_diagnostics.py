@@ -48,6 +48,14 @@ class StepNet:
                                   value_logits)
 
 
+class EndNet(StepNet):
+    """StepNet with an end head that says logit 2 (chance 0.881) at every unrolled step."""
+
+    def recurrent_inference(self, hidden, actions):
+        out = super().recurrent_inference(hidden, actions)
+        return out._replace(end_logit=torch.full((len(hidden),), 2.0))
+
+
 class Learner:  # what muzero.loss needs of the learner
     class algorithm_config:
         consistency_weight = 0.0
@@ -119,11 +127,6 @@ def test_the_end_head_trains_on_the_ended_steps_where_they_are_facts():
     """Row 1 ended with its first move: steps 1 and 2 are ended; row 0 stays inside. The stub's
     end head says logit 2 (chance 0.881) at every step; with row 1's step 2 unknown (as past an
     open end) it trains nothing there."""
-    class EndNet(StepNet):
-        def recurrent_inference(self, hidden, actions):
-            out = super().recurrent_inference(hidden, actions)
-            return out._replace(end_logit=torch.full((len(hidden),), 2.0))
-
     class WithEnd(Learner):
         class algorithm_config(Learner.algorithm_config):
             end_loss_weight = 0.5
@@ -501,11 +504,6 @@ def test_the_window_weights_weigh_the_value_and_end_heads_or_every_loss(correcti
     """Row 0 stays inside, row 1 ended with its first move (as in the end head's test); window
     weights 1.5 and 0.5. "value" weighs each row's value and end terms, "all" its whole loss;
     the reported terms stay unweighted means."""
-    class EndNet(StepNet):
-        def recurrent_inference(self, hidden, actions):
-            out = super().recurrent_inference(hidden, actions)
-            return out._replace(end_logit=torch.full((len(hidden),), 2.0))
-
     class Corrected(Learner):
         class algorithm_config(Learner.algorithm_config):
             end_loss_weight = 0.5
