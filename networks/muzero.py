@@ -9,7 +9,8 @@ Values and rewards are categorical over ``2 S + 1`` support points (see ``networ
 the inference methods return both the logits (for the losses) and the scalars (for search).
 Board observations ``[C, H, W]`` give hidden states ``[channels, H, W]``; flat ``[F]`` give
 ``[channels]``; image frames with ``stem="downsample"`` give ``[channels, ceil(H / 16),
-ceil(W / 16)]`` (84x84 -> 6x6, MuZero's Atari representation).
+ceil(W / 16)]`` (84x84 -> 6x6, MuZero's Atari representation); small grids with
+``stem="halve"`` give ``[channels, ceil(H / 2), ceil(W / 2)]`` (MinAtar's 10x10 -> 5x5).
 
 Optionally (``value_prefix > 0``) EfficientZero's value prefix: the dynamics' reward head is an
 LSTM over the unrolled steps that predicts the sum of the rewards since its state was last reset
@@ -50,20 +51,33 @@ ACTION_ENCODINGS = ("auto", "spatial", "columns", "onehot")
   ``columns`` existed says ``auto`` and is read with the rule of then (``spatial``, else
   ``onehot``), so old checkpoints load as they were trained.
 
-Behind a downsampling stem the hidden grid no longer matches the board's cells, so only
+Behind a halving or downsampling stem the hidden grid no longer matches the board's cells, so only
 ``onehot`` planes (beside the hidden state, as in MuZero's Atari dynamics) apply there.
 """
 
 VALUE_TRANSFORMS = ("h", "none")
 """How the value and reward supports see a scalar: through MuZero's h, or as it is."""
 
-STEMS = ("plain", "downsample")
+STEMS = ("plain", "halve", "downsample")
 """The representation's stem for ``[C, H, W]`` observations:
 
 - ``plain``: a full-resolution conv-bn-relu stem (board games), hidden ``[channels, H, W]``;
+- ``halve``: one stride-2 conv-bn-relu stem, hidden ``[channels, ceil(H / 2), ceil(W / 2)]``: a
+  quarter of the cells for every convolution of h's blocks, of g at each step and of f's heads
+  (MinAtar's 10x10 frames: 5x5), where the full grid's 3x3 convolutions set the learned
+  model's cost (docs/muzero.md#speed);
 - ``downsample``: :class:`networks.trunks.DownsampleStem` (image frames, e.g. 84x84 Atari),
   hidden ``[channels, ceil(H / 16), ceil(W / 16)]``.
 """
+
+
+def reduced_grid(stem: str, size: int) -> int:
+    """The hidden grid's side behind ``stem`` for an observation side ``size``."""
+    if stem == "downsample":
+        return downsampled_size(size)
+    if stem == "halve":
+        return (size + 1) // 2
+    return size
 
 
 class InitialInference(NamedTuple):
@@ -122,7 +136,7 @@ def resolve_action_encoding(encoding: str, observation_shape: tuple[int, ...],
     if downsampled:
         if encoding in ("spatial", "columns"):
             raise ValueError(f"action_encoding {encoding!r} needs a full-resolution hidden "
-                             "state; with stem 'downsample' use 'onehot' or 'auto'")
+                             "state; behind stem 'halve' or 'downsample' use 'onehot' or 'auto'")
         return "onehot"
     cells = observation_shape[1] * observation_shape[2]
     width = observation_shape[2]
@@ -171,7 +185,9 @@ class Representation(nn.Module):
     """h: obs [B, *observation_shape] -> hidden [B, *hidden_shape], scaled to [0, 1].
 
     ``stem="downsample"`` (image observations only): :class:`DownsampleStem` with
-    ``stem_blocks`` per stage, then ``blocks`` residual blocks at the reduced resolution.
+    ``stem_blocks`` per stage, then ``blocks`` residual blocks at the reduced resolution;
+    ``stem="halve"``: a stride-2 conv-bn-relu, then ``blocks`` residual blocks at half the
+    resolution.
     """
 
     def __init__(self, observation_shape: tuple[int, ...], channels: int, blocks: int,
@@ -180,6 +196,11 @@ class Representation(nn.Module):
         if stem == "downsample":
             self.tower = nn.Sequential(
                 DownsampleStem(observation_shape[0], channels, stem_blocks),
+                *(ResidualBlock(channels) for _ in range(blocks)))
+        elif stem == "halve":
+            self.tower = nn.Sequential(
+                nn.Conv2d(observation_shape[0], channels, 3, stride=2, padding=1, bias=False),
+                nn.BatchNorm2d(channels), nn.ReLU(),
                 *(ResidualBlock(channels) for _ in range(blocks)))
         else:
             self.tower = make_tower(observation_shape, channels, blocks)
@@ -323,7 +344,8 @@ class MuZeroNet(SpecMixin, nn.Module):
         action_encoding: see ``ACTION_ENCODINGS`` (board observations only).
         policy_channels, value_channels: 1x1-conv widths of the conv heads (2 and 1).
         stem: the representation's stem for ``[C, H, W]`` observations, see ``STEMS``:
-            ``"plain"`` (boards) or ``"downsample"`` (image frames; hidden ``[channels,
+            ``"plain"`` (boards), ``"halve"`` (small frames: hidden ``[channels, ceil(H / 2),
+            ceil(W / 2)]``) or ``"downsample"`` (image frames; hidden ``[channels,
             ceil(H / 16), ceil(W / 16)]``). Flat observations take ``"plain"`` (an MLP).
         stem_blocks: residual blocks per stage of the downsampling stem (MuZero: 2, 3, 3).
         projection: width of EfficientZero's projector and predictor heads (``project``);
@@ -368,10 +390,10 @@ class MuZeroNet(SpecMixin, nn.Module):
             check_nonnegative(dynamics_blocks=dynamics_blocks)
         if stem not in STEMS:
             raise ValueError(f"stem must be one of {STEMS}, got {stem!r}")
-        if stem == "downsample" and len(shape) != 3:
-            raise ValueError("stem 'downsample' needs image observations [C, H, W], got "
+        if stem != "plain" and len(shape) != 3:
+            raise ValueError(f"stem {stem!r} needs image observations [C, H, W], got "
                              f"{list(shape)}")
-        downsampled = stem == "downsample"
+        downsampled = stem != "plain"
         self.action_encoding = resolve_action_encoding(action_encoding, shape, num_actions,
                                                        downsampled=downsampled)
         # The spec keeps the encoding chosen, so that "auto" may choose differently later.
@@ -403,7 +425,7 @@ class MuZeroNet(SpecMixin, nn.Module):
         if len(shape) == 1:
             self.hidden_shape = (channels,)
         elif downsampled:
-            self.hidden_shape = (channels, downsampled_size(shape[1]), downsampled_size(shape[2]))
+            self.hidden_shape = (channels, reduced_grid(stem, shape[1]), reduced_grid(stem, shape[2]))
         else:
             self.hidden_shape = (channels, *shape[1:])
         # The dynamics' action planes lie on the hidden grid (the board, or the downsampled grid).
@@ -437,7 +459,7 @@ class MuZeroNet(SpecMixin, nn.Module):
         if spec.get("action_encoding", "auto") == "auto":
             spec["action_encoding"] = resolve_action_encoding(
                 "auto", tuple(spec["observation_shape"]), spec["num_actions"],
-                downsampled=spec.get("stem", "plain") == "downsample", columns=False)
+                downsampled=spec.get("stem", "plain") != "plain", columns=False)
         return super().from_spec(spec)
 
     def initial_inference(self, obs: torch.Tensor) -> InitialInference:

@@ -65,14 +65,18 @@ def build_network(game, config, *, seed: int) -> MuZeroNet:
                           f"{game.name} has {game.num_players} players, whose rewards change "
                           "point of view at every move: leave it 0")
     shape = tuple(game.observation_shape)
-    image = len(shape) == 3 and min(shape[1:]) >= DOWNSAMPLE_FROM
+    stem = muzero.stem
+    if len(shape) != 3:
+        stem = "plain"
+    elif stem == "auto":
+        stem = "downsample" if min(shape[1:]) >= DOWNSAMPLE_FROM else "plain"
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(seed)
         return MuZeroNet(shape, game.num_actions, blocks=network.blocks,
                          channels=network.channels, hidden=network.hidden,
                          support_size=muzero.support_size,
                          reward_support_size=muzero.reward_support_size,
-                         stem="downsample" if image else "plain",
+                         stem=stem,
                          projection=muzero.projection if muzero.consistency_weight > 0 else 0,
                          value_transform=muzero.value_transform,
                          action_encoding=muzero.action_encoding,

@@ -1,5 +1,5 @@
 """networks.LearnedModel (a MuZero net as the engine's step function) and the network additions
-it needs: the downsampling stem, action planes behind it, the projection head, spec round trips."""
+it needs: the halving and downsampling stems, action planes behind them, the projection head, spec round trips."""
 
 import contextlib
 import io
@@ -221,8 +221,11 @@ def test_cuda_keeps_tensors_on_the_device_and_returns_numpy():
     (FRAMES, (8, 6, 6)),
     (dict(BOARD, observation_shape=(3, 10, 10)), (8, 10, 10)),
     (dict(BOARD, observation_shape=(3, 10, 10), stem="downsample"), (8, 1, 1)),
+    (dict(BOARD, observation_shape=(3, 10, 10), stem="halve"), (8, 5, 5)),
+    (dict(BOARD, observation_shape=(3, 7, 9), stem="halve"), (8, 4, 5)),
     (FLAT, (16,)),
-], ids=["frames-84", "board-10", "board-10-downsampled", "flat-4"])
+], ids=["frames-84", "board-10", "board-10-downsampled", "board-10-halved", "board-7x9-halved",
+        "flat-4"])
 def test_representation_shapes(kwargs, hidden_shape):
     net = make_net(MuZeroNet, kwargs)
     assert net.hidden_shape == hidden_shape
@@ -241,6 +244,24 @@ def test_downsample_stem_sizes():
         assert stem(torch.rand(1, 4, 96, 80)).shape == (1, 16, 6, 5)
 
 
+def test_the_halving_stem_sees_every_cell_of_the_frame():
+    """A stride-2 stem must not step over a row or column (padding 1 under a 3x3 kernel covers
+    the odd cells as well as the even ones, both edges included)."""
+    net = make_net(MuZeroNet, dict(BOARD, observation_shape=(2, 10, 10), stem="halve",
+                                   blocks=0)).eval()
+    frames = torch.zeros(1, 2, 10, 10)
+    with torch.no_grad():
+        base = net.representation.tower(frames)
+        for y in range(10):
+            for x in range(10):
+                poked = frames.clone()
+                poked[0, 1, y, x] = 1.0
+                changed = (net.representation.tower(poked) - base).abs().sum((0, 1)) > 0
+                # the cell lands in the output cells whose 3x3 window covers it
+                assert changed[y // 2, x // 2], (y, x)
+                assert changed.sum() <= 4
+
+
 def test_action_planes_behind_the_downsampling_stem():
     net = make_net(MuZeroNet, FRAMES)
     assert net.action_encoding == "onehot"  # the 6x6 grid is not the screen: one plane per action
@@ -253,6 +274,13 @@ def test_action_planes_behind_the_downsampling_stem():
         MuZeroNet(**dict(FLAT, stem="downsample"))
     with pytest.raises(ValueError, match="stem"):
         MuZeroNet(**dict(BOARD, stem="pyramid"))
+    # Behind the halving stem too: a 3x3 board's 9 cells are not the 2x2 grid's.
+    halved = make_net(MuZeroNet, dict(BOARD, stem="halve"))
+    assert halved.action_encoding == "onehot" and halved.hidden_shape == (8, 2, 2)
+    with pytest.raises(ValueError, match="halve"):
+        MuZeroNet(**dict(BOARD, stem="halve", action_encoding="spatial"))
+    with pytest.raises(ValueError, match="halve"):
+        MuZeroNet(**dict(FLAT, stem="halve"))
 
 
 def test_projection_head_and_consistency_loss():

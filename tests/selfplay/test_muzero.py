@@ -284,6 +284,24 @@ def test_the_dynamics_depth_comes_from_its_key_and_else_from_network_blocks():
     assert dynamics_blocks("network.blocks=2", "muzero.dynamics_blocks=1") == 1
 
 
+def test_the_stem_comes_from_its_key_and_a_checkpoint_keeps_it():
+    board = games.make("connect4")  # a 6x7 board: plain unless the key says halve
+    plain = build_network(board, load_config("connect4", algorithm="muzero"), seed=0)
+    assert plain.stem == "plain" and plain.hidden_shape[1:] == (6, 7)
+    halved = build_network(board, load_config("connect4", overrides=["muzero.stem=halve"],
+                                              algorithm="muzero"), seed=0)
+    assert halved.stem == "halve" and halved.hidden_shape[1:] == (3, 4)
+    assert halved.action_encoding == "onehot"  # the 3x4 grid has no columns of the board's
+    rebuilt = type(halved).from_spec(halved.spec())
+    rebuilt.load_state_dict(halved.state_dict())
+    assert rebuilt.hidden_shape == halved.hidden_shape
+    flat = games.make("gym:CartPole-v1")  # flat observations: the key does not apply
+    assert build_network(flat, load_config(flat.name, overrides=["muzero.stem=halve"],
+                                           algorithm="muzero"), seed=0).stem == "plain"
+    with pytest.raises(ValueError, match="stem"):
+        load_config("connect4", overrides=["muzero.stem=quarter"], algorithm="muzero")
+
+
 def test_head_channels_widen_the_value_and_reward_heads_and_a_checkpoint_keeps_them():
     import torch
 
