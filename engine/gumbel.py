@@ -27,6 +27,7 @@ def gumbel_search(
     c_visit: float = 50.0,
     c_scale: float = 1.0,
     q_bounds: tuple[float, float] | str | None = None,
+    target_q_bounds: tuple[float, float] | str | None = "same",
     solver: bool | None = None,
     batch_rounds: bool = False,
 ) -> SearchOutput:
@@ -54,6 +55,11 @@ def gumbel_search(
         "tree" over the node's Q values and the tree's min and max Q so far (MuZero's
         MinMaxStats, LightZero's Gumbel trees), for unbounded returns: a node's gap keeps its
         size against the gaps the search has seen elsewhere.
+      target_q_bounds: the rescaling of the completed Q in the returned ``policy`` alone (the
+        improved policy that trains a policy head), in the same forms as ``q_bounds``;
+        ``"same"`` (the default) as ``q_bounds``, Gumbel MuZero's one rescaling for both. The
+        search's descents, its sequential halving and its ``action`` keep ``q_bounds``: a
+        search can pick its moves over the tree's range and teach over each node's own.
       solver: MCTS-Solver, as in ``engine.puct_search``: at a root proven won (drawn, lost) the
         action, ``policy`` and ``action_policy`` keep only the edges proven at that value (the
         improved policy renormalised over them); at an unproven root the proven-lost edges get
@@ -76,6 +82,7 @@ def gumbel_search(
         raise ValueError("Gumbel search starts from fresh roots; pass tree=None (sequential "
                          "halving assumes unvisited root edges)")
     q_lo, q_hi, tree_bounds = _check_q_bounds(q_bounds)
+    target = None if _same(target_q_bounds) else _check_q_bounds(target_q_bounds)
     roots = start(model, num_simulations=num_simulations, tree=tree,
                   node_capacity=node_capacity, solver=solver)
     batch, num_actions = roots.prior.shape
@@ -90,7 +97,13 @@ def gumbel_search(
     else:
         simulate(model, roots, num_simulations, root, kernels.MODE_GUMBEL, kernels.NO_PUCT,
                  gumbel, schedules)
-    return _output(roots, root, gumbel)
+    target_knobs = gumbel if target is None else kernels.GumbelKnobs(
+        float(c_visit), float(c_scale), *target)
+    return _output(roots, root, gumbel, target_knobs)
+
+
+def _same(target_q_bounds) -> bool:
+    return isinstance(target_q_bounds, str) and target_q_bounds == "same"
 
 
 def _check_q_bounds(q_bounds) -> tuple[float, float, bool]:
@@ -113,14 +126,18 @@ def _check_q_bounds(q_bounds) -> tuple[float, float, bool]:
     return lo, hi, False
 
 
-def _output(roots: Roots, root: kernels.RootInputs, gumbel: kernels.GumbelKnobs
-            ) -> SearchOutput:
-    """The improved policy and the move (kept on the solver's allowed edges)."""
+def _output(roots: Roots, root: kernels.RootInputs, gumbel: kernels.GumbelKnobs,
+            target: kernels.GumbelKnobs) -> SearchOutput:
+    """The improved policy (rescaled by ``target``'s knobs) and the move (by the search's
+    ``gumbel`` knobs), kept on the solver's allowed edges."""
     tree, active = roots.tree, roots.active
     batch, num_actions = root.prior.shape
     policy = np.zeros((batch, num_actions))
     action = np.empty(batch, np.int64)
     kernels.gumbel_root_result(tree.arrays(), tuple(root), tuple(gumbel), policy, action)
+    if target is not gumbel:
+        kernels.gumbel_root_result(tree.arrays(), tuple(root), tuple(target), policy,
+                                   np.empty(batch, np.int64))
     allowed, narrowed = solver_allowed(roots)
     if narrowed.any():
         rows = np.flatnonzero(narrowed)

@@ -62,6 +62,8 @@ def gumbel_knobs(game, search_config, *, self_play: bool) -> dict:
                  q_bounds=gumbel_q_bounds(game, search_config),
                  c_scale=search_config.gumbel_c_scale,
                  batch_rounds=search_config.gumbel_batch_rounds)
+    if search_config.gumbel_target_q_bounds != "same":
+        knobs["target_q_bounds"] = gumbel_q_bounds(game, search_config, target=True)
     if self_play:
         knobs["gumbel_scale"] = search_config.gumbel_scale
     return knobs
@@ -86,16 +88,22 @@ def player_search_knobs(game, search_config, search: str) -> dict:
                 **gumbel_knobs(game, search_config, self_play=False))
 
 
-def gumbel_q_bounds(game, search_config) -> tuple[float, float] | str | None:
+def gumbel_q_bounds(game, search_config, *, target: bool = False
+                    ) -> tuple[float, float] | str | None:
     """The fixed bounds for Gumbel's Q rescaling, None (per node) or "tree" (per node, widened
-    to the tree's range), from ``search.gumbel_q_bounds``; fixed bounds need a two-player
-    game's values in [-1, 1]."""
-    if search_config.gumbel_q_bounds == "per_node":
+    to the tree's range), from ``search.gumbel_q_bounds`` (``target``: from
+    ``search.gumbel_target_q_bounds``, the policy target's, which says "same" for the search's);
+    fixed bounds need a two-player game's values in [-1, 1]."""
+    key = "gumbel_target_q_bounds" if target else "gumbel_q_bounds"
+    mode = getattr(search_config, key)
+    if mode == "same":
+        return gumbel_q_bounds(game, search_config)
+    if mode == "per_node":
         return None
-    if search_config.gumbel_q_bounds == "tree":
+    if mode == "tree":
         return "tree"
     if game.num_players != 2:
-        raise ValueError(f"search.gumbel_q_bounds = fixed needs values bounded in [-1, 1] "
+        raise ValueError(f"search.{key} = fixed needs values bounded in [-1, 1] "
                          f"(two-player games); {game.name} has {game.num_players} player, "
                          f"with unbounded returns: use per_node")
     return (-1.0, 1.0)

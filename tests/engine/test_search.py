@@ -195,17 +195,21 @@ def test_gumbel_policy_target_is_the_completed_q_improved_policy(q_bounds, c_sca
     assert len(unvisited_seen) >= 2  # the Gumbel draws left different actions unvisited
 
 
+def a_tree_wider_than_its_root() -> dict:
+    """Two root moves of equal prior: a0 leads to a node whose one likely move is worth 3, a1
+    ends the game at once with reward 0; the tree's Q range is wider than the root's gap."""
+    return {"root": {"value": 0.0, "logits": [0.0, 0.0],
+                     "edges": {0: ("m", 0.0, 1.0), 1: ("t1", 0.0, 1.0)}},
+            "m": {"value": 0.1, "logits": [0.0, -30.0], "edges": {0: ("u", 3.0, 1.0),
+                                                                 1: ("w", 0.0, 1.0)}},
+            "t1": {}, "u": {}, "w": {}}
+
+
 def test_gumbel_tree_bounds_widen_a_nodes_rescaling_to_the_trees_range():
     """q_bounds="tree": the root's completed Q is rescaled over its own values widened to the
     min and max Q the search backed up anywhere in the tree (MuZero's MinMaxStats), so a gap
     between two root moves counts against a larger gap below them; per node it is a full unit."""
-    logits = np.array([0.0, 0.0])
-    # a0 leads to a node whose one move is worth 3; a1 ends the game at once with reward 0.
-    nodes = {"root": {"value": 0.0, "logits": list(logits),
-                      "edges": {0: ("m", 0.0, 1.0), 1: ("t1", 0.0, 1.0)}},
-             "m": {"value": 0.1, "logits": [0.0, -30.0], "edges": {0: ("u", 3.0, 1.0),
-                                                                  1: ("w", 0.0, 1.0)}},
-             "t1": {}, "u": {}, "w": {}}
+    nodes = a_tree_wider_than_its_root()
     policies = {}
     for q_bounds in (None, "tree"):
         model = ExplicitTreeModel(nodes, 2, batch_size=8, values_bounded=False)
@@ -230,6 +234,34 @@ def test_gumbel_tree_bounds_widen_a_nodes_rescaling_to_the_trees_range():
     # Per node the better move takes all the mass; against the tree's range less of it.
     assert (policies[None][:, 0] > 0.99).all()
     assert (policies["tree"][:, 0] < 0.97).all()
+
+
+def test_gumbel_target_q_bounds_rescale_the_policy_target_alone():
+    """target_q_bounds: the search descends, halves and picks its move over the tree's range,
+    and its policy target rescales the same completed Q over the root's own min and max."""
+    nodes = a_tree_wider_than_its_root()
+
+    def search(**bounds):
+        model = ExplicitTreeModel(nodes, 2, batch_size=8, values_bounded=False)
+        return gumbel_search(model, num_simulations=4, rng=np.random.default_rng(0),
+                             max_considered_actions=2, c_scale=0.1, **bounds)
+
+    tree, mixed = search(q_bounds="tree"), search(q_bounds="tree", target_q_bounds=None)
+    assert search(q_bounds="tree", target_q_bounds="same").policy.tolist() == tree.policy.tolist()
+    # The same search: its visits, values and moves are the tree's range's ...
+    np.testing.assert_array_equal(mixed.visit_counts, tree.visit_counts)
+    np.testing.assert_array_equal(mixed.action, tree.action)
+    np.testing.assert_array_equal(mixed.q_values, tree.q_values)
+    # ... and its target is the per-node rescaling of those Q values.
+    q = mixed.q_values
+    scaled = (q - q.min(axis=1, keepdims=True)) / np.ptp(q, axis=1, keepdims=True)
+    improved = np.log(0.5) + (50.0 + mixed.visit_counts.max(axis=1, keepdims=True)) * 0.1 * scaled
+    expected = np.exp(improved - improved.max(axis=1, keepdims=True))
+    np.testing.assert_allclose(mixed.policy, expected / expected.sum(axis=1, keepdims=True),
+                               rtol=1e-6, atol=1e-9)
+    assert (mixed.policy[:, 0] > 0.99).all() and (tree.policy[:, 0] < 0.97).all()
+    with pytest.raises(ValueError, match="q_bounds must be None"):
+        search(q_bounds="tree", target_q_bounds="global")
 
 
 def test_gumbel_q_bounds_refuses_an_unknown_mode():

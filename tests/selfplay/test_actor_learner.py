@@ -292,6 +292,25 @@ def test_fixed_gumbel_q_bounds_are_for_two_player_games():
     # The tree's range needs no bounds from the game: any game takes it.
     tree = SearchConfig(gumbel=True, gumbel_q_bounds="tree")
     assert gumbel_q_bounds(games.make("gym:CartPole-v1"), tree) == "tree"
+    # The policy target's bounds: the search's unless said, and fixed ones checked alike.
+    assert gumbel_q_bounds(games.make("gym:CartPole-v1"), tree, target=True) == "tree"
+    mixed = SearchConfig(gumbel=True, gumbel_q_bounds="tree", gumbel_target_q_bounds="per_node")
+    assert gumbel_q_bounds(games.make("gym:CartPole-v1"), mixed, target=True) is None
+    with pytest.raises(ValueError, match="gumbel_target_q_bounds = fixed"):
+        gumbel_q_bounds(games.make("gym:CartPole-v1"),
+                        SearchConfig(gumbel=True, gumbel_target_q_bounds="fixed"), target=True)
+
+
+def test_the_policy_targets_q_bounds_reach_self_play_and_reanalysis_only_where_set():
+    from selfplay.algorithms import gumbel_knobs
+    from selfplay.config import SearchConfig
+
+    game = games.make("gym:CartPole-v1")
+    assert "target_q_bounds" not in gumbel_knobs(game, SearchConfig(gumbel=True), self_play=True)
+    mixed = SearchConfig(gumbel=True, gumbel_q_bounds="tree", gumbel_target_q_bounds="per_node")
+    for self_play in (True, False):
+        knobs = gumbel_knobs(game, mixed, self_play=self_play)
+        assert knobs["q_bounds"] == "tree" and knobs["target_q_bounds"] is None
 
 
 def test_gumbel_c_scale_sets_how_far_q_moves_the_policy_target(monkeypatch):
