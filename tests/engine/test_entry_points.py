@@ -23,7 +23,8 @@ PUCT_ONLY = {"pb_c_init": 1.0, "pb_c_base": None, "dirichlet_alpha": 0.3,
              "dirichlet_fraction": 0.0, "temperature": 0.0, "forced_playouts": 2.0,
              "min_max_q": True, "leaves_per_step": 2}
 GUMBEL_ONLY = {"max_considered_actions": 2, "gumbel_scale": 0.0, "c_visit": 50.0,
-               "c_scale": 1.0, "q_bounds": (-1.0, 1.0), "batch_rounds": True}
+               "c_scale": 1.0, "q_bounds": (-1.0, 1.0), "target_q_bounds": None,
+               "batch_rounds": True}
 
 
 def knobs_of(entry_point) -> set[str]:
