@@ -425,10 +425,11 @@ class MuZeroNet(SpecMixin, nn.Module):
         if len(shape) == 1:
             self.hidden_shape = (channels,)
         elif downsampled:
-            self.hidden_shape = (channels, reduced_grid(stem, shape[1]), reduced_grid(stem, shape[2]))
+            self.hidden_shape = (channels, reduced_grid(stem, shape[1]),
+                                 reduced_grid(stem, shape[2]))
         else:
             self.hidden_shape = (channels, *shape[1:])
-        # The dynamics' action planes lie on the hidden grid (the board, or the downsampled grid).
+        # The dynamics' action planes lie on the hidden grid (the board, or the reduced grid).
         self._board = tuple(self.hidden_shape[1:]) if len(shape) == 3 else None
         if self._board is None:
             action_channels = num_actions

@@ -1,5 +1,6 @@
 """networks.LearnedModel (a MuZero net as the engine's step function) and the network additions
-it needs: the halving and downsampling stems, action planes behind them, the projection head, spec round trips."""
+it needs: the halving and downsampling stems, action planes behind them, the projection head,
+spec round trips."""
 
 import contextlib
 import io
