@@ -32,9 +32,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from .support import support_to_scalar
-from .trunks import (DownsampleStem, PolicyHead, ResidualBlock, ResidualMLPBlock, ScalarHead,
-                     SpecMixin, check_nonnegative, check_positive, check_shape, downsampled_size,
-                     make_tower)
+from .trunks import (ConvTower, DownsampleStem, PolicyHead, ResidualBlock, ResidualMLPBlock,
+                     ScalarHead, SpecMixin, check_nonnegative, check_positive, check_shape,
+                     downsampled_size, make_tower)
 
 ACTION_ENCODINGS = ("auto", "spatial", "columns", "onehot")
 """How a board model's dynamics sees the action (flat models always take a one-hot vector):
@@ -198,10 +198,7 @@ class Representation(nn.Module):
                 DownsampleStem(observation_shape[0], channels, stem_blocks),
                 *(ResidualBlock(channels) for _ in range(blocks)))
         elif stem == "halve":
-            self.tower = nn.Sequential(
-                nn.Conv2d(observation_shape[0], channels, 3, stride=2, padding=1, bias=False),
-                nn.BatchNorm2d(channels), nn.ReLU(),
-                *(ResidualBlock(channels) for _ in range(blocks)))
+            self.tower = ConvTower(observation_shape[0], channels, blocks, stride=2)
         else:
             self.tower = make_tower(observation_shape, channels, blocks)
 

@@ -117,11 +117,11 @@ class ResidualMLPBlock(nn.Module):
 
 class ConvTower(nn.Sequential):
     """[B, in_channels, H, W] -> [B, channels, H, W]: conv-bn-relu stem, ``blocks`` residual
-    blocks."""
+    blocks. ``stride=2``: the stem halves the grid, [B, channels, ceil(H / 2), ceil(W / 2)]."""
 
-    def __init__(self, in_channels: int, channels: int, blocks: int):
+    def __init__(self, in_channels: int, channels: int, blocks: int, stride: int = 1):
         super().__init__(
-            nn.Conv2d(in_channels, channels, 3, padding=1, bias=False),
+            nn.Conv2d(in_channels, channels, 3, stride=stride, padding=1, bias=False),
             nn.BatchNorm2d(channels),
             nn.ReLU(),
             *(ResidualBlock(channels) for _ in range(blocks)),
